@@ -1,0 +1,167 @@
+"""Command line: ``stickskid demo | simulate | ...``.
+
+Each sub-command is a pair ``_add_NAME(subparsers)`` / ``_run_NAME(args)``
+registered in ``COMMANDS``. Bad input ends in one line on stderr and exit
+status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+__all__ = ["main"]
+
+
+class CLIError(Exception):
+    """A user error: printed as one line, exit status 2."""
+
+
+def _params_from(args):
+    from .params import Parameters
+
+    base = getattr(args, "params", "paper")
+    if base == "paper":
+        p = Parameters.paper()
+    elif base == "dynamic":
+        p = Parameters.dynamic()
+    else:
+        p = Parameters.from_json(base)
+    changes = {}
+    names = {f.name for f in dataclasses.fields(Parameters)}
+    for item in getattr(args, "set", None) or []:
+        if "=" not in item:
+            raise CLIError(f"--set expects NAME=VALUE, got {item!r}")
+        name, value = item.split("=", 1)
+        name = name.strip()
+        if name not in names:
+            raise CLIError(f"--set: unknown parameter {name!r}; known: {', '.join(sorted(names))}")
+        try:
+            changes[name] = float(value)
+        except ValueError:
+            raise CLIError(f"--set {name}: {value!r} is not a number") from None
+    return dataclasses.replace(p, **changes) if changes else p
+
+
+# ------------------------------------------------------------------ demo
+def _add_demo(sub):
+    s = sub.add_parser("demo", help="reproduce the paper's Fig. 14 (both modes), print the steps, write PNGs")
+    s.add_argument("--out", default=".", help="folder for fig14_linear.png and fig14_angular.png (default: .)")
+    s.add_argument("--params", default="paper", help="'paper' (default), 'dynamic' or a Parameters JSON file")
+    s.add_argument("--set", action="append", metavar="NAME=VALUE", help="change one parameter (SI units)")
+
+
+def _run_demo(args):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .drive import Sawtooth
+    from .simulate import simulate
+
+    p = _params_from(args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    d = Sawtooth()
+    print(f"Fig. 14: {d.amplitude:g} V sawtooth at {d.frequency:g} Hz, 3 periods, parameters '{args.params}'")
+    for mode, unit, scale in (("linear", "nm", 1e9), ("angular", "urad", 1e6)):
+        r = simulate(p, d, mode, 3 * d.period)
+        if not r.success:
+            raise CLIError(f"{mode} run failed: {r.message}")
+        steps = ", ".join(f"{s * scale:.3f}" for s in r.period_displacement)
+        print(
+            f"  {mode:>7}: steps [{steps}] {unit}; phi peak {r.phi.max():.3e} rad; "
+            f"{r.n_switches} phase switches; max |T| in stick {abs(r.T[r.phase == 0]).max() * 1e3:.3f} mN "
+            f"(mu_s N = {p.mu_s * p.N * 1e3:.3f} mN)"
+        )
+        fig = r.plot()
+        path = out / f"fig14_{mode}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        print(f"           figure: {path}")
+    return 0
+
+
+# -------------------------------------------------------------- simulate
+def _add_simulate(sub):
+    s = sub.add_parser("simulate", help="simulate N drive periods; write the trajectory as CSV and a PNG")
+    s.add_argument("--mode", default="linear", help="linear (default) or angular")
+    s.add_argument("--periods", type=int, default=10, help="number of drive periods (default 10)")
+    s.add_argument("--amplitude", type=float, default=150.0, help="sawtooth amplitude in V (default 150)")
+    s.add_argument("--frequency", type=float, default=9800.0, help="sawtooth frequency in Hz (default 9800)")
+    s.add_argument("--fall-time", type=float, default=2.0e-6, help="abrupt slope duration in s (default 2e-6)")
+    s.add_argument("--lull", type=float, default=2.0e-6, help="lull duration in s (default 2e-6)")
+    s.add_argument("--direction", type=int, default=1, help="+1 (default) or -1")
+    s.add_argument("--params", default="paper", help="'paper' (default), 'dynamic' or a Parameters JSON file")
+    s.add_argument("--set", action="append", metavar="NAME=VALUE", help="change one parameter (SI units)")
+    s.add_argument("--rtol", type=float, default=1e-6, help="solver relative tolerance (default 1e-6)")
+    s.add_argument("--out", default="stickskid-out", help="output folder (default stickskid-out)")
+
+
+def _run_simulate(args):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from .drive import Sawtooth
+    from .simulate import simulate
+
+    if args.mode not in ("linear", "angular"):
+        raise CLIError(f"--mode must be 'linear' or 'angular', got {args.mode!r}")
+    if args.periods < 1:
+        raise CLIError(f"--periods must be a positive integer, got {args.periods}")
+    if args.direction not in (1, -1):
+        raise CLIError(f"--direction must be +1 or -1, got {args.direction}")
+    p = _params_from(args)
+    d = Sawtooth(args.amplitude, args.frequency, args.fall_time, args.lull, args.direction)
+    r = simulate(p, d, args.mode, args.periods * d.period, rtol=args.rtol, progress=True)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cols = ["t", "U", "phi", "phi_dot", "dx_C", "dx_C_dot", "a", "x", "theta", "T", "phase"]
+    units = ["s", "V", "rad", "rad/s", "m", "m/s", "m", "m", "rad", "N", "0=stick 1=skid"]
+    data = np.column_stack([getattr(r, c) for c in cols])
+    csv = out / f"trajectory_{args.mode}.csv"
+    np.savetxt(csv, data, delimiter=",", header=",".join(f"{c} [{u}]" for c, u in zip(cols, units)),
+               comments="", fmt="%.10g")
+    fig = r.plot()
+    png = out / f"trajectory_{args.mode}.png"
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    unit, scale = ("nm", 1e9) if args.mode == "linear" else ("urad", 1e6)
+    steps = r.period_displacement * scale
+    print(f"{args.periods} periods, {args.mode}: mean step {steps.mean():.4f} {unit} "
+          f"(min {steps.min():.4f}, max {steps.max():.4f}); total {r.position[-1] * scale:.3f} {unit}; "
+          f"{r.n_switches} phase switches; {r.stats['wall_time']:.2f} s wall "
+          f"({args.periods / r.stats['wall_time']:.0f} periods/s)")
+    if not r.success:
+        print(f"warning: {r.message}", file=sys.stderr)
+    print(f"wrote {csv} and {png}")
+    return 0 if r.success else 1
+
+
+COMMANDS = {
+    "demo": (_add_demo, _run_demo),
+    "simulate": (_add_simulate, _run_simulate),
+}
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="stickskid", description="stick-skid micropositioner toolkit")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for add, _ in COMMANDS.values():
+        add(sub)
+    args = parser.parse_args(argv)
+    try:
+        return COMMANDS[args.command][1](args)
+    except (CLIError, ValueError, TypeError, OSError) as exc:
+        print(f"stickskid {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

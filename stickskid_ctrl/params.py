@@ -1,0 +1,272 @@
+"""Physical parameters of the stick-skid microsystem (one microactuator).
+
+Every quantity lives once, here, in SI units, under the paper's symbol
+(MODEL.md §2). Two documented sets are provided:
+
+* :meth:`Parameters.paper` -- the quasi-static layer (a1 = b1 = a2 = b2 = 0)
+  that the paper simulated for its Fig. 14;
+* :meth:`Parameters.dynamic` -- the same geometry with the layer's own
+  second-order dynamics, for control work.
+
+Examples
+--------
+>>> from stickskid_ctrl import Parameters
+>>> p = Parameters.paper()
+>>> round(p.q33 * p.d33 * 150.0 / p.ri, 7)    # quasi-static phi at 150 V (rad)
+7.5e-05
+>>> import dataclasses
+>>> dataclasses.replace(p, N=2.0).N
+2.0
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+__all__ = ["Parameters", "MODES", "check_mode"]
+
+#: The two motion modes of the microsystem (MODEL.md §1).
+MODES = ("linear", "angular")
+
+_RHO_SAPPHIRE = 3980.0  # kg/m^3, MODEL.md §2 (sapphire)
+_RS = 0.5e-3  # m, hemisphere radius (geometry, see the field doc)
+_R = 10.0e-3  # m, spindle radius: 20 mm diameter (paper, section II)
+_M = (2.0 / 3.0) * math.pi * _RS**3 * _RHO_SAPPHIRE  # kg, sapphire hemisphere
+_J_C = 0.4 * _M * _RS**2  # kg m^2, (2/5) m rs^2, MODEL.md §2 (g ~ rs)
+_J_O = _J_C + _M * (_R + _RS) ** 2  # kg m^2, parallel axes, C at R + rs from O
+
+# Layer resonances of the dynamic set (see Parameters.dynamic): the data sheet's
+# frequency constant N1 = 1500 Hz m over layer lengths of 1.5 mm and 3 mm, and
+# Qm = 100, i.e. a damping ratio 1/(2 Qm).
+_F1 = 1.0e6  # Hz, transversal effect (a1, b1)
+_F2 = 0.5e6  # Hz, axial effect (a2, b2)
+_ZETA = 1.0 / (2.0 * 100.0)
+
+
+def _f(default, unit, doc, rule=None):
+    return field(default=default, metadata={"unit": unit, "doc": doc, "rule": rule})
+
+
+def check_mode(mode):
+    """Return `mode` if it is ``"linear"`` or ``"angular"``, else raise ValueError."""
+    if mode not in MODES:
+        raise ValueError(f"`mode` must be one of {MODES}, got {mode!r}")
+    return mode
+
+
+@dataclass(frozen=True)
+class Parameters:
+    """Parameters of one microactuator and its contact, SI units.
+
+    Fields carry the paper's symbols (MODEL.md §2). The defaults are the
+    paper set (:meth:`paper`); each field's metadata holds its ``unit``,
+    a ``doc`` string naming the source of its default, and its validity
+    ``rule``. Construction validates every field and raises ValueError
+    naming the field, its value and the rule broken.
+
+    Use :func:`dataclasses.replace` to change a field; the copy is validated.
+    """
+
+    # --- PIC 151 layer (PI Ceramic standard data sheet, MODEL.md §2) ----------
+    d31: float = _f(-2.10e-10, "m/V", "transversal charge constant, PIC 151 data sheet")
+    d33: float = _f(5.00e-10, "m/V", "axial charge constant, PIC 151 data sheet", "positive")
+    s11: float = _f(15.0e-12, "m^2/N", "elastic compliance s11E, PIC 151 data sheet", "positive")
+    s13: float = _f(
+        -7.0e-12,
+        "m^2/N",
+        "elastic compliance s13E: not on the standard sheet; the value MODEL.md §2 "
+        "quotes from published full matrices for PIC 151",
+    )
+    e: float = _f(0.5e-3, "m", "layer thickness, paper section II", "positive")
+    ri: float = _f(
+        1.0e-3,
+        "m",
+        "internal radius of an electrode: geometry, chosen so that the quasi-static "
+        "phi = q33 d33 U / ri is 7.5e-5 rad at 150 V, the paper's Fig. 14",
+        "positive",
+    )
+    S: float = _f(
+        8.0e-6, "m^2", "surface of the two electrodes: geometry, two pads of 2 mm x 2 mm", "positive"
+    )
+    q31: float = _f(1.0, "-", "FEM corrector of the transversal effect: 1 (no correction)", "positive")
+    q33: float = _f(1.0, "-", "FEM corrector of the axial effect: 1 (no correction)", "positive")
+    a1: float = _f(0.0, "s^2", "inertial coefficient, transversal effect: 0, quasi-static", "non-negative")
+    b1: float = _f(0.0, "s", "viscous coefficient, transversal effect: 0, quasi-static", "non-negative")
+    a2: float = _f(0.0, "s^2", "inertial coefficient, axial effect: 0, quasi-static", "non-negative")
+    b2: float = _f(0.0, "s", "viscous coefficient, axial effect: 0, quasi-static", "non-negative")
+    # --- sapphire hemisphere and spindle ----------------------------------------
+    rs: float = _f(
+        _RS,
+        "m",
+        "hemisphere radius: geometry, 0.5 mm, so that the step rs * phi_max is "
+        "about 37 nm as in Fig. 14",
+        "positive",
+    )
+    m: float = _f(_M, "kg", "hemisphere mass (2/3) pi rs^3 rho, sapphire 3980 kg/m^3", "positive")
+    J_C: float = _f(_J_C, "kg m^2", "inertia about C, (2/5) m rs^2 (MODEL.md §2)", "positive")
+    J_O: float = _f(_J_O, "kg m^2", "inertia about the spindle axis, J_C + m (R + rs)^2", "positive")
+    R: float = _f(_R, "m", "spindle radius, 20 mm diameter (paper section II)", "positive")
+    # --- contact and LuGre friction (MODEL.md §5) -----------------------------
+    N: float = _f(
+        1.0,
+        "N",
+        "radial load: chosen for the quasi-static layer so that the stick ringing "
+        "(about 0.03 N of demand at 150 V) stays 8x below mu_s N and the abrupt "
+        "slope (about 1.5 N) exceeds it 6x (MODEL.md §10)",
+        "positive",
+    )
+    sigma0: float = _f(
+        1.0e8,
+        "1/m",
+        "normalised bristle stiffness: chosen so that the presliding deflection "
+        "mu_s / sigma0 = 2.5 nm is small against a step",
+        "positive",
+    )
+    sigma1: float = _f(
+        1.0,
+        "s/m",
+        "normalised bristle damping: order 1 s/m for a milligram hemisphere "
+        "(MODEL.md §10), not Canudas de Wit's 316",
+        "non-negative",
+    )
+    sigma2: float = _f(0.4, "s/m", "normalised viscous damping, Canudas de Wit et al. 1995 Table I", "non-negative")
+    mu_c: float = _f(0.20, "-", "Coulomb friction coefficient, sapphire on steel, typical", "non-negative")
+    mu_s: float = _f(0.25, "-", "static friction coefficient, sapphire on steel, typical", ">= mu_c and positive")
+    v_s: float = _f(1.0e-3, "m/s", "Stribeck velocity, Canudas de Wit et al. 1995 Table I", "positive")
+
+    def __post_init__(self):
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise TypeError(f"Parameters field `{f.name}` must be a real number, got {value!r}")
+            if not math.isfinite(value):
+                raise ValueError(f"Parameters field `{f.name}` = {value!r} breaks the rule: must be finite")
+            rule = f.metadata["rule"]
+            bad = (
+                (rule in ("positive", ">= mu_c and positive") and not value > 0)
+                or (rule == "non-negative" and value < 0)
+            )
+            if bad:
+                raise ValueError(f"Parameters field `{f.name}` = {value!r} breaks the rule: must be {rule}")
+        if self.mu_s < self.mu_c:
+            raise ValueError(
+                f"Parameters field `mu_s` = {self.mu_s!r} breaks the rule: must be >= mu_c = {self.mu_c!r}"
+            )
+
+    # ------------------------------------------------------------------ sets
+    @classmethod
+    def paper(cls) -> "Parameters":
+        """The paper's set: quasi-static layer (a1 = b1 = a2 = b2 = 0), N = 1 N.
+
+        This is what reproduces Fig. 14 with the default :class:`~stickskid_ctrl.Sawtooth`.
+        With no layer dynamics the only inertia in stick is the hemisphere's:
+        it rings undamped at about 12 MHz (MODEL.md §6). The load N is chosen
+        so that this ringing stays well below static friction.
+        """
+        return cls()
+
+    @classmethod
+    def dynamic(cls) -> "Parameters":
+        """The same geometry with the layer's own second-order dynamics.
+
+        a1, b1 from a transversal resonance at 1 MHz and a2, b2 from an axial
+        one at 500 kHz -- the data sheet's frequency constant N1 = 1500 Hz m
+        over 1.5 mm and 3 mm of layer -- with damping ratio 1/(2 Qm) = 0.005
+        (Qm = 100, data sheet): ``a = 1/w^2``, ``b = 2 zeta / w``. Both
+        resonance periods divide the default fall time (2 us), so the abrupt
+        slope leaves almost no residual ringing (a ramp lasting a whole
+        number of natural periods excites none).
+
+        The load N = 0.02 N is chosen for these dynamics: the abrupt slope then
+        asks about 12x the static friction mu_s N of the stick phase and the
+        ramp's ringing about a quarter of it, so the hemisphere skids once per
+        abrupt slope down to about 13 V of amplitude.
+        """
+        w1, w2 = 2 * math.pi * _F1, 2 * math.pi * _F2
+        return cls(
+            a1=1.0 / w1**2,
+            b1=2 * _ZETA / w1,
+            a2=1.0 / w2**2,
+            b2=2 * _ZETA / w2,
+            N=0.02,
+        )
+
+    # ------------------------------------------------------------- derived
+    @property
+    def quasi_static(self) -> bool:
+        """True when the layer has no dynamics of its own (a1 = b1 = a2 = b2 = 0)."""
+        return self.a1 == 0 and self.b1 == 0 and self.a2 == 0 and self.b2 == 0
+
+    def stick_inertia(self, mode) -> float:
+        """J of the stick phase (kg m^2): J_equ (19) or J_C + m rs^2 (40)."""
+        if check_mode(mode) == "angular":
+            return (self.J_O * self.rs**2 + self.J_C * self.R * (self.R + self.rs)) / self.R**2
+        return self.J_C + self.m * self.rs**2
+
+    def stick_force_gain(self, mode) -> float:
+        """T / phi_ddot in stick (N s^2/rad): J_O rs / R^2 (Correction 2) or m rs (39)."""
+        if check_mode(mode) == "angular":
+            return self.J_O * self.rs / self.R**2
+        return self.m * self.rs
+
+    def position_gain(self, mode) -> float:
+        """d(x_C)/d(phi) in stick: rs (m/rad, linear) or rs/R (rad/rad, angular)."""
+        return self.rs if check_mode(mode) == "linear" else self.rs / self.R
+
+    def layer_frequencies(self):
+        """Natural frequencies (Hz) and damping ratios of the two layer effects.
+
+        Returns ``((f1, zeta1), (f2, zeta2))``; a frequency is ``inf`` for an
+        effect with no inertia (a = 0).
+        """
+        out = []
+        for a, b in ((self.a1, self.b1), (self.a2, self.b2)):
+            if a > 0:
+                w = 1.0 / math.sqrt(a)
+                out.append((w / (2 * math.pi), b * w / 2))
+            else:
+                out.append((math.inf, math.inf if b > 0 else 0.0))
+        return tuple(out)
+
+    # ---------------------------------------------------------------- JSON
+    def to_dict(self) -> dict:
+        """The fields as a plain dict of floats."""
+        return dataclasses.asdict(self)
+
+    def to_json(self, path=None) -> str:
+        """Serialise to JSON (floats written with repr: lossless); write `path` if given."""
+        text = json.dumps({"stickskid_ctrl.Parameters": self.to_dict()}, indent=2)
+        if path is not None:
+            Path(path).write_text(text + "\n")
+        return text
+
+    @classmethod
+    def from_dict(cls, data) -> "Parameters":
+        """Build from a dict of field values; unknown names raise ValueError."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown Parameters field(s) {unknown}; known: {sorted(known)}")
+        return cls(**{k: float(v) for k, v in data.items()})
+
+    @classmethod
+    def from_json(cls, source) -> "Parameters":
+        """Load from a JSON string or file path written by :meth:`to_json`."""
+        text = str(source)
+        if not text.lstrip().startswith("{"):
+            text = Path(source).read_text()
+        data = json.loads(text)
+        if isinstance(data, dict) and "stickskid_ctrl.Parameters" in data:
+            data = data["stickskid_ctrl.Parameters"]
+        return cls.from_dict(data)
+
+    def describe(self) -> str:
+        """A table of every field with its value, unit and source."""
+        lines = []
+        for f in fields(self):
+            lines.append(f"{f.name:>7} = {getattr(self, f.name):<12.6g} {f.metadata['unit']:<7} {f.metadata['doc']}")
+        return "\n".join(lines)

@@ -1,0 +1,255 @@
+"""The hybrid plant: state equations of both phases and modes (MODEL.md §4, §6, §7, §8).
+
+One state ordering, used everywhere (the simulator, the result, the
+linearisation)::
+
+    STATE_NAMES = ("phi", "phi_dot", "dx_C", "dx_C_dot", "a")
+
+phi (rad) and phi_dot (rad/s): rotation of the hemisphere by the layer;
+dx_C (m) and dx_C_dot (m/s): transversal displacement of C; a (m): the LuGre
+bristle deflection, active in skid only. The position of the contact centre
+(x_C in m, or theta_C in rad) is not integrated: in stick it moves as
+``gain * phi`` (x_C' = rs phi', theta_C' = (rs/R) phi', Correction 3) and in
+skid it stands still, so it is carried exactly as an offset.
+
+With a1 = 0 and b1 > 0 the transversal effect is of first order and
+dx_C_dot is the algebraic rate; with a1 = b1 = 0 dx_C is algebraic too:
+those states are then outputs, not integrated.
+
+Phases: ``STICK = 0`` (the hemisphere rolls without sliding), ``SKID = 1``
+(it slides, C stands still).
+
+Examples
+--------
+>>> import numpy as np
+>>> from stickskid_ctrl import Parameters
+>>> from stickskid_ctrl.plant import rhs, STICK
+>>> p = Parameters.dynamic()
+>>> dy, T = rhs(np.zeros(5), 0.0, p, "linear", STICK)
+>>> float(dy[1]) == 0.0 and T == 0.0      # at rest with U = 0 nothing moves
+True
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .friction import continuous_bristle, lugre_force
+from .params import check_mode
+from .piezo import compliance_k0, layer_stress, phi_ddot, transversal_drive
+
+__all__ = [
+    "STATE_NAMES",
+    "STATE_UNITS",
+    "STICK",
+    "SKID",
+    "pack",
+    "rhs",
+    "stick_demand",
+    "skid_onset_bristle",
+    "output_position",
+]
+
+STATE_NAMES = ("phi", "phi_dot", "dx_C", "dx_C_dot", "a")
+STATE_UNITS = ("rad", "rad/s", "m", "m/s", "m")
+NSTATE = len(STATE_NAMES)
+STICK = 0
+SKID = 1
+
+# Indices into the packed parameter vector (compile-time constants for numba).
+_D31, _D33, _S11, _S13, _E, _RI, _S, _Q31, _Q33, _A1, _B1, _A2, _B2 = range(13)
+_RS, _N, _SIG0, _SIG1, _SIG2, _MUC, _MUS, _VS = range(13, 21)
+_JSTICK, _JSKID, _TGAIN, _PGAIN, _ANG, _ARM, _K0, _DXORD = range(21, 29)
+NPACK = 29
+
+
+def pack(params, mode):
+    """Pack `params` for `mode` into the float64 vector the compiled kernels read."""
+    mode = check_mode(mode)
+    p = params
+    dx_order = 2.0 if p.a1 > 0 else (1.0 if p.b1 > 0 else 0.0)
+    return np.array(
+        [
+            p.d31, p.d33, p.s11, p.s13, p.e, p.ri, p.S, p.q31, p.q33, p.a1, p.b1, p.a2, p.b2,
+            p.rs, p.N, p.sigma0, p.sigma1, p.sigma2, p.mu_c, p.mu_s, p.v_s,
+            p.stick_inertia(mode), p.J_C, p.stick_force_gain(mode), p.position_gain(mode),
+            1.0 if mode == "angular" else 0.0, p.R + p.rs + p.e, compliance_k0(p), dx_order,
+        ],
+        dtype=np.float64,
+    )
+
+
+@njit(cache=True, inline="always")
+def derivs(y, U, phase, p, out, row):
+    """Fill out[row] with the state derivative; return (T, dx_C, dx_C_dot) as outputs.
+
+    (The derivative goes into a row of a 2-D array, not a 1-D view, to keep
+    the compiled integrator free of array-view reference counting.)
+
+    T (N) is the tangential force at I: m rs phi'' or J_O rs phi''/R^2 in
+    stick (39, Correction 2), the LuGre force in skid. dx_C and dx_C_dot are
+    the state values, or their algebraic values for a first-order or static
+    transversal effect.
+    """
+    phi = y[0]
+    w = y[1]
+    if phase == 0:
+        J = p[_JSTICK]
+        tau = 0.0
+        T = 0.0
+        adot = 0.0
+    else:
+        J = p[_JSKID]
+        V = p[_RS] * w  # (26)
+        T, adot = lugre_force(V, y[4], p[_N], p[_SIG0], p[_SIG1], p[_SIG2], p[_MUC], p[_MUS], p[_VS])
+        tau = p[_RS] * T
+    c = math.cos(phi)
+    phidd = phi_ddot(U, c, math.sin(phi), w, tau, J, p[_Q33], p[_D33], p[_RI], p[_A2], p[_B2], p[_K0])
+    if phase == 0:
+        T = p[_TGAIN] * phidd
+    sigma = layer_stress(-J * phidd - tau, c, p[_RI], p[_S])  # Gamma = -J phi'' - tau
+    F1 = transversal_drive(U, sigma, p[_Q31], p[_D31], p[_E], p[_S13])
+    out[row, 0] = w
+    out[row, 1] = phidd
+    out[row, 4] = adot
+    order = p[_DXORD]
+    if order == 2.0:
+        dx = y[2]
+        dxd = y[3]
+        out[row, 2] = dxd
+        out[row, 3] = (F1 - dx - p[_B1] * dxd) / p[_A1]
+    elif order == 1.0:
+        dx = y[2]
+        dxd = (F1 - dx) / p[_B1]
+        out[row, 2] = dxd
+        out[row, 3] = 0.0
+    else:
+        dx = F1
+        dxd = 0.0
+        out[row, 2] = 0.0
+        out[row, 3] = 0.0
+    return T, dx, dxd
+
+
+@njit(cache=True, inline="always")
+def position(offset, phi, dx, phase, p):
+    """Output position (7), Correction 3: x_C + dx_C, or theta_C + arctan(dx_C/(R+rs+e)).
+
+    `offset` is the contact centre's position minus gain*phi in stick, or the
+    frozen position in skid.
+    """
+    c = offset + p[_PGAIN] * phi if phase == 0 else offset
+    if p[_ANG] == 1.0:
+        return c + math.atan(dx / p[_ARM])
+    return c + dx
+
+
+@njit(cache=True)
+def skid_bristle(T, w, p):
+    """Bristle state for a skid starting with force T (N) at phi_dot w (MODEL.md §8)."""
+    return continuous_bristle(T, p[_RS] * w, p[_N], p[_SIG0], p[_SIG1], p[_SIG2], p[_MUC], p[_MUS], p[_VS])
+
+
+# ----------------------------------------------------------------- Python API
+def _state(state):
+    y = np.asarray(state, dtype=np.float64)
+    if y.shape != (NSTATE,):
+        raise ValueError(f"`state` must have shape ({NSTATE},) ordered as {STATE_NAMES}, got shape {y.shape}")
+    return np.ascontiguousarray(y)
+
+
+def rhs(state, U, params, mode, phase):
+    """State derivative and friction force, for Python callers.
+
+    Parameters
+    ----------
+    state : array_like, shape (5,)
+        ``(phi, phi_dot, dx_C, dx_C_dot, a)`` in rad, rad/s, m, m/s, m.
+    U : float
+        Drive voltage (V).
+    params : Parameters
+    mode : {"linear", "angular"}
+    phase : {0, 1}
+        ``STICK`` or ``SKID``.
+
+    Returns
+    -------
+    dy : ndarray, shape (5,)
+        Time derivative of the state (zero for the algebraic components).
+    T : float
+        Tangential force at I (N).
+    """
+    if phase not in (STICK, SKID):
+        raise ValueError(f"`phase` must be STICK (0) or SKID (1), got {phase!r}")
+    dy = np.zeros((1, NSTATE))
+    T, _, _ = derivs(_state(state), float(U), int(phase), pack(params, mode), dy, 0)
+    return dy[0], T
+
+
+def stick_demand(state, U, params, mode):
+    """Friction force (N) that rolling without sliding demands at this state (MODEL.md §8)."""
+    return rhs(state, U, params, mode, STICK)[1]
+
+
+def skid_onset_bristle(T, phi_dot, params, mode):
+    """Bristle deflection a (m) that makes T continuous at a stick -> skid switch."""
+    return float(skid_bristle(float(T), float(phi_dot), pack(params, mode)))
+
+
+def output_position(contact_position, state, U, params, mode):
+    """Alumina position x (m) or theta (rad) in stick, given x_C or theta_C of the contact centre."""
+    y = _state(state)
+    p = pack(params, mode)
+    dy = np.zeros((1, NSTATE))
+    _, dx, _ = derivs(y, float(U), STICK, p, dy, 0)
+    return float(position(contact_position - p[_PGAIN] * y[0], y[0], dx, STICK, p))
+
+
+def stick_matrices(params, mode):
+    """The stick phase linearised about phi = 0: (A, B, c_phidd, d_phidd, active).
+
+    In stick (MODEL.md §6 with J the stick inertia and tau = 0), about
+    phi = 0 (cos phi = 1, sin phi = phi, the a2 sin(phi) phi_dot^2 term
+    dropped, all O(phi^2) ~ 1e-8 relative at 150 V):
+
+        phi''  = (q33 d33 U - ri b2 phi' - ri phi) / (ri a2 + k0 J)
+        sigma  = -J phi'' / (2 ri S)
+        a1 dx_C'' + b1 dx_C' + dx_C = q31 (d31 U + e s13 sigma)
+
+    Returns the state matrix A and input vector B of the active states
+    (``active`` lists their indices in ``STATE_NAMES``: phi and phi_dot,
+    then dx_C and dx_C_dot as the transversal effect's order allows), and
+    phi'' = c_phidd @ x + d_phidd U.
+    """
+    mode = check_mode(mode)
+    p = params
+    J = p.stick_inertia(mode)
+    D = p.ri * p.a2 + compliance_k0(p) * J
+    c_pdd = np.array([-p.ri / D, -p.ri * p.b2 / D])
+    d_pdd = p.q33 * p.d33 / D
+    kappa = p.q31 * p.e * p.s13 * J / (2.0 * p.ri * p.S)
+    order = 2 if p.a1 > 0 else (1 if p.b1 > 0 else 0)
+    n = 2 + order
+    A = np.zeros((n, n))
+    B = np.zeros(n)
+    A[0, 1] = 1.0
+    A[1, :2] = c_pdd
+    B[1] = d_pdd
+    # F1 = q31 d31 U - kappa phi''
+    cF = np.zeros(n)
+    cF[:2] = -kappa * c_pdd
+    dF = p.q31 * p.d31 - kappa * d_pdd
+    if order == 2:
+        A[2, 3] = 1.0
+        A[3] = cF / p.a1
+        A[3, 2] -= 1.0 / p.a1
+        A[3, 3] -= p.b1 / p.a1
+        B[3] = dF / p.a1
+    elif order == 1:
+        A[2] = cF / p.b1
+        A[2, 2] -= 1.0 / p.b1
+        B[2] = dF / p.b1
+    c_full = np.zeros(n)
+    c_full[:2] = c_pdd
+    return A, B, c_full, d_pdd, tuple(range(n))

@@ -1,0 +1,527 @@
+"""Simulate the hybrid plant: :func:`simulate` and its :class:`SimulationResult`.
+
+Examples
+--------
+>>> from stickskid_ctrl import Parameters, Sawtooth, simulate
+>>> d = Sawtooth()
+>>> r = simulate(Parameters.paper(), d, mode="linear", t_end=3 * d.period)
+>>> r.success, len(r.period_displacement)
+(True, 3)
+>>> bool(10e-9 < r.period_displacement.mean() < 60e-9)      # m per step
+True
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+
+from . import _engine
+from .drive import as_drive
+from .params import Parameters, check_mode
+from .plant import NSTATE, SKID, STATE_NAMES, STICK, pack, stick_matrices
+
+__all__ = ["simulate", "SimulationResult", "PlantState", "SWITCH_KINDS", "concatenate"]
+
+#: Event kinds in :attr:`SimulationResult.switch_kind`.
+SWITCH_KINDS = {1: "stick->skid", 2: "skid->stick", 3: "skid reversal (V_I crossed zero, skid goes on)"}
+
+
+@dataclass(frozen=True)
+class PlantState:
+    """Everything needed to continue a simulation exactly where another stopped.
+
+    Attributes
+    ----------
+    t : float
+        Time (s).
+    y : ndarray, shape (5,)
+        State ``(phi, phi_dot, dx_C, dx_C_dot, a)`` (rad, rad/s, m, m/s, m).
+    phase : int
+        0 stick, 1 skid.
+    offset : float
+        Contact-centre position (m or rad) minus ``gain * phi`` in stick; the
+        frozen contact-centre position in skid.
+    h : float
+        The integrator's proposed next step (s), carried so that a continued
+        run takes the same steps as one long run.
+    s_ref : float
+        Sign of V_I in the current skid (0 in stick).
+    mode : str
+    """
+
+    t: float
+    y: np.ndarray
+    phase: int
+    offset: float
+    h: float
+    s_ref: float
+    mode: str
+
+    @classmethod
+    def rest(cls, mode, t=0.0):
+        """The microsystem at rest, U = 0, in stick, at position 0."""
+        return cls(float(t), np.zeros(NSTATE), STICK, 0.0, math.nan, 0.0, check_mode(mode))
+
+    @property
+    def contact_position(self) -> float:
+        """x_C (m) or theta_C (rad) of the contact centre (MODEL.md §7, Correction 3)."""
+        return self.offset + (self._gain * self.y[0] if self.phase == STICK else 0.0)
+
+    _gain: float = field(default=0.0, repr=False)
+
+
+@dataclass
+class SimulationResult:
+    """A simulated trajectory of the hybrid plant.
+
+    Attributes
+    ----------
+    t : ndarray (s)
+        Sample times.
+    U : ndarray (V)
+        Drive voltage.
+    phi, phi_dot : ndarray (rad, rad/s)
+        Rotation of the hemisphere by the layer and its rate.
+    dx_C, dx_C_dot : ndarray (m, m/s)
+        Transversal displacement of C and its rate.
+    a : ndarray (m)
+        LuGre bristle deflection (meaningful in skid).
+    x : ndarray (m)
+        Alumina position along the spindle (7, Correction 3); zeros in angular mode.
+    theta : ndarray (rad)
+        Alumina angle around the spindle; zeros in linear mode.
+    T : ndarray (N)
+        Tangential force at the contact point I.
+    phase : ndarray of int
+        0 stick, 1 skid.
+    period_t : ndarray (s)
+        Start times of the whole drive periods inside the run.
+    period_displacement : ndarray (m or rad)
+        Displacement of x (linear) or theta (angular) over each of those periods.
+    switch_t, switch_kind, switch_T_before, switch_T_after : ndarray
+        Every phase event: time (s), kind (see ``SWITCH_KINDS``), T just before
+        and just after it (N).
+    n_switches : int
+        Number of stick <-> skid switches (kinds 1 and 2).
+    stats : dict
+        Solver statistics: ``nfev``, ``naccept``, ``nreject``, ``nroot`` (RK
+        steps spent locating switches), ``wall_time`` (s).
+    success : bool
+    message : str
+    final_state : PlantState
+        Pass as ``initial=`` to :func:`simulate` to continue the run.
+    """
+
+    t: np.ndarray
+    U: np.ndarray
+    phi: np.ndarray
+    phi_dot: np.ndarray
+    dx_C: np.ndarray
+    dx_C_dot: np.ndarray
+    a: np.ndarray
+    x: np.ndarray
+    theta: np.ndarray
+    T: np.ndarray
+    phase: np.ndarray
+    period_t: np.ndarray
+    period_displacement: np.ndarray
+    switch_t: np.ndarray
+    switch_kind: np.ndarray
+    switch_T_before: np.ndarray
+    switch_T_after: np.ndarray
+    n_switches: int
+    stats: dict
+    success: bool
+    message: str
+    final_state: PlantState
+    mode: str
+    params: Parameters
+    drive: object = None
+
+    @property
+    def position(self) -> np.ndarray:
+        """x (m) in linear mode, theta (rad) in angular mode."""
+        return self.x if self.mode == "linear" else self.theta
+
+    @property
+    def position_unit(self) -> str:
+        return "m" if self.mode == "linear" else "rad"
+
+    @property
+    def state(self) -> np.ndarray:
+        """Samples of the state, shape (n, 5), columns ordered as ``STATE_NAMES``."""
+        return np.column_stack([getattr(self, n) for n in STATE_NAMES])
+
+    def switches_per_period(self) -> np.ndarray:
+        """Stick <-> skid switches in each whole period of ``period_t``."""
+        if self.period_t.size == 0:
+            return np.zeros(0, dtype=int)
+        edges = np.append(self.period_t, self.period_t[-1] + self.drive.period)
+        real = self.switch_t[(self.switch_kind == 1) | (self.switch_kind == 2)]
+        return np.histogram(real, bins=edges)[0]
+
+    def plot(self, fig=None):
+        """Draw the Fig. 14 panels (U, phi, position, T with +-mu_s N); return the figure."""
+        from .plotting import plot_result
+
+        return plot_result(self, fig=fig)
+
+
+def _default_atol(params, u_ref, rtol):
+    # Reference magnitudes of each state (MODEL.md §10 orders of magnitude),
+    # times rtol: phi, rates over a 1 us time scale, presliding deflection.
+    phi_ref = params.q33 * params.d33 * u_ref / params.ri
+    dx_ref = abs(params.q31 * params.d31) * u_ref
+    w = 2 * math.pi * 1.0e6
+    return rtol * np.array([phi_ref, phi_ref * w, dx_ref, dx_ref * w, params.mu_s / params.sigma0])
+
+
+_NO_LIN = (
+    False,
+    np.ones(1, dtype=np.complex128),
+    np.ones((1, 1), dtype=np.complex128),
+    np.ones((1, 1), dtype=np.complex128),
+    np.ones(1, dtype=np.complex128),
+    np.ones(1, dtype=np.complex128),
+    0.0,
+    np.zeros(1, dtype=np.int64),
+    1.0,
+)
+
+
+def _stick_modal(params, mode, u_ref, stick_solver, U_fn):
+    """Modal form of the linear stick phase for the kernel, or _NO_LIN."""
+    if stick_solver not in ("auto", "linear", "rk"):
+        raise ValueError(f"`stick_solver` must be 'auto', 'linear' or 'rk', got {stick_solver!r}")
+    if stick_solver == "rk":
+        return _NO_LIN
+    if U_fn != 0:
+        if stick_solver == "linear":
+            raise ValueError("`stick_solver` = 'linear' needs a piecewise-linear drive (Sawtooth, PiecewiseLinear)")
+        return _NO_LIN
+    phi_peak = params.q33 * params.d33 * u_ref / params.ri
+    if stick_solver == "auto" and phi_peak > 1e-3:
+        return _NO_LIN
+    A, B, c, d, act = stick_matrices(params, mode)
+    Ab, Tb = scipy.linalg.matrix_balance(A, permute=False)
+    lam, Vb = np.linalg.eig(Ab)
+    cond = np.linalg.cond(Vb)
+    if not np.all(np.abs(lam) > 0) or not cond < 1e6:
+        if stick_solver == "linear":
+            raise ValueError(f"the linear stick model is not diagonalisable (cond {cond:.3g}); use 'rk'")
+        return _NO_LIN
+    V = Tb @ Vb
+    Vinv = np.linalg.solve(Vb, np.diag(1.0 / np.diag(Tb)))
+    gain = params.stick_force_gain(mode)
+    beta = Vinv @ B
+    qT = gain * (c @ V)
+    w = np.max(np.abs(lam))
+    dtmin = 2 * math.pi / w / 32 if np.any(np.abs(lam.imag) > 0) else 1.0 / w / 32
+    return (True, lam.astype(np.complex128), np.ascontiguousarray(V, dtype=np.complex128),
+            np.ascontiguousarray(Vinv, dtype=np.complex128), beta.astype(np.complex128),
+            qT.astype(np.complex128), float(gain * d), np.asarray(act, dtype=np.int64), float(dtmin))
+
+
+def simulate(
+    params,
+    drive,
+    mode="linear",
+    t_end=None,
+    *,
+    initial=None,
+    rtol=1e-6,
+    atol=None,
+    sample_time=None,
+    max_step=math.inf,
+    max_events=None,
+    max_steps=50_000_000,
+    stick_solver="auto",
+    progress=False,
+):
+    """Simulate the hybrid stick-skid plant driven by `drive`.
+
+    The state equations of MODEL.md §6 are integrated with a compiled
+    Dormand-Prince 5(4) method (scipy's RK45 tableau) that steps onto the
+    drive's kinks and locates every phase switch of MODEL.md §8.
+
+    Parameters
+    ----------
+    params : Parameters
+    drive : Sawtooth, PiecewiseLinear or callable
+        The voltage U(t) (V, t in s). A plain callable runs the same algorithm
+        through Python calls, about a hundred times slower.
+    mode : {"linear", "angular"}
+    t_end : float
+        End time (s), absolute: a continued run ends at `t_end` too.
+    initial : PlantState or SimulationResult, optional
+        Start from this state (the ``final_state`` of an earlier run) instead
+        of rest at t = 0. Continuing at a drive-period boundary gives the same
+        result as one long run, to rounding.
+    rtol : float
+        Relative tolerance of the error control, in (0, 1e-2]. Default 1e-6.
+    atol : array_like, shape (5,), optional
+        Absolute tolerances per state (units of ``STATE_UNITS``). Default:
+        rtol times the state's reference magnitude at the drive's peak voltage.
+    sample_time : float, optional
+        Output sample interval (s) on a grid anchored at t = 0. Default: an
+        eighth of the fall time for a Sawtooth, else 1/2000 of the run.
+        Period boundaries and both ends are always sampled.
+    max_step : float
+        Largest integrator step (s).
+    max_events : int, optional
+        Give up (``success=False``) after this many phase events; default 50
+        per drive kink + 1000. Chattering shows here.
+    max_steps : int
+        Give up after this many integrator steps.
+    stick_solver : {"auto", "linear", "rk"}
+        How the stick phase is integrated. ``"rk"``: the nonlinear equations
+        with the same Runge-Kutta method as the skid. ``"linear"``: exact
+        propagation of the stick phase linearised about phi = 0 (its
+        neglected terms are O(phi^2), about 1e-8 relative at 150 V), with the
+        switch located on the exact linear solution; much faster, since the
+        drive is affine between kinks. ``"auto"`` (default) takes
+        ``"linear"`` for piecewise-linear drives whose peak phi stays below
+        1e-3 rad (neglected terms below 3e-7 relative) and whose linear stick
+        model is diagonalisable, else ``"rk"``. ``stats["stick_solver"]``
+        says which ran.
+    progress : bool
+        Draw a progress bar on stderr (runs are split at period boundaries,
+        which changes nothing in the result).
+
+    Returns
+    -------
+    SimulationResult
+
+    Raises
+    ------
+    ValueError
+        For a bad `mode`, `t_end`, tolerance or initial state.
+    TypeError
+        For a `params` that is not Parameters or a `drive` that is not one.
+    """
+    if not isinstance(params, Parameters):
+        raise TypeError(f"`params` must be a stickskid_ctrl.Parameters, got {type(params).__name__}")
+    drive = as_drive(drive)
+    mode = check_mode(mode)
+    if isinstance(initial, SimulationResult):
+        initial = initial.final_state
+    if initial is None:
+        initial = PlantState.rest(mode)
+    if not isinstance(initial, PlantState):
+        raise TypeError(f"`initial` must be a PlantState or a SimulationResult, got {type(initial).__name__}")
+    if initial.mode != mode:
+        raise ValueError(f"`initial` is a state of mode {initial.mode!r}, not of `mode` = {mode!r}")
+    t0 = initial.t
+    if t_end is None or not isinstance(t_end, (int, float)) or not math.isfinite(t_end) or not t_end > t0:
+        raise ValueError(f"`t_end` = {t_end!r} s breaks the rule: must be a finite time after the start {t0!r} s")
+    if not (isinstance(rtol, (int, float)) and 0 < rtol <= 1e-2):
+        raise ValueError(f"`rtol` = {rtol!r} breaks the rule: must be in (0, 1e-2]")
+    t_end = float(t_end)
+    period = getattr(drive, "period", None)
+
+    if progress and period is not None and (t_end - t0) > 50 * period:
+        return _simulate_with_progress(params, drive, mode, t_end, initial, rtol, atol, sample_time,
+                                       max_step, max_events, max_steps)
+
+    u_ref = getattr(drive, "u_max", None)
+    if u_ref is None:
+        probe = np.array([float(drive(tt)) for tt in np.linspace(t0, t_end, 257)])
+        if not np.all(np.isfinite(probe)):
+            raise ValueError("`drive` returned a non-finite voltage")
+        u_ref = float(np.max(np.abs(probe)))
+    u_ref = max(u_ref, 1.0)
+    if atol is None:
+        atol_v = _default_atol(params, u_ref, rtol)
+    else:
+        atol_v = np.broadcast_to(np.asarray(atol, dtype=float), (NSTATE,)).copy()
+        if not np.all(atol_v > 0) or not np.all(np.isfinite(atol_v)):
+            raise ValueError(f"`atol` = {atol!r} breaks the rule: must be positive and finite")
+
+    # drive knots, breakpoints, and the function the kernel calls
+    if hasattr(drive, "knots"):
+        kt, ku = drive.knots(t0, t_end)
+        breaks = kt[1:].copy()
+        U_fn = 0
+    else:
+        kt = np.array([t0, t_end])
+        ku = np.zeros(2)
+        breaks = np.array([t_end])
+        U_fn = 1
+        _engine.PY_DRIVE[0] = drive
+
+    # output grid
+    if sample_time is None:
+        sample_time = drive.fall_time / 8 if hasattr(drive, "fall_time") else (t_end - t0) / 2000
+    if not (isinstance(sample_time, (int, float)) and sample_time > 0 and math.isfinite(sample_time)):
+        raise ValueError(f"`sample_time` = {sample_time!r} s breaks the rule: must be positive and finite")
+    k0 = math.ceil(t0 / sample_time)
+    k1 = math.floor(t_end / sample_time)
+    grid = np.arange(k0, k1 + 1) * sample_time
+    if period is not None:
+        j0 = math.ceil(t0 / period - 1e-9)
+        j1 = math.floor(t_end / period + 1e-9)
+        bounds = np.arange(j0, j1 + 1) * period
+        bounds = bounds[(bounds >= t0 - 1e-15) & (bounds <= t_end + 1e-15)]
+        bounds = np.clip(bounds, t0, t_end)
+    else:
+        bounds = np.zeros(0)
+    t_out = np.unique(np.concatenate((grid[(grid >= t0) & (grid <= t_end)], bounds, [t0, t_end])))
+    nout = t_out.size
+    out_y = np.zeros((nout, NSTATE))
+    out_U = np.zeros(nout)
+    out_T = np.zeros(nout)
+    out_pos = np.zeros(nout)
+    out_phase = np.zeros(nout, dtype=np.int64)
+
+    if max_events is None:
+        max_events = 50 * kt.size + 1000
+    ev_t = np.zeros(max_events)
+    ev_kind = np.zeros(max_events, dtype=np.int64)
+    ev_Tb = np.zeros(max_events)
+    ev_Ta = np.zeros(max_events)
+    stats = np.zeros(8)
+    p = pack(params, mode)
+    lin = _stick_modal(params, mode, u_ref, stick_solver, U_fn)
+    h0 = initial.h if math.isfinite(initial.h) else min(1e-8, (t_end - t0) / 10)
+
+    wall = time.perf_counter()
+    try:
+        t_f, y_f, ph_f, off_f, h_f, s_f = _engine.integrate(
+            t0, t_end, np.asarray(initial.y, dtype=np.float64).copy(), int(initial.phase), float(initial.offset),
+            float(h0), float(initial.s_ref),
+            p, U_fn, kt, ku, breaks,
+            float(rtol), atol_v, float(max_step), int(max_events), int(max_steps),
+            t_out, out_y, out_U, out_T, out_pos, out_phase,
+            ev_t, ev_kind, ev_Tb, ev_Ta,
+            _engine._A, _engine._C, _engine._E, _engine._P, stats,
+            *lin,
+        )
+    finally:
+        _engine.PY_DRIVE[0] = None
+    wall = time.perf_counter() - wall
+
+    status = int(stats[5])
+    filled = int(stats[6])
+    nev = int(stats[4])
+    messages = {
+        _engine.OK: "The solver reached the end of the run.",
+        _engine.MAX_EVENTS: f"Gave up: more than {max_events} phase events (chattering?).",
+        _engine.MAX_STEPS: f"Gave up: more than {max_steps} integrator steps.",
+        _engine.STEP_TOO_SMALL: "Gave up: the step size fell below the time resolution.",
+    }
+    sl = slice(0, filled)
+    pos = out_pos[sl]
+    t_s = t_out[sl]
+    zeros = np.zeros(filled)
+    # displacement over each whole period inside the run
+    if bounds.size >= 2:
+        idx = np.searchsorted(t_s, bounds[bounds <= t_s[-1] if filled else bounds])
+        idx = idx[idx < filled]
+        pb = pos[idx]
+        period_t = t_s[idx][:-1]
+        period_disp = np.diff(pb)
+    else:
+        period_t = np.zeros(0)
+        period_disp = np.zeros(0)
+    kinds = ev_kind[:nev].copy()
+    final = PlantState(float(t_f), y_f.copy(), int(ph_f), float(off_f), float(h_f), float(s_f), mode,
+                       _gain=params.position_gain(mode))
+    return SimulationResult(
+        t=t_s.copy(),
+        U=out_U[sl].copy(),
+        phi=out_y[sl, 0].copy(),
+        phi_dot=out_y[sl, 1].copy(),
+        dx_C=out_y[sl, 2].copy(),
+        dx_C_dot=out_y[sl, 3].copy(),
+        a=out_y[sl, 4].copy(),
+        x=pos.copy() if mode == "linear" else zeros,
+        theta=pos.copy() if mode == "angular" else zeros.copy(),
+        T=out_T[sl].copy(),
+        phase=out_phase[sl].copy(),
+        period_t=period_t,
+        period_displacement=period_disp,
+        switch_t=ev_t[:nev].copy(),
+        switch_kind=kinds,
+        switch_T_before=ev_Tb[:nev].copy(),
+        switch_T_after=ev_Ta[:nev].copy(),
+        n_switches=int(np.count_nonzero((kinds == 1) | (kinds == 2))),
+        stats={"nfev": int(stats[0]), "naccept": int(stats[1]), "nreject": int(stats[2]),
+               "nroot": int(stats[3]), "n_linear_checks": int(stats[7]),
+               "stick_solver": "linear" if lin[0] else "rk", "wall_time": wall},
+        success=status == _engine.OK,
+        message=messages[status],
+        final_state=final,
+        mode=mode,
+        params=params,
+        drive=drive,
+    )
+
+
+def concatenate(results):
+    """Join results of runs continued one from another into one result.
+
+    The first sample of each continued run repeats the last of the previous
+    one and is dropped.
+    """
+    results = list(results)
+    if not results:
+        raise ValueError("`results` is empty")
+    for a, b in zip(results, results[1:]):
+        if not math.isclose(a.t[-1], b.t[0], rel_tol=0, abs_tol=1e-15) or a.mode != b.mode:
+            raise ValueError("`results` must be runs of one mode, each continuing the previous one")
+    first = results[0]
+    arrays = {}
+    for name in ("t", "U", "phi", "phi_dot", "dx_C", "dx_C_dot", "a", "x", "theta", "T", "phase"):
+        parts = [getattr(first, name)] + [getattr(r, name)[1:] for r in results[1:]]
+        arrays[name] = np.concatenate(parts)
+    for name in ("period_t", "period_displacement", "switch_t", "switch_kind", "switch_T_before", "switch_T_after"):
+        arrays[name] = np.concatenate([getattr(r, name) for r in results])
+    stats = {k: sum(r.stats[k] for r in results) for k in first.stats if k != "stick_solver"}
+    stats["stick_solver"] = "+".join(sorted({r.stats["stick_solver"] for r in results}))
+    last = results[-1]
+    ok = all(r.success for r in results)
+    return SimulationResult(
+        **arrays,
+        n_switches=sum(r.n_switches for r in results),
+        stats=stats,
+        success=ok,
+        message=last.message if ok else next(r.message for r in results if not r.success),
+        final_state=last.final_state,
+        mode=first.mode,
+        params=first.params,
+        drive=first.drive,
+    )
+
+
+def _simulate_with_progress(params, drive, mode, t_end, initial, rtol, atol, sample_time, max_step,
+                            max_events, max_steps):
+    period = drive.period
+    t0 = initial.t
+    n_total = (t_end - t0) / period
+    chunk = max(1, int(n_total // 50))
+    parts = []
+    state = initial
+    start = time.perf_counter()
+    k = math.floor(t0 / period + 1e-9)
+    while state.t < t_end - 1e-15:
+        k += chunk
+        stop = min(k * period, t_end)
+        r = simulate(params, drive, mode, stop, initial=state, rtol=rtol, atol=atol, sample_time=sample_time,
+                     max_step=max_step, max_events=max_events, max_steps=max_steps)
+        parts.append(r)
+        state = r.final_state
+        done = (state.t - t0) / (t_end - t0)
+        el = time.perf_counter() - start
+        bar = "#" * int(30 * done)
+        sys.stderr.write(f"\r[{bar:<30}] {100 * done:5.1f} %  {el:6.1f} s elapsed")
+        sys.stderr.flush()
+        if not r.success:
+            break
+    sys.stderr.write("\n")
+    return concatenate(parts)
