@@ -63,6 +63,10 @@ class Sawtooth:
         (1.96 % of the period, Correction 4).
     direction : {+1, -1}
         +1 steps towards positive x (theta), -1 towards negative.
+    t0 : float
+        Start of the first period (s), default 0. Before it U = 0. A
+        controller that changes the drive between periods starts each new
+        Sawtooth at the current time, so the voltage stays continuous.
     """
 
     amplitude: float = 150.0
@@ -70,12 +74,14 @@ class Sawtooth:
     fall_time: float = 2.0e-6
     lull: float = 2.0e-6
     direction: int = 1
+    t0: float = 0.0
 
     def __post_init__(self):
         _check_real("amplitude", self.amplitude, "positive (V)", lambda v: v > 0)
         _check_real("frequency", self.frequency, "positive (Hz)", lambda v: v > 0)
         _check_real("fall_time", self.fall_time, "positive (s)", lambda v: v > 0)
         _check_real("lull", self.lull, "non-negative (s)", lambda v: v >= 0)
+        _check_real("t0", self.t0, "finite (s)", lambda v: True)
         if self.direction not in (1, -1) or isinstance(self.direction, bool):
             raise ValueError(f"`direction` = {self.direction!r} breaks the rule: must be +1 or -1")
         if not self.fall_time + self.lull < 1.0 / self.frequency:
@@ -105,14 +111,18 @@ class Sawtooth:
             return np.array([0.0, P - t1 - t2, P - t2, P]), np.array([0.0, A, 0.0, 0.0])
         return np.array([0.0, t1, t1 + t2, P]), np.array([0.0, A, A, 0.0])
 
+    def period_start(self, k):
+        """Start time (s) of period k (k = 0 is the first, at t0)."""
+        return self.t0 + k * self.period
+
     def knots(self, t0, t1):
         """Knots (kt, ku) of the drive covering [t0, t1] (s, V): its kinks and both ends."""
         P = self.period
         kt1, ku1 = self._one_period()
-        k0 = int(math.floor(t0 / P))
-        k1 = int(math.floor(t1 / P)) + 1
+        k0 = max(int(math.floor((t0 - self.t0) / P)), 0)
+        k1 = max(int(math.floor((t1 - self.t0) / P)) + 1, 0)
         ks = np.arange(k0, k1 + 1)
-        kt = (ks[:, None] * P + kt1[None, :3]).ravel()
+        kt = (self.t0 + ks[:, None] * P + kt1[None, :3]).ravel()
         ku = np.tile(ku1[:3], ks.size)
         inside = (kt > t0) & (kt < t1)
         kt = np.concatenate(([t0], kt[inside], [t1]))
@@ -120,11 +130,11 @@ class Sawtooth:
         return kt, ku
 
     def __call__(self, t):
-        """U (V) at time(s) t (s); periods start at t = 0."""
+        """U (V) at time(s) t (s); periods start at t0, U = 0 before it."""
         t = np.asarray(t, dtype=float)
         kt1, ku1 = self._one_period()
-        tau = np.mod(t, self.period)
-        u = np.interp(tau, kt1, ku1)
+        tau = np.mod(t - self.t0, self.period)
+        u = np.where(t < self.t0, 0.0, np.interp(tau, kt1, ku1))
         return u if u.ndim else float(u)
 
 

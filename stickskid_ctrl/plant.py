@@ -47,6 +47,8 @@ __all__ = [
     "pack",
     "rhs",
     "stick_demand",
+    "stick_outputs",
+    "stick_matrices",
     "skid_onset_bristle",
     "output_position",
 ]
@@ -185,6 +187,16 @@ def rhs(state, U, params, mode, phase):
     dy = np.zeros((1, NSTATE))
     T, _, _ = derivs(_state(state), float(U), int(phase), pack(params, mode), dy, 0)
     return dy[0], T
+
+
+def stick_outputs(state, U, params, mode):
+    """Outputs of the stick phase at a state: (T, dx_C, dx_C_dot) in N, m, m/s.
+
+    dx_C and dx_C_dot are the state values, or their algebraic values when the
+    transversal effect has no inertia (a1 = 0) or no dynamics (a1 = b1 = 0).
+    """
+    dy = np.zeros((1, NSTATE))
+    return derivs(_state(state), float(U), STICK, pack(params, mode), dy, 0)
 
 
 def stick_demand(state, U, params, mode):

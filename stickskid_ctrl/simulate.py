@@ -364,9 +364,10 @@ def simulate(
     k1 = math.floor(t_end / sample_time)
     grid = np.arange(k0, k1 + 1) * sample_time
     if period is not None:
-        j0 = math.ceil(t0 / period - 1e-9)
-        j1 = math.floor(t_end / period + 1e-9)
-        bounds = np.arange(j0, j1 + 1) * period
+        origin = float(getattr(drive, "t0", 0.0))
+        j0 = max(math.ceil((t0 - origin) / period - 1e-9), 0)
+        j1 = math.floor((t_end - origin) / period + 1e-9)
+        bounds = origin + np.arange(j0, j1 + 1) * period
         bounds = bounds[(bounds >= t0 - 1e-15) & (bounds <= t_end + 1e-15)]
         bounds = np.clip(bounds, t0, t_end)
     else:
@@ -508,10 +509,11 @@ def _simulate_with_progress(params, drive, mode, t_end, initial, rtol, atol, sam
     parts = []
     state = initial
     start = time.perf_counter()
-    k = math.floor(t0 / period + 1e-9)
+    origin = float(getattr(drive, "t0", 0.0))
+    k = math.floor((t0 - origin) / period + 1e-9)
     while state.t < t_end - 1e-15:
         k += chunk
-        stop = min(k * period, t_end)
+        stop = min(origin + k * period, t_end)
         r = simulate(params, drive, mode, stop, initial=state, rtol=rtol, atol=atol, sample_time=sample_time,
                      max_step=max_step, max_events=max_events, max_steps=max_steps)
         parts.append(r)
