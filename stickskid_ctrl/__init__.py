@@ -27,3 +27,30 @@ __all__ = [
 ]
 
 __version__ = "0.1.0"
+
+# issue 3: the stick phase as a python-control system
+from .linear import (  # noqa: E402
+    StickOperatingPoint,
+    discrete_stick_model,
+    hybrid_skid_slope,
+    linearize_stick,
+    operating_point,
+    stick_limit_amplitude,
+    stick_limit_slope,
+    stick_output_names,
+    stick_state_names,
+    stick_system,
+)
+
+__all__ += [
+    "stick_system",
+    "stick_state_names",
+    "stick_output_names",
+    "StickOperatingPoint",
+    "operating_point",
+    "linearize_stick",
+    "discrete_stick_model",
+    "stick_limit_slope",
+    "stick_limit_amplitude",
+    "hybrid_skid_slope",
+]

@@ -1,0 +1,725 @@
+"""The stick phase as a python-control system: operating points, linear models, stick limit.
+
+While the hemisphere rolls without sliding (stick, MODEL.md §4, §6 with
+tau = 0 and J the stick inertia) the microsystem is a smooth system driven
+by the voltage U. This module makes it a python-control citizen:
+
+* :func:`stick_system` -- the nonlinear stick phase as a
+  ``control.NonlinearIOSystem`` whose update and output functions call the
+  plant's own equations (:func:`stickskid_ctrl.plant.rhs`,
+  :func:`stickskid_ctrl.plant.stick_outputs`,
+  :func:`stickskid_ctrl.plant.output_position`);
+* :func:`operating_point` -- the analytic equilibrium of MODEL.md §11;
+* :func:`linearize_stick` -- a ``control.StateSpace`` from the analytic
+  Jacobian at that equilibrium; :func:`discrete_stick_model` its zero-order
+  hold discretisation;
+* :func:`stick_limit_slope`, :func:`stick_limit_amplitude` -- the largest
+  drive that keeps the friction demand |T| below mu_s N (MODEL.md §8), from
+  the linear U -> T response; :func:`hybrid_skid_slope` finds the same limit
+  on the hybrid plant by bisection, for comparison.
+
+States are the *active* states of the stick phase, in ``STATE_NAMES`` order
+(:func:`stick_state_names`): ``("phi", "phi_dot")`` for a quasi-static
+transversal effect (a1 = b1 = 0: dx_C is algebraic), plus ``"dx_C"`` for a
+first-order one (a1 = 0, b1 > 0), plus ``"dx_C_dot"`` for a second-order one.
+The input is ``"U"`` (V); the outputs are ``("x", "T")`` (m, N) in linear
+mode and ``("theta", "T")`` (rad, N) in angular mode, with the contact centre
+taken at x_C = rs phi (theta_C = (rs/R) phi): the paper's first-step outputs
+(46) and (25).
+
+Examples
+--------
+>>> import control
+>>> from stickskid_ctrl import Parameters
+>>> from stickskid_ctrl.linear import linearize_stick, stick_limit_slope
+>>> G = linearize_stick(Parameters.dynamic(), "linear")
+>>> G.state_labels, G.input_labels, G.output_labels
+(['phi', 'phi_dot', 'dx_C', 'dx_C_dot'], ['U'], ['x', 'T'])
+>>> f"{control.dcgain(G)[0, 0] * 1e9:.4f} nm/V"    # rs q33 d33 / ri + q31 d31
+'0.0400 nm/V'
+>>> f"{stick_limit_slope(Parameters.dynamic(), 'linear'):.3g} V/s"
+'6.16e+06 V/s'
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import control
+import numpy as np
+import scipy.linalg
+
+from .params import Parameters, check_mode
+from .piezo import compliance_k0
+from .plant import NSTATE, STATE_NAMES, STICK, output_position, rhs, stick_outputs
+
+__all__ = [
+    "stick_system",
+    "stick_state_names",
+    "stick_output_names",
+    "StickOperatingPoint",
+    "operating_point",
+    "linearize_stick",
+    "discrete_stick_model",
+    "stick_limit_slope",
+    "stick_limit_amplitude",
+    "hybrid_skid_slope",
+]
+
+
+# ------------------------------------------------------------------ validation
+def _check_params(params):
+    if not isinstance(params, Parameters):
+        raise TypeError(f"`params` must be a stickskid_ctrl.Parameters, got {type(params).__name__}")
+    return params
+
+
+def _check_real(name, value, unit, rule="finite", ok=math.isfinite):
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise TypeError(f"`{name}` must be a real number ({unit}), got {value!r}")
+    value = float(value)
+    if not (math.isfinite(value) and ok(value)):
+        raise ValueError(f"`{name}` = {value!r} {unit} breaks the rule: must be {rule}")
+    return value
+
+
+def _order(params):
+    """Order of the transversal effect (5): 2 (a1 > 0), 1 (a1 = 0 < b1) or 0 (static)."""
+    return 2 if params.a1 > 0 else (1 if params.b1 > 0 else 0)
+
+
+def stick_state_names(params):
+    """Names of the active stick-phase states, a prefix of ``STATE_NAMES``.
+
+    ``("phi", "phi_dot")`` when the transversal effect is static (a1 = b1 = 0),
+    plus ``"dx_C"`` when it is of first order (a1 = 0, b1 > 0), plus
+    ``"dx_C_dot"`` when it is of second order (a1 > 0). The same ordering as
+    :func:`stickskid_ctrl.plant.stick_matrices`.
+
+    Examples
+    --------
+    >>> from stickskid_ctrl import Parameters
+    >>> stick_state_names(Parameters.paper())
+    ('phi', 'phi_dot')
+    """
+    return STATE_NAMES[: 2 + _order(_check_params(params))]
+
+
+def stick_output_names(mode):
+    """``("x", "T")`` in linear mode, ``("theta", "T")`` in angular mode.
+
+    Examples
+    --------
+    >>> stick_output_names("angular")
+    ('theta', 'T')
+    """
+    return ("x", "T") if check_mode(mode) == "linear" else ("theta", "T")
+
+
+# --------------------------------------------------------------- the system
+def stick_system(params, mode, *, name=None):
+    """The nonlinear stick phase as a ``control.NonlinearIOSystem``.
+
+    The update function is the stick branch of the plant's state equations,
+    :func:`stickskid_ctrl.plant.rhs` with ``phase = STICK`` (MODEL.md §6 with
+    tau = 0, (8') and (5)); the outputs are the alumina position of the first
+    step, x = rs phi + dx_C (46) or theta = (rs/R) phi + arctan(dx_C/(R+rs+e))
+    (25), from :func:`stickskid_ctrl.plant.output_position`, and the friction
+    demand T = m rs phi'' (39) or J_O rs phi''/R^2 (Correction 2), from
+    :func:`stickskid_ctrl.plant.stick_outputs`. No formula is repeated here.
+
+    Parameters
+    ----------
+    params : Parameters
+    mode : {"linear", "angular"}
+    name : str, optional
+        System name; default ``"stick_<mode>"``.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        States :func:`stick_state_names` (rad, rad/s, m, m/s), input ``"U"``
+        (V), outputs :func:`stick_output_names` (m or rad, N).
+
+    Raises
+    ------
+    ValueError
+        For an unknown `mode`.
+    TypeError
+        When `params` is not a Parameters.
+
+    Examples
+    --------
+    >>> import control
+    >>> from stickskid_ctrl import Parameters
+    >>> sys = stick_system(Parameters.paper(), "linear")
+    >>> sys.nstates, sys.input_labels, sys.output_labels
+    (2, ['U'], ['x', 'T'])
+    >>> xeq, ueq = control.find_operating_point(sys, [7e-5, 0.0], 150.0)
+    >>> f"{xeq[0]:.4e} rad"                      # sin(phi0) = q33 d33 U0 / ri
+    '7.5000e-05 rad'
+    """
+    params = _check_params(params)
+    mode = check_mode(mode)
+    states = stick_state_names(params)
+    n = len(states)
+    gain = params.position_gain(mode)
+
+    def full(x):
+        # the plant's 5-vector; inactive entries are algebraic (or the skid's a)
+        y = np.zeros(NSTATE)
+        y[:n] = np.asarray(x, dtype=float).ravel()
+        return y
+
+    def updfcn(t, x, u, _params):
+        return rhs(full(x), float(np.ravel(u)[0]), params, mode, STICK)[0][:n]
+
+    def outfcn(t, x, u, _params):
+        y = full(x)
+        U = float(np.ravel(u)[0])
+        T = stick_outputs(y, U, params, mode)[0]
+        # contact centre at x_C = gain * phi: the first-step outputs (46), (25)
+        return np.array([output_position(gain * y[0], y, U, params, mode), T])
+
+    return control.NonlinearIOSystem(
+        updfcn,
+        outfcn,
+        inputs=["U"],
+        outputs=list(stick_output_names(mode)),
+        states=list(states),
+        name=name or f"stick_{mode}",
+    )
+
+
+# ---------------------------------------------------------- operating point
+@dataclass(frozen=True)
+class StickOperatingPoint:
+    """An equilibrium of the stick phase at a constant voltage (MODEL.md §11).
+
+    Attributes
+    ----------
+    mode : str
+    U0 : float
+        Operating voltage (V).
+    x0 : ndarray, shape (n,)
+        Equilibrium on the active states ``state_names`` (rad, rad/s, m, m/s).
+    y0 : ndarray, shape (2,)
+        Outputs ``output_names`` there: x (m) or theta (rad), and T = 0 (N).
+    phi0 : float
+        Equilibrium angle (rad), sin(phi0) = q33 d33 U0 / ri.
+    dx_C0 : float
+        Equilibrium transversal displacement (m), q31 d31 U0.
+    state_names : tuple of str
+    output_names : tuple of str
+    """
+
+    mode: str
+    U0: float
+    x0: np.ndarray
+    y0: np.ndarray
+    phi0: float
+    dx_C0: float
+    state_names: tuple
+    output_names: tuple
+
+    @property
+    def states(self) -> dict:
+        """The equilibrium as ``{name: value}``."""
+        return dict(zip(self.state_names, (float(v) for v in self.x0)))
+
+    @property
+    def outputs(self) -> dict:
+        """The outputs as ``{name: value}``."""
+        return dict(zip(self.output_names, (float(v) for v in self.y0)))
+
+
+def operating_point(params, mode, U0):
+    """The analytic stick equilibrium at the voltage `U0` (MODEL.md §11).
+
+    At rest (phi_dot = dx_C_dot = 0, so phi'' = 0 and Gamma = sigma = 0),
+    (8') leaves ri sin(phi0) = q33 d33 U0 and (5) leaves dx_C0 = q31 d31 U0.
+
+    Parameters
+    ----------
+    params : Parameters
+    mode : {"linear", "angular"}
+    U0 : float
+        Operating voltage (V).
+
+    Returns
+    -------
+    StickOperatingPoint
+
+    Raises
+    ------
+    ValueError
+        For an unknown `mode`, a non-finite `U0`, or |q33 d33 U0 / ri| >= 1
+        (no angle has that sine).
+    TypeError
+        When `params` is not a Parameters or `U0` not a real number.
+
+    Examples
+    --------
+    >>> from stickskid_ctrl import Parameters
+    >>> op = operating_point(Parameters.dynamic(), "linear", 150.0)
+    >>> {k: float(f"{v:.4g}") for k, v in op.states.items()}
+    {'phi': 7.5e-05, 'phi_dot': 0.0, 'dx_C': -3.15e-08, 'dx_C_dot': 0.0}
+    >>> f"x0 = {op.y0[0] * 1e9:.2f} nm"          # rs phi0 + dx_C0
+    'x0 = 6.00 nm'
+    """
+    params = _check_params(params)
+    mode = check_mode(mode)
+    U0 = _check_real("U0", U0, "V")
+    p = params
+    sin_phi = p.q33 * p.d33 * U0 / p.ri
+    if not abs(sin_phi) < 1.0:
+        raise ValueError(
+            f"`U0` = {U0!r} V breaks the rule: |q33 d33 U0 / ri| must be < 1 (sin(phi0) = {sin_phi!r}); "
+            "no stick equilibrium"
+        )
+    phi0 = math.asin(sin_phi)
+    dx0 = p.q31 * p.d31 * U0
+    names = stick_state_names(p)
+    x0 = np.array([phi0, 0.0, dx0, 0.0])[: len(names)]
+    if mode == "linear":
+        pos = p.rs * phi0 + dx0  # (46)
+    else:
+        pos = p.rs / p.R * phi0 + math.atan(dx0 / (p.R + p.rs + p.e))  # (25)
+    return StickOperatingPoint(
+        mode=mode,
+        U0=U0,
+        x0=x0,
+        y0=np.array([pos, 0.0]),
+        phi0=phi0,
+        dx_C0=dx0,
+        state_names=names,
+        output_names=stick_output_names(mode),
+    )
+
+
+# --------------------------------------------------------------- linear model
+def _stick_jacobian(params, mode, op):
+    """(A, B, C, D) of the stick phase at the equilibrium `op`, by hand.
+
+    phi'' = num / den with (MODEL.md §6, stick: tau = 0, k = k0 / cos phi)
+
+        num = q33 d33 U - ri (b2 cos(phi) phi' - a2 sin(phi) phi'^2 + sin(phi))
+        den = ri a2 cos(phi) + k0 J / cos(phi)
+
+    At the equilibrium num = 0 (sin phi0 = q33 d33 U0 / ri) and phi' = 0, so
+    d(phi'') = d(num) / den: the derivative of den drops out, as do the
+    phi' terms' derivatives with respect to phi and the phi'^2 term.
+    """
+    p = params
+    J = p.stick_inertia(mode)
+    k0 = compliance_k0(p)
+    c = math.cos(op.phi0)
+    den = p.ri * p.a2 * c + k0 * J / c
+    # partial derivatives of phi'' with respect to (phi, phi_dot) and U
+    pdd_x = np.array([-p.ri * c, -p.ri * p.b2 * c]) / den
+    pdd_u = p.q33 * p.d33 / den
+    # sigma = Gamma / (2 ri S cos phi) with Gamma = -J phi'' (3)-(4), (18)/(40);
+    # sigma0 = 0, so only the phi'' factor varies to first order
+    sig = -J / (2.0 * p.ri * p.S * c)
+    # F1 = q31 (d31 U + e s13 sigma), the right side of (5)
+    order = _order(p)
+    n = 2 + order
+    F_x = np.zeros(n)
+    F_x[:2] = p.q31 * p.e * p.s13 * sig * pdd_x
+    F_u = p.q31 * (p.d31 + p.e * p.s13 * sig * pdd_u)
+
+    A = np.zeros((n, n))
+    B = np.zeros(n)
+    A[0, 1] = 1.0
+    A[1, :2] = pdd_x
+    B[1] = pdd_u
+    if order == 2:  # a1 dx'' + b1 dx' + dx = F1
+        A[2, 3] = 1.0
+        A[3] = F_x / p.a1
+        A[3, 2] -= 1.0 / p.a1
+        A[3, 3] -= p.b1 / p.a1
+        B[3] = F_u / p.a1
+    elif order == 1:  # b1 dx' + dx = F1
+        A[2] = F_x / p.b1
+        A[2, 2] -= 1.0 / p.b1
+        B[2] = F_u / p.b1
+    # dx_C as a function of the state and input: the state itself, or F1 when algebraic
+    if order == 0:
+        dx_x, dx_u = F_x, F_u
+    else:
+        dx_x, dx_u = np.eye(n)[2], 0.0
+    if mode == "linear":
+        # x = rs phi + dx_C (46)
+        pos_x = p.rs * np.eye(n)[0] + dx_x
+        pos_u = dx_u
+    else:
+        # theta = (rs/R) phi + arctan(dx_C / L) (25), d arctan(v/L)/dv = L / (L^2 + v^2)
+        L = p.R + p.rs + p.e
+        w = L / (L * L + op.dx_C0**2)
+        pos_x = p.rs / p.R * np.eye(n)[0] + w * dx_x
+        pos_u = w * dx_u
+    g = p.stick_force_gain(mode)  # T = g phi'' (39), Correction 2
+    T_x = np.zeros(n)
+    T_x[:2] = g * pdd_x
+    C = np.vstack([pos_x, T_x])
+    D = np.array([[pos_u], [g * pdd_u]])
+    return A, B.reshape(n, 1), C, D
+
+
+def linearize_stick(params, mode, U0=0.0, *, name=None):
+    """The stick phase linearised about its equilibrium at `U0`, as ``control.StateSpace``.
+
+    The matrices are the analytic Jacobian of the nonlinear stick equations
+    (MODEL.md §6, (8'), (5), outputs (46)/(25) and T = gain phi'') at
+    :func:`operating_point`, with the cos(phi0) of (8') and of
+    k = k0 / cos(phi0) and the stress term sigma = -J phi'' / (2 ri S cos phi0)
+    that couples phi'' into the transversal effect. At U0 = 0 it equals
+    :func:`stickskid_ctrl.plant.stick_matrices`. The model's signals are
+    deviations from the operating point: x - x0, U - U0, and so on.
+
+    Parameters
+    ----------
+    params : Parameters
+    mode : {"linear", "angular"}
+    U0 : float
+        Operating voltage (V), default 0.
+    name : str, optional
+        System name; default ``"stick_<mode>_lin"``.
+
+    Returns
+    -------
+    control.StateSpace
+        States :func:`stick_state_names`, input ``"U"``, outputs
+        :func:`stick_output_names`; continuous time.
+
+    Raises
+    ------
+    ValueError
+        For an unknown `mode` or a `U0` with no equilibrium (see
+        :func:`operating_point`).
+
+    Examples
+    --------
+    >>> import control
+    >>> from stickskid_ctrl import Parameters
+    >>> G = linearize_stick(Parameters.paper(), "linear", U0=100.0)
+    >>> wn, zeta, _ = control.damp(G, doprint=False)
+    >>> f"{wn[0] / (2 * 3.141592653589793) / 1e6:.2f} MHz, zeta = {abs(zeta[0]):.1f}"   # undamped
+    '12.17 MHz, zeta = 0.0'
+    """
+    params = _check_params(params)
+    mode = check_mode(mode)
+    op = operating_point(params, mode, U0)
+    A, B, C, D = _stick_jacobian(params, mode, op)
+    return control.ss(
+        A,
+        B,
+        C,
+        D,
+        inputs=["U"],
+        outputs=list(op.output_names),
+        states=list(op.state_names),
+        name=name or f"stick_{mode}_lin",
+    )
+
+
+def _zoh(A, B, dt):
+    """Zero-order-hold (Ad, Bd) of (A, B) over `dt` by the augmented exponential.
+
+    The stick matrices span some 30 decades (phi'' ~ 1e15 phi against
+    dx_C' = dx_C_dot), so the exponential is taken of the balanced
+    augmented matrix; a diagonal similarity changes nothing in exact
+    arithmetic and keeps scaling-and-squaring accurate.
+    """
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A * dt
+    M[:n, n:] = B * dt
+    Mb, T = scipy.linalg.matrix_balance(M, permute=False)
+    d = np.diag(T)
+    E = scipy.linalg.expm(Mb) * d[:, None] / d[None, :]
+    return E[:n, :n], E[:n, n:]
+
+
+def discrete_stick_model(params, mode, dt, U0=0.0, *, name=None):
+    """The linear stick model sampled with a zero-order hold at the period `dt`.
+
+    For the observer and the fine controller: U is held constant over each
+    sample interval, x[k+1] = Ad x[k] + Bd U[k], y[k] = C x[k] + D U[k],
+    exact at the sampling instants for such an input.
+
+    Parameters
+    ----------
+    params : Parameters
+    mode : {"linear", "angular"}
+    dt : float
+        Sample time (s), positive and finite.
+    U0 : float
+        Operating voltage (V), default 0.
+    name : str, optional
+        System name; default ``"stick_<mode>_zoh"``.
+
+    Returns
+    -------
+    control.StateSpace
+        Discrete time (``.dt == dt``), the signal names of
+        :func:`linearize_stick`.
+
+    Raises
+    ------
+    ValueError
+        When `dt` is not positive and finite, for an unknown `mode` or a
+        `U0` with no equilibrium.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from stickskid_ctrl import Parameters
+    >>> Gd = discrete_stick_model(Parameters.dynamic(), "linear", dt=1e-6)
+    >>> Gd.dt, bool(np.all(np.abs(Gd.poles()) < 1))
+    (1e-06, True)
+    """
+    dt = _check_real("dt", dt, "s", "positive and finite", lambda v: v > 0)
+    G = linearize_stick(params, mode, U0)
+    Ad, Bd = _zoh(G.A, G.B, dt)
+    return control.ss(
+        Ad,
+        Bd,
+        G.C,
+        G.D,
+        dt,
+        inputs=G.input_labels,
+        outputs=G.output_labels,
+        states=G.state_labels,
+        name=name or f"stick_{G.name.split('_')[1]}_zoh",
+    )
+
+
+# ----------------------------------------------------------------- stick limit
+def _ramp_force(params, mode, U0):
+    """T (N) per unit slope (V/s) after the slope of U changes at rest: (t, T/r).
+
+    The linear stick model from its equilibrium, driven by U - U0 = r t;
+    sampled exactly (zero-order hold of the slope, which is constant) at
+    256 points per period of the fastest mode, over 20 periods of the
+    slowest or 5 time constants of the slowest decay, whichever is shorter.
+    A lightly damped second-order phi mode peaks in its first half period.
+    """
+    G = linearize_stick(params, mode, U0)
+    n = G.nstates
+    lam = np.linalg.eigvals(G.A)
+    w_fast = np.max(np.abs(lam))
+    w_slow = np.min(np.abs(lam))
+    decay = np.min(np.abs(lam.real))
+    horizon = 20 * 2 * math.pi / w_slow
+    if decay > 0:
+        horizon = min(horizon, 5.0 / decay)
+    h = 2 * math.pi / w_fast / 256
+    steps = int(math.ceil(horizon / h))
+    # augmented state z = (x, U - U0), z' = [[A, B], [0, 0]] z + [0, 1] r
+    Aa = np.zeros((n + 1, n + 1))
+    Aa[:n, :n] = G.A
+    Aa[:n, n] = G.B[:, 0]
+    Ba = np.zeros((n + 1, 1))
+    Ba[n, 0] = 1.0
+    Ad, Bd = _zoh(Aa, Ba, h)
+    iT = G.output_labels.index("T")
+    cT = np.append(G.C[iT], G.D[iT, 0])
+    z = np.zeros(n + 1)
+    T = np.zeros(steps + 1)
+    bd = Bd[:, 0]
+    for k in range(steps):
+        z = Ad @ z + bd
+        T[k + 1] = cT @ z
+    return np.arange(steps + 1) * h, T
+
+
+def stick_limit_slope(params, mode, U0=0.0):
+    """Largest change of slope dU/dt (V/s) from rest that keeps |T| < mu_s N.
+
+    From the equilibrium at `U0`, a drive whose slope jumps by r (the start
+    of a ramp, or of an abrupt slope) makes the linear stick model's
+    friction demand T ring; its peak is r times the peak P of the ramp
+    response of U -> T. The hemisphere stays in stick (MODEL.md §8) while
+    |r| P < mu_s N, so the limit is mu_s N / P. A slope lasting shorter
+    than the time to that peak (about half a period of the phi mode) may
+    exceed it without a skid.
+
+    Parameters
+    ----------
+    params : Parameters
+    mode : {"linear", "angular"}
+    U0 : float
+        Operating voltage (V), default 0.
+
+    Returns
+    -------
+    float
+        The limit on |dU/dt| (V/s).
+
+    Raises
+    ------
+    ValueError
+        For an unknown `mode` or a `U0` with no equilibrium.
+
+    Examples
+    --------
+    >>> from stickskid_ctrl import Parameters, Sawtooth
+    >>> p, d = Parameters.paper(), Sawtooth()
+    >>> r_max = stick_limit_slope(p, "linear")
+    >>> f"{r_max:.3g} V/s"
+    '1.25e+07 V/s'
+    >>> bool(d.amplitude / d.ramp_time < r_max < d.amplitude / d.fall_time)  # ramp sticks, fall skids
+    True
+    """
+    params = _check_params(params)
+    _, T = _ramp_force(params, check_mode(mode), U0)
+    return params.mu_s * params.N / float(np.max(np.abs(T)))
+
+
+def stick_limit_amplitude(params, mode, frequency, U0=0.0):
+    """Largest amplitude (V) of a steady sine drive about `U0` that keeps |T| < mu_s N.
+
+    In steady state the friction demand of U = U0 + A sin(2 pi f t) is
+    A |G_UT(j 2 pi f)|, G_UT the linear U -> T transfer function, so the
+    limit is mu_s N / |G_UT(j 2 pi f)|. Starting the sine adds a transient
+    (see :func:`stick_limit_slope`) that this does not cover.
+
+    Parameters
+    ----------
+    params : Parameters
+    mode : {"linear", "angular"}
+    frequency : float or array_like
+        Drive frequency f (Hz), positive and finite.
+    U0 : float
+        Operating voltage (V), default 0.
+
+    Returns
+    -------
+    float or ndarray
+        The amplitude limit (V), shaped like `frequency`; 0 at an undamped
+        resonance.
+
+    Raises
+    ------
+    ValueError
+        When a `frequency` is not positive and finite, for an unknown `mode`
+        or a `U0` with no equilibrium.
+
+    Examples
+    --------
+    >>> from stickskid_ctrl import Parameters
+    >>> f"{stick_limit_amplitude(Parameters.dynamic(), 'linear', 10e3):.3g} V"
+    '4.86e+03 V'
+    """
+    params = _check_params(params)
+    f = np.asarray(frequency, dtype=float)
+    if f.size == 0 or not np.all(np.isfinite(f)) or not np.all(f > 0):
+        raise ValueError(f"`frequency` = {frequency!r} Hz breaks the rule: must be positive and finite")
+    G = linearize_stick(params, mode, U0)
+    iT = G.output_labels.index("T")
+    s = 2j * math.pi * f.ravel()
+    # G_UT(s) = c_T (sI - A)^-1 b + d_T, solved per frequency
+    n = G.nstates
+    mag = np.empty(s.size)
+    for i, si in enumerate(s):
+        xs = np.linalg.solve(si * np.eye(n) - G.A, G.B[:, 0])
+        mag[i] = abs(G.C[iT] @ xs + G.D[iT, 0])
+    with np.errstate(divide="ignore"):
+        amp = np.where(np.isfinite(mag) & (mag > 0), params.mu_s * params.N / mag, 0.0)
+    amp = amp.reshape(f.shape)
+    return float(amp) if amp.ndim == 0 else amp
+
+
+def hybrid_skid_slope(params, mode, U0=0.0, *, rel_tol=0.01, guess=None, t_end=None, stick_solver="auto"):
+    """The slope at which the hybrid plant first skids, found by bisection.
+
+    Each run starts the hybrid plant (:func:`stickskid_ctrl.simulate`) at rest
+    in stick at the equilibrium of `U0` and drives it with the ramp
+    U = U0 + r t (a ``PiecewiseLinear`` drive); r is bisected between a
+    slope that stays in stick and one that skids (a stick -> skid event).
+    The independent counterpart of :func:`stick_limit_slope`.
+
+    Parameters
+    ----------
+    params : Parameters
+    mode : {"linear", "angular"}
+    U0 : float
+        Operating voltage (V), default 0.
+    rel_tol : float
+        Relative width of the final bracket, in (0, 0.5]. Default 1 %.
+    guess : float, optional
+        Starting slope (V/s), default :func:`stick_limit_slope`; the bracket
+        is widened by factors of 2 from it.
+    t_end : float, optional
+        Length of each run (s); default the horizon of the linear ramp
+        response (20 periods of the phi mode, or 5 decay times).
+    stick_solver : {"auto", "linear", "rk"}
+        Passed to :func:`stickskid_ctrl.simulate`.
+
+    Returns
+    -------
+    float
+        The middle of the final bracket (V/s).
+
+    Raises
+    ------
+    ValueError
+        For a bad `rel_tol` or `guess`, an unknown `mode` or a `U0` with no
+        equilibrium; RuntimeError if no bracket is found in 20 doublings.
+
+    Examples
+    --------
+    >>> from stickskid_ctrl import Parameters
+    >>> p = Parameters.dynamic()
+    >>> r = hybrid_skid_slope(p, "linear", rel_tol=0.05)
+    >>> bool(abs(r / stick_limit_slope(p, "linear") - 1) < 0.05)
+    True
+    """
+    from .drive import PiecewiseLinear
+    from .simulate import PlantState, simulate
+
+    params = _check_params(params)
+    mode = check_mode(mode)
+    rel_tol = _check_real("rel_tol", rel_tol, "", "in (0, 0.5]", lambda v: 0 < v <= 0.5)
+    op = operating_point(params, mode, U0)
+    if guess is None:
+        guess = stick_limit_slope(params, mode, U0)
+    guess = _check_real("guess", guess, "V/s", "positive and finite", lambda v: v > 0)
+    if t_end is None:
+        t_end = _ramp_force(params, mode, U0)[0][-1]
+    t_end = _check_real("t_end", t_end, "s", "positive and finite", lambda v: v > 0)
+    y = np.zeros(NSTATE)
+    y[: op.x0.size] = op.x0
+    if op.x0.size < 4:  # algebraic dx_C, dx_C_dot: keep the state vector consistent
+        y[2] = op.dx_C0
+    start = PlantState(0.0, y, STICK, 0.0, math.nan, 0.0, mode, _gain=params.position_gain(mode))
+
+    def skids(r):
+        drive = PiecewiseLinear([0.0, t_end], [op.U0, op.U0 + r * t_end])
+        res = simulate(params, drive, mode, t_end, initial=start, max_events=2, stick_solver=stick_solver)
+        return bool(np.any(res.switch_kind == 1))
+
+    lo, hi = guess, guess
+    for _ in range(20):
+        if skids(hi):
+            break
+        lo, hi = hi, 2 * hi
+    else:
+        raise RuntimeError(f"no skid up to a slope of {hi!r} V/s")
+    if lo == hi:
+        for _ in range(20):
+            lo = lo / 2
+            if not skids(lo):
+                break
+            hi = lo
+        else:
+            raise RuntimeError(f"the plant skids down to a slope of {lo!r} V/s")
+    while hi - lo > rel_tol * lo:
+        mid = 0.5 * (lo + hi)
+        if skids(mid):
+            hi = mid
+        else:
+            lo = mid
+    return 0.5 * (lo + hi)
