@@ -204,3 +204,103 @@ def test_discrete_step_response_matches_continuous_at_samples(name, mode):
         # T jumps by D at t = 0; x moves continuously: compare on each output's own scale
         scale = np.max(np.abs(yc))
         np.testing.assert_allclose(yd[i] / scale, yc / scale, rtol=0, atol=1e-9)
+
+
+# ----------------------------------------------- against the hybrid plant
+@pytest.mark.parametrize("name", SETS)
+@pytest.mark.parametrize("mode", MODES)
+def test_dc_gain_is_the_slope_of_a_slow_ramp_on_the_hybrid_plant(name, mode):
+    from stickskid_ctrl import PiecewiseLinear, simulate
+
+    p = SETS[name]
+    # 150 V in 1.5 ms (1e5 V/s): far below the stick limit (~1e7 V/s), so the plant stays in
+    # stick; the ringing the ramp's start leaves (undamped in the paper set, MODEL.md §6) is
+    # ~1e-4 of x and averages out over the ~1e3-1e4 periods the fit spans
+    t_ramp = 1.5e-3
+    r = simulate(p, PiecewiseLinear([0.0, t_ramp], [0.0, 150.0]), mode, t_ramp, stick_solver="rk")
+    assert r.success and r.n_switches == 0
+    slope = np.polyfit(r.U, r.position, 1)[0]
+    for U0 in (0.0, 75.0):
+        dc = control.dcgain(linearize_stick(p, mode, U0))[0, 0]
+        # the issue asks 1 %; the fit is good to ~1e-6 here (the bound above is 1e-4)
+        assert abs(slope / dc - 1) < 1e-3
+    # and the quasi-static push-pull gain of MODEL.md §10: rs q33 d33 / ri + q31 d31 (or its angle)
+    if mode == "linear":
+        expected = p.rs * p.q33 * p.d33 / p.ri + p.q31 * p.d31
+    else:
+        expected = p.rs / p.R * p.q33 * p.d33 / p.ri + p.q31 * p.d31 / (p.R + p.rs + p.e)
+    assert control.dcgain(linearize_stick(p, mode))[0, 0] == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("mode", MODES)
+def test_poles_are_the_layer_resonances_when_the_hemisphere_is_weightless(seed, mode):
+    rng = np.random.default_rng(seed)
+    f1, f2 = rng.uniform(2e5, 3e6, 2)  # Hz
+    z1, z2 = rng.uniform(1e-3, 0.5, 2)
+    w1, w2 = 2 * np.pi * f1, 2 * np.pi * f2
+    p0 = SETS["dynamic"]
+    # inertia 1e-9 of the sapphire hemisphere's: k0 J becomes ~1e-12 of ri a2 in (8')
+    p = dataclasses.replace(p0, a1=1 / w1**2, b1=2 * z1 / w1, a2=1 / w2**2, b2=2 * z2 / w2,
+                            m=p0.m * 1e-9, J_C=p0.J_C * 1e-9, J_O=p0.J_O * 1e-9)
+    for U0 in (0.0, 150.0):
+        wn, zeta, _ = control.damp(linearize_stick(p, mode, U0), doprint=False)
+        # expected from a, b alone: w = 1/sqrt(a), zeta = b / (2 sqrt(a)), each a conjugate pair
+        want = sorted([(1 / math.sqrt(p.a1), p.b1 / (2 * math.sqrt(p.a1))),
+                       (1 / math.sqrt(p.a2), p.b2 / (2 * math.sqrt(p.a2)))] * 2)
+        got = sorted(zip(wn, zeta))
+        np.testing.assert_allclose(np.array(got), np.array(want), rtol=1e-8)
+    # a first-order transversal effect (a1 = 0): one real pole at -1/b1
+    q = dataclasses.replace(p, a1=0.0)
+    poles = np.sort_complex(linearize_stick(q, mode).poles())
+    assert poles[np.isreal(poles)].real == pytest.approx([-1 / q.b1], rel=1e-8)
+
+
+@pytest.mark.parametrize("name", SETS)
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("U0", [0.0, 100.0])
+def test_stick_limit_slope_is_where_the_hybrid_plant_first_skids(name, mode, U0):
+    from stickskid_ctrl import hybrid_skid_slope
+
+    p = SETS[name]
+    predicted = stick_limit_slope(p, mode, U0)
+    # bisect on the plant from an independent start (the default sawtooth's ramp slope,
+    # ~1.5e6 V/s, which sticks), to a 0.5 % bracket; at U0 = 100 V with the nonlinear
+    # Runge-Kutta stick phase (cos(phi0) and all)
+    observed = hybrid_skid_slope(p, mode, U0, rel_tol=0.005, guess=1.5e6,
+                                 stick_solver="rk" if U0 else "auto")
+    # margin 1 %: the 0.5 % bracket, plus the linear peak sampled at 256 points per period
+    # (< 1e-4 low) and the O(phi0^2) ~ 1e-8 nonlinearity
+    assert observed == pytest.approx(predicted, rel=0.01)
+
+
+def test_stick_limit_slope_of_the_undamped_paper_set_is_analytic():
+    # quasi-static layer: phi'' = -w^2 (phi - phi_qs(U)); a ramp r gives T = g (q33 d33 / ri) r w sin(w t)
+    p = SETS["paper"]
+    for mode in MODES:
+        w = np.abs(linearize_stick(p, mode).poles()).max()
+        peak = p.stick_force_gain(mode) * p.q33 * p.d33 / p.ri * w
+        assert stick_limit_slope(p, mode) == pytest.approx(p.mu_s * p.N / peak, rel=1e-4)
+
+
+@pytest.mark.parametrize("frequency", [1e5, 3e5])
+def test_stick_limit_amplitude_is_where_a_sine_drive_first_skids(frequency):
+    from stickskid_ctrl import simulate
+
+    p = SETS["dynamic"]
+    A_lim = stick_limit_amplitude(p, "linear", frequency)
+    n_env = 10  # periods of a raised-cosine envelope, so the start excites ~no resonance
+    t_env = n_env / frequency
+    t_end = t_env + 20 / frequency
+
+    def run(A):
+        def u(t):
+            return A * 0.5 * (1 - math.cos(math.pi * min(t, t_env) / t_env)) * math.sin(2 * math.pi * frequency * t)
+
+        return simulate(p, u, "linear", t_end, max_events=4, sample_time=1 / frequency / 64)
+
+    # +-3 %: the envelope's transient adds ~0.3 % to the steady peak of |T|
+    low, high = run(0.97 * A_lim), run(1.03 * A_lim)
+    assert low.n_switches == 0
+    assert np.max(np.abs(low.T)) > 0.95 * p.mu_s * p.N  # it did come close
+    assert np.any(high.switch_kind == 1)
