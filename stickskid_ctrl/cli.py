@@ -144,9 +144,47 @@ def _run_simulate(args):
     return 0 if r.success else 1
 
 
+# ------------------------------------------------------------- linearise
+def _add_linearise(sub):
+    s = sub.add_parser("linearise", help="stick phase linearised at U0: DC gain, poles, stick limits (issue 3)")
+    s.add_argument("--mode", default="both", help="linear, angular or both (default)")
+    s.add_argument("--U0", type=float, default=0.0, help="operating voltage in V (default 0)")
+    s.add_argument("--frequency", type=float, action="append", metavar="HZ",
+                   help="also print the sine amplitude limit at this frequency (repeatable)")
+    s.add_argument("--params", default="paper", help="'paper' (default), 'dynamic' or a Parameters JSON file")
+    s.add_argument("--set", action="append", metavar="NAME=VALUE", help="change one parameter (SI units)")
+
+
+def _run_linearise(args):
+    import control
+    import numpy as np
+
+    from .linear import linearize_stick, operating_point, stick_limit_amplitude, stick_limit_slope
+
+    if args.mode not in ("linear", "angular", "both"):
+        raise CLIError(f"--mode must be 'linear', 'angular' or 'both', got {args.mode!r}")
+    p = _params_from(args)
+    modes = ("linear", "angular") if args.mode == "both" else (args.mode,)
+    print(f"stick phase linearised at U0 = {args.U0:g} V, parameters '{args.params}', mu_s N = {p.mu_s * p.N:.4g} N")
+    for mode in modes:
+        op = operating_point(p, mode, args.U0)
+        G = linearize_stick(p, mode, args.U0)
+        unit, scale = ("nm/V", 1e9) if mode == "linear" else ("urad/V", 1e6)
+        wn, zeta, _ = control.damp(G, doprint=False)
+        poles = sorted({(round(float(w) / (2 * np.pi), 1), round(abs(float(z)), 6)) for w, z in zip(wn, zeta)})
+        print(f"  {mode}: states {', '.join(G.state_labels)}; phi0 = {op.phi0:.6e} rad, dx_C0 = {op.dx_C0:.6e} m")
+        print(f"    DC gain U -> {G.output_labels[0]}: {control.dcgain(G)[0, 0] * scale:.6g} {unit}")
+        print("    poles: " + ", ".join(f"{f:.6g} Hz (zeta {z:g})" for f, z in poles))
+        print(f"    stick limit on the slope: {stick_limit_slope(p, mode, args.U0):.4g} V/s")
+        for f in args.frequency or []:
+            print(f"    stick limit on a sine at {f:g} Hz: {stick_limit_amplitude(p, mode, f, args.U0):.4g} V")
+    return 0
+
+
 COMMANDS = {
     "demo": (_add_demo, _run_demo),
     "simulate": (_add_simulate, _run_simulate),
+    "linearise": (_add_linearise, _run_linearise),
 }
 
 

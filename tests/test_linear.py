@@ -304,3 +304,17 @@ def test_stick_limit_amplitude_is_where_a_sine_drive_first_skids(frequency):
     assert low.n_switches == 0
     assert np.max(np.abs(low.T)) > 0.95 * p.mu_s * p.N  # it did come close
     assert np.any(high.switch_kind == 1)
+
+
+# --------------------------------------------------------------------- CLI
+def test_cli_linearise_prints_gain_and_limits(capsys):
+    from stickskid_ctrl.cli import main
+
+    assert main(["linearise", "--params", "dynamic", "--mode", "linear", "--frequency", "1e5"]) == 0
+    out = capsys.readouterr().out
+    # rs q33 d33 / ri + q31 d31 = (2.5 - 2.1) e-10 m/V
+    assert "DC gain U -> x: 0.04 nm/V" in out
+    assert "stick limit on a sine at 100000 Hz" in out
+    p = SETS["paper"]
+    assert main(["linearise", "--U0", str(2 * p.ri / (p.q33 * p.d33))]) == 2
+    assert "`U0`" in capsys.readouterr().err
