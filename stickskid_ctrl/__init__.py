@@ -32,6 +32,7 @@ __version__ = "0.1.0"
 from .linear import (  # noqa: E402
     StickOperatingPoint,
     discrete_stick_model,
+    equilibrium_state,
     hybrid_skid_slope,
     linearize_stick,
     operating_point,
@@ -48,6 +49,7 @@ __all__ += [
     "stick_output_names",
     "StickOperatingPoint",
     "operating_point",
+    "equilibrium_state",
     "linearize_stick",
     "discrete_stick_model",
     "stick_limit_slope",

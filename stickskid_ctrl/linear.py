@@ -60,6 +60,7 @@ __all__ = [
     "stick_output_names",
     "StickOperatingPoint",
     "operating_point",
+    "equilibrium_state",
     "linearize_stick",
     "discrete_stick_model",
     "stick_limit_slope",
@@ -193,7 +194,7 @@ def stick_system(params, mode, *, name=None):
 
 
 # ---------------------------------------------------------- operating point
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class StickOperatingPoint:
     """An equilibrium of the stick phase at a constant voltage (MODEL.md §11).
 
@@ -232,6 +233,10 @@ class StickOperatingPoint:
     def outputs(self) -> dict:
         """The outputs as ``{name: value}``."""
         return dict(zip(self.output_names, (float(v) for v in self.y0)))
+
+    def to_control(self):
+        """The same point as a ``control.OperatingPoint`` (for ``control.linearize`` and friends)."""
+        return control.OperatingPoint(np.array(self.x0), np.array([self.U0]), np.array(self.y0))
 
 
 def operating_point(params, mode, U0):
@@ -282,20 +287,70 @@ def operating_point(params, mode, U0):
     dx0 = p.q31 * p.d31 * U0
     names = stick_state_names(p)
     x0 = np.array([phi0, 0.0, dx0, 0.0])[: len(names)]
+    y0 = np.array([0.0, 0.0])
     if mode == "linear":
         pos = p.rs * phi0 + dx0  # (46)
     else:
         pos = p.rs / p.R * phi0 + math.atan(dx0 / (p.R + p.rs + p.e))  # (25)
+    y0[0] = pos
+    x0.flags.writeable = False
+    y0.flags.writeable = False
     return StickOperatingPoint(
         mode=mode,
         U0=U0,
         x0=x0,
-        y0=np.array([pos, 0.0]),
+        y0=y0,
         phi0=phi0,
         dx_C0=dx0,
         state_names=names,
         output_names=stick_output_names(mode),
     )
+
+
+def equilibrium_state(params, mode, U0, t=0.0):
+    """The hybrid plant at rest in stick at the equilibrium of `U0`, to start :func:`~stickskid_ctrl.simulate`.
+
+    A :class:`~stickskid_ctrl.PlantState` with the state of
+    :func:`operating_point` (and the algebraic dx_C filled in), phase STICK
+    and the contact centre at x_C = rs phi0 (theta_C = (rs/R) phi0), so the
+    plant's output starts at the operating point's ``y0[0]``. Drive it with
+    a voltage that starts at `U0`.
+
+    Parameters
+    ----------
+    params : Parameters
+    mode : {"linear", "angular"}
+    U0 : float
+        Voltage held before `t` (V).
+    t : float
+        Time of the state (s), default 0.
+
+    Returns
+    -------
+    PlantState
+
+    Raises
+    ------
+    ValueError
+        For an unknown `mode` or a `U0` with no equilibrium.
+
+    Examples
+    --------
+    >>> from stickskid_ctrl import Parameters, PiecewiseLinear, simulate
+    >>> p = Parameters.dynamic()
+    >>> start = equilibrium_state(p, "linear", 75.0)
+    >>> r = simulate(p, PiecewiseLinear([0, 1e-5], [75.0, 75.0]), "linear", 1e-5, initial=start)
+    >>> bool(abs(r.x[-1] - operating_point(p, "linear", 75.0).y0[0]) < 1e-15)   # m: stays put
+    True
+    """
+    from .simulate import PlantState
+
+    op = operating_point(params, mode, U0)
+    t = _check_real("t", t, "s")
+    y = np.zeros(NSTATE)
+    y[: op.x0.size] = op.x0
+    y[2] = op.dx_C0  # also when dx_C is algebraic, so the state vector is consistent
+    return PlantState(t, y, STICK, 0.0, math.nan, 0.0, op.mode, _gain=params.position_gain(op.mode))
 
 
 # --------------------------------------------------------------- linear model
@@ -481,6 +536,7 @@ def discrete_stick_model(params, mode, dt, U0=0.0, *, name=None):
     (1e-06, True)
     """
     dt = _check_real("dt", dt, "s", "positive and finite", lambda v: v > 0)
+    mode = check_mode(mode)
     G = linearize_stick(params, mode, U0)
     Ad, Bd = _zoh(G.A, G.B, dt)
     return control.ss(
@@ -492,7 +548,7 @@ def discrete_stick_model(params, mode, dt, U0=0.0, *, name=None):
         inputs=G.input_labels,
         outputs=G.output_labels,
         states=G.state_labels,
-        name=name or f"stick_{G.name.split('_')[1]}_zoh",
+        name=name or f"stick_{mode}_zoh",
     )
 
 
@@ -678,7 +734,7 @@ def hybrid_skid_slope(params, mode, U0=0.0, *, rel_tol=0.01, guess=None, t_end=N
     True
     """
     from .drive import PiecewiseLinear
-    from .simulate import PlantState, simulate
+    from .simulate import simulate
 
     params = _check_params(params)
     mode = check_mode(mode)
@@ -690,11 +746,7 @@ def hybrid_skid_slope(params, mode, U0=0.0, *, rel_tol=0.01, guess=None, t_end=N
     if t_end is None:
         t_end = _ramp_force(params, mode, U0)[0][-1]
     t_end = _check_real("t_end", t_end, "s", "positive and finite", lambda v: v > 0)
-    y = np.zeros(NSTATE)
-    y[: op.x0.size] = op.x0
-    if op.x0.size < 4:  # algebraic dx_C, dx_C_dot: keep the state vector consistent
-        y[2] = op.dx_C0
-    start = PlantState(0.0, y, STICK, 0.0, math.nan, 0.0, mode, _gain=params.position_gain(mode))
+    start = equilibrium_state(params, mode, U0)
 
     def skids(r):
         drive = PiecewiseLinear([0.0, t_end], [op.U0, op.U0 + r * t_end])

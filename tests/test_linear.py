@@ -318,3 +318,29 @@ def test_cli_linearise_prints_gain_and_limits(capsys):
     p = SETS["paper"]
     assert main(["linearise", "--U0", str(2 * p.ri / (p.q33 * p.d33))]) == 2
     assert "`U0`" in capsys.readouterr().err
+
+
+# ------------------------------------------------- starting the hybrid plant
+@pytest.mark.parametrize("name", SETS)
+@pytest.mark.parametrize("mode", MODES)
+def test_equilibrium_state_is_a_rest_point_of_the_hybrid_plant(name, mode):
+    from stickskid_ctrl import PiecewiseLinear, equilibrium_state, simulate
+
+    p = SETS[name]
+    op = operating_point(p, mode, 120.0)
+    start = equilibrium_state(p, mode, 120.0)
+    t_end = 5e-6
+    r = simulate(p, PiecewiseLinear([0.0, t_end], [120.0, 120.0]), mode, t_end, initial=start, stick_solver="rk")
+    assert r.success and r.n_switches == 0
+    # held at U0 it stays there: drift bounded by rounding of the equilibrium (1e-12 of x0)
+    assert np.max(np.abs(r.position - op.y0[0])) < 1e-9 * abs(op.y0[0])
+    assert np.max(np.abs(r.T)) < 1e-9 * p.mu_s * p.N
+
+
+def test_operating_point_feeds_control_linearize():
+    p = SETS["paper"]
+    op = operating_point(p, "linear", 60.0)
+    Gn = control.linearize(stick_system(p, "linear"), op.to_control())
+    assert _relerr(linearize_stick(p, "linear", 60.0).A, Gn.A) < 1e-6
+    with pytest.raises(ValueError):
+        op.x0[0] = 0.0  # read-only: the dataclass is frozen, so are its arrays
