@@ -556,39 +556,40 @@ def discrete_stick_model(params, mode, dt, U0=0.0, *, name=None):
 def _ramp_force(params, mode, U0):
     """T (N) per unit slope (V/s) after the slope of U changes at rest: (t, T/r).
 
-    The linear stick model from its equilibrium, driven by U - U0 = r t;
-    sampled exactly (zero-order hold of the slope, which is constant) at
-    256 points per period of the fastest mode, over 20 periods of the
-    slowest or 5 time constants of the slowest decay, whichever is shorter.
-    A lightly damped second-order phi mode peaks in its first half period.
+    The linear stick model from its equilibrium, driven by U - U0 = r t.
+    T = gain phi'' depends on (phi, phi_dot, U) only, and the transversal
+    effect does not feed back into phi (MODEL.md §6), so the phi block alone
+    gives it. Sampled exactly (zero-order hold of the constant slope) at 256
+    points per period of the phi mode, over 20 periods or 5 decay times,
+    whichever is shorter: a lightly damped second-order mode peaks in its
+    first half period, an undamped one repeats that peak.
     """
     G = linearize_stick(params, mode, U0)
-    n = G.nstates
-    lam = np.linalg.eigvals(G.A)
-    w_fast = np.max(np.abs(lam))
-    w_slow = np.min(np.abs(lam))
+    iT = G.output_labels.index("T")
+    if np.any(G.A[:2, 2:] != 0) or np.any(G.C[iT, 2:] != 0):  # pragma: no cover - structure of §6
+        raise AssertionError("the phi block is expected to be decoupled from dx_C")
+    A, b = G.A[:2, :2], G.B[:2, 0]
+    lam = np.linalg.eigvals(A)
+    w = np.max(np.abs(lam))
     decay = np.min(np.abs(lam.real))
-    horizon = 20 * 2 * math.pi / w_slow
+    horizon = 20 * 2 * math.pi / w
     if decay > 0:
         horizon = min(horizon, 5.0 / decay)
-    h = 2 * math.pi / w_fast / 256
-    steps = int(math.ceil(horizon / h))
-    # augmented state z = (x, U - U0), z' = [[A, B], [0, 0]] z + [0, 1] r
-    Aa = np.zeros((n + 1, n + 1))
-    Aa[:n, :n] = G.A
-    Aa[:n, n] = G.B[:, 0]
-    Ba = np.zeros((n + 1, 1))
-    Ba[n, 0] = 1.0
-    Ad, Bd = _zoh(Aa, Ba, h)
-    iT = G.output_labels.index("T")
-    cT = np.append(G.C[iT], G.D[iT, 0])
-    z = np.zeros(n + 1)
-    T = np.zeros(steps + 1)
+    h = 2 * math.pi / w / 256
+    steps = math.ceil(horizon / h)
+    # augmented state z = (phi, phi_dot, U - U0), z' = [[A, b], [0, 0]] z + [0, 0, 1] r
+    Aa = np.zeros((3, 3))
+    Aa[:2, :2] = A
+    Aa[:2, 2] = b
+    Ad, Bd = _zoh(Aa, np.array([[0.0], [0.0], [1.0]]), h)
+    cT = np.append(G.C[iT, :2], G.D[iT, 0])
+    z = np.zeros(3)
+    Z = np.zeros((steps + 1, 3))
     bd = Bd[:, 0]
     for k in range(steps):
         z = Ad @ z + bd
-        T[k + 1] = cT @ z
-    return np.arange(steps + 1) * h, T
+        Z[k + 1] = z
+    return np.arange(steps + 1) * h, Z @ cT
 
 
 def stick_limit_slope(params, mode, U0=0.0):

@@ -139,7 +139,7 @@ def test_analytic_jacobian_equals_control_linearize(name, mode, U0):
 @pytest.mark.parametrize("mode", MODES)
 def test_jacobian_at_zero_is_the_plants_stick_matrices(name, mode):
     p = SETS[name]
-    A, B, c, d, active = stick_matrices(p, mode)
+    A, B, c, d, _ = stick_matrices(p, mode)
     G = linearize_stick(p, mode, 0.0)
     assert _relerr(A, G.A) < 1e-14 and _relerr(B, G.B[:, 0]) < 1e-14
     g = p.stick_force_gain(mode)
@@ -160,7 +160,7 @@ def test_operating_voltage_enters_through_cos_phi0():
     assert G.A[1, 0] == pytest.approx(-p.ri * c / (p.ri * p.a2 * c + k0 * J / c), rel=1e-12)
     # phi_dot step 0.03 rad/s: at sin(phi0) = 0.84 the a2 sin(phi) phi_dot^2 term is ~5e-5 of
     # b2 cos(phi) per rad/s of step, and rounding in dx_C'' ~ 1e-7 relative at that step
-    A, B, C, D = _fd_linearize(stick_system(p, "linear"), op.x0, U0, [1e-7, 0.03, 1e-6, 10.0])
+    A, _, C, _ = _fd_linearize(stick_system(p, "linear"), op.x0, U0, [1e-7, 0.03, 1e-6, 10.0])
     assert _relerr(G.A, A) < 1e-5 and _relerr(G.C, C) < 1e-5
 
 
