@@ -1,0 +1,478 @@
+"""Logged responses of the microactuator: a CSV file with a JSON sidecar.
+
+A record is two files side by side, ``NAME.csv`` and ``NAME.json``:
+
+* ``NAME.csv``: one header line naming the columns, then one line per
+  sample, comma separated. Columns: ``t`` (time), ``U`` (drive voltage) and
+  one or more measured signals among :data:`SIGNALS` (``dx_C``, ``phi``,
+  ``dz``, ``x``, ``theta``).
+* ``NAME.json``: the sidecar, what the numbers mean::
+
+    {"format": "stickskid-ctrl response record", "version": 1,
+     "columns": {"t": "us", "U": "V", "dx_C": "nm", "dz": "nm"},
+     "samples": 8000, "sample_rate": 5000000.0, "input_hold": "linear",
+     "condition": {"kind": "free"},
+     "excitation": {"kind": "multisine", ...},
+     "sensor": {"noise_level": 0.01, ...},
+     "truth": {...}}                                   # optional
+
+  ``columns`` gives each column's unit (see :data:`UNITS`); ``samples`` the
+  number of data lines; ``sample_rate`` (Hz) the uniform sampling the ``t``
+  column must follow; ``condition`` the experiment (``{"kind": "free"}``,
+  the actuator away from the spindle, or ``{"kind": "stick", "mode":
+  "linear"}``, rolling on it without sliding); ``input_hold`` how U moves
+  between samples (``"linear"``: the DAC interpolates, as the plant's
+  :class:`~stickskid_ctrl.PiecewiseLinear` drive does; ``"zero"``: it holds);
+  ``excitation`` and ``sensor`` are free-form descriptions kept with the
+  data; ``truth``, for synthetic data, the :class:`~stickskid_ctrl.Parameters`
+  that made it.
+
+In memory a :class:`ResponseRecord` holds every signal in SI units. A file
+that breaks a rule raises :class:`RecordFormatError`, whose message names the
+file, the line and/or column, and the rule.
+
+Examples
+--------
+>>> import numpy as np, tempfile, pathlib
+>>> from stickskid_ctrl.dataio import ResponseRecord, read_record, write_record
+>>> t = np.arange(5) * 1e-7
+>>> rec = ResponseRecord(t=t, U=np.array([0., 1, 1, 1, 1]), signals={"dz": 1e-9 * np.arange(5.0)},
+...                      sample_rate=1e7, condition={"kind": "free"})
+>>> path = pathlib.Path(tempfile.mkdtemp()) / "demo.csv"
+>>> write_record(rec, path, units={"t": "us", "dz": "nm"})
+>>> print(path.read_text().splitlines()[2])
+0.1,1,1
+>>> back = read_record(path)
+>>> bool(np.allclose(back.signals["dz"], rec.signals["dz"], rtol=1e-9, atol=0))
+True
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .params import MODES, Parameters
+
+__all__ = ["SIGNALS", "UNITS", "CONDITIONS", "ResponseRecord", "RecordFormatError", "read_record", "write_record"]
+
+FORMAT = "stickskid-ctrl response record"
+VERSION = 1
+
+#: Measured signals a record may hold: name -> (dimension, SI unit, meaning).
+SIGNALS = {
+    "dx_C": ("length", "m", "transversal displacement of C (5)"),
+    "phi": ("angle", "rad", "rotation of the hemisphere by the layer"),
+    "dz": ("length", "m", "axial displacement of the electrode surface, ri sin(phi) (6)"),
+    "x": ("length", "m", "alumina position along the spindle (46), stick in linear mode"),
+    "theta": ("angle", "rad", "alumina angle around the spindle (25), stick in angular mode"),
+}
+_BASE = {"t": ("time", "s", "time"), "U": ("voltage", "V", "drive voltage")}
+_COLUMNS = {**_BASE, **SIGNALS}
+
+#: Units accepted in the sidecar, by dimension: unit -> factor to SI.
+UNITS = {
+    "time": {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9},
+    "voltage": {"V": 1.0, "mV": 1e-3, "kV": 1e3},
+    "length": {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "nm": 1e-9, "pm": 1e-12},
+    "angle": {"rad": 1.0, "mrad": 1e-3, "urad": 1e-6, "µrad": 1e-6, "nrad": 1e-9},
+}
+
+#: Experiment conditions: "free" (away from the spindle) and "stick" (rolling on it).
+CONDITIONS = ("free", "stick")
+_HOLDS = ("linear", "zero")
+
+
+class RecordFormatError(ValueError):
+    """A record file breaks a rule of the format.
+
+    Attributes
+    ----------
+    file : str
+        The offending file (the CSV or its JSON sidecar).
+    line : int or None
+        1-based line number in that file (the CSV header is line 1).
+    column : str or None
+        The column or sidecar key concerned.
+    rule : str
+        The rule broken.
+    """
+
+    def __init__(self, file, rule, *, line=None, column=None, detail=""):
+        self.file = str(file)
+        self.line = line
+        self.column = column
+        self.rule = rule
+        where = self.file + (f":{line}" if line is not None else "")
+        what = f" column `{column}`:" if column is not None else ""
+        detail = f" {detail};" if detail else ""
+        super().__init__(f"{where}:{what}{detail} rule: {rule}")
+
+
+def check_condition(condition):
+    """Validate a condition dict ({"kind": "free"} or {"kind": "stick", "mode": ...}); return a clean copy."""
+    if not isinstance(condition, dict) or condition.get("kind") not in CONDITIONS:
+        raise ValueError(f"`condition` = {condition!r} breaks the rule: must be a dict with 'kind' in {CONDITIONS}")
+    if condition["kind"] == "stick":
+        mode = condition.get("mode", "linear")
+        if mode not in MODES:
+            raise ValueError(f"`condition` = {condition!r} breaks the rule: a stick condition's 'mode' is one of {MODES}")
+        return {"kind": "stick", "mode": mode}
+    return {"kind": "free"}
+
+
+def allowed_signals(condition):
+    """Signal names that can be measured in `condition` (x, theta need the spindle)."""
+    if condition["kind"] == "free":
+        return ("dx_C", "phi", "dz")
+    return ("dx_C", "phi", "dz", "x" if condition["mode"] == "linear" else "theta")
+
+
+@dataclass
+class ResponseRecord:
+    """A sampled response of the microactuator to a voltage, in SI units.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+        Sample times (s), uniform at `sample_rate`.
+    U : ndarray, shape (n,)
+        Drive voltage (V) at the samples.
+    signals : dict of str -> ndarray, shape (n,)
+        Measured signals by name (see :data:`SIGNALS`), SI units (m or rad).
+    sample_rate : float
+        Samples per second (Hz).
+    condition : dict
+        ``{"kind": "free"}`` or ``{"kind": "stick", "mode": "linear" | "angular"}``.
+    excitation : dict
+        Description of the drive (kind, amplitude, band, seed, ...).
+    sensor : dict
+        Description of the sensors (noise level and standard deviations, ...).
+    input_hold : {"linear", "zero"}
+        How U moves between samples.
+    truth : Parameters or None
+        The parameters that made a synthetic record.
+    source : str or None
+        The CSV file it was read from.
+    units : dict
+        Units to write each column in (default SI).
+    """
+
+    t: np.ndarray
+    U: np.ndarray
+    signals: dict
+    sample_rate: float
+    condition: dict = field(default_factory=lambda: {"kind": "free"})
+    excitation: dict = field(default_factory=dict)
+    sensor: dict = field(default_factory=dict)
+    input_hold: str = "linear"
+    truth: Parameters | None = None
+    source: str | None = None
+    units: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.t = np.asarray(self.t, dtype=float)
+        self.U = np.asarray(self.U, dtype=float)
+        if self.t.ndim != 1 or self.t.size < 2:
+            raise ValueError(f"`t` must be a 1-D array of at least 2 samples, got shape {self.t.shape}")
+        if self.U.shape != self.t.shape:
+            raise ValueError(f"`U` must have the shape of `t` {self.t.shape}, got {self.U.shape}")
+        if not isinstance(self.signals, dict) or not self.signals:
+            raise ValueError(f"`signals` must be a non-empty dict of name -> array, got {self.signals!r}")
+        self.condition = check_condition(self.condition)
+        ok = allowed_signals(self.condition)
+        clean = {}
+        for name, y in self.signals.items():
+            if name not in ok:
+                raise ValueError(
+                    f"`signals` has {name!r}, which a {self.condition['kind']} experiment cannot measure; "
+                    f"allowed: {ok}"
+                )
+            y = np.asarray(y, dtype=float)
+            if y.shape != self.t.shape:
+                raise ValueError(f"`signals[{name!r}]` must have the shape of `t` {self.t.shape}, got {y.shape}")
+            clean[name] = y
+        self.signals = clean
+        if not (isinstance(self.sample_rate, (int, float)) and self.sample_rate > 0 and math.isfinite(self.sample_rate)):
+            raise ValueError(f"`sample_rate` = {self.sample_rate!r} Hz breaks the rule: must be positive and finite")
+        self.sample_rate = float(self.sample_rate)
+        if self.input_hold not in _HOLDS:
+            raise ValueError(f"`input_hold` = {self.input_hold!r} breaks the rule: must be one of {_HOLDS}")
+        for arr, name in [(self.t, "t"), (self.U, "U")] + [(v, k) for k, v in clean.items()]:
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"`{name}` has non-finite values")
+        if not np.all(np.diff(self.t) > 0):
+            raise ValueError("`t` must be strictly increasing")
+
+    @property
+    def signal_names(self) -> tuple:
+        """Names of the measured signals, in column order."""
+        return tuple(self.signals)
+
+    @property
+    def duration(self) -> float:
+        """t[-1] - t[0] (s)."""
+        return float(self.t[-1] - self.t[0])
+
+    def segment(self, start, stop):
+        """A record of the samples ``start:stop`` (indices), times kept."""
+        return ResponseRecord(
+            t=self.t[start:stop], U=self.U[start:stop],
+            signals={k: v[start:stop] for k, v in self.signals.items()},
+            sample_rate=self.sample_rate, condition=dict(self.condition), excitation=dict(self.excitation),
+            sensor=dict(self.sensor), input_hold=self.input_hold, truth=self.truth, source=self.source,
+            units=dict(self.units),
+        )
+
+    def plot(self, fig=None):
+        """Plot U and every measured signal against time (us); return the figure."""
+        import matplotlib.pyplot as plt
+
+        names = self.signal_names
+        if fig is None:
+            fig = plt.figure(figsize=(8, 1.8 * (1 + len(names))))
+        axes = fig.subplots(1 + len(names), 1, sharex=True, squeeze=False)[:, 0]
+        tu = (self.t - self.t[0]) * 1e6
+        axes[0].plot(tu, self.U, lw=0.6)
+        axes[0].set_ylabel("U (V)")
+        for ax, name in zip(axes[1:], names):
+            ax.plot(tu, self.signals[name], lw=0.6)
+            ax.set_ylabel(f"{name} ({SIGNALS[name][1]})")
+        axes[-1].set_xlabel("t (us)")
+        fig.tight_layout()
+        return fig
+
+
+# ------------------------------------------------------------------ reading
+def _sidecar_path(path):
+    return Path(path).with_suffix(".json")
+
+
+def _read_sidecar(csv_path):
+    side = _sidecar_path(csv_path)
+    if not side.exists():
+        raise RecordFormatError(side, f"every record CSV has a JSON sidecar beside it, {side.name}",
+                                detail="file not found")
+    try:
+        meta = json.loads(side.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise RecordFormatError(side, "the sidecar must be valid JSON", line=exc.lineno, detail=exc.msg) from None
+    if not isinstance(meta, dict):
+        raise RecordFormatError(side, "the sidecar must be a JSON object")
+    if meta.get("format") != FORMAT:
+        raise RecordFormatError(side, f"'format' must be {FORMAT!r}", column="format",
+                                detail=f"found {meta.get('format')!r}")
+    if meta.get("version") != VERSION:
+        raise RecordFormatError(side, f"'version' must be {VERSION}", column="version",
+                                detail=f"found {meta.get('version')!r}")
+    for key in ("columns", "samples", "sample_rate", "condition"):
+        if key not in meta:
+            raise RecordFormatError(side, f"the sidecar must give {key!r}", column=key, detail="missing")
+    cols = meta["columns"]
+    if not isinstance(cols, dict):
+        raise RecordFormatError(side, "'columns' maps each column name to its unit", column="columns")
+    for name, unit in cols.items():
+        if name not in _COLUMNS:
+            raise RecordFormatError(side, f"column names are among {sorted(_COLUMNS)}", column=name,
+                                    detail="unknown column")
+        dim = _COLUMNS[name][0]
+        if unit not in UNITS[dim]:
+            raise RecordFormatError(side, f"a {dim} column's unit is one of {list(UNITS[dim])}", column=name,
+                                    detail=f"unknown unit {unit!r}")
+    fs = meta["sample_rate"]
+    if isinstance(fs, bool) or not isinstance(fs, (int, float)) or not (fs > 0 and math.isfinite(fs)):
+        raise RecordFormatError(side, "'sample_rate' is a positive number of Hz", column="sample_rate",
+                                detail=f"found {fs!r}")
+    n = meta["samples"]
+    if isinstance(n, bool) or not isinstance(n, int) or n < 2:
+        raise RecordFormatError(side, "'samples' is the number of data lines, an integer >= 2", column="samples",
+                                detail=f"found {n!r}")
+    try:
+        meta["condition"] = check_condition(meta["condition"])
+    except ValueError:
+        raise RecordFormatError(side, "'condition' is {\"kind\": \"free\"} or {\"kind\": \"stick\", \"mode\": "
+                                "\"linear\"|\"angular\"}", column="condition",
+                                detail=f"found {meta['condition']!r}") from None
+    hold = meta.get("input_hold", "linear")
+    if hold not in _HOLDS:
+        raise RecordFormatError(side, f"'input_hold' is one of {_HOLDS}", column="input_hold",
+                                detail=f"found {hold!r}")
+    for key in ("excitation", "sensor"):
+        if not isinstance(meta.get(key, {}), dict):
+            raise RecordFormatError(side, f"{key!r} is a JSON object", column=key)
+    return side, meta
+
+
+def read_record(path) -> ResponseRecord:
+    """Read a record: ``path`` (CSV) and its JSON sidecar ``path`` with suffix ``.json``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file.
+
+    Returns
+    -------
+    ResponseRecord
+        Signals converted to SI units; ``units`` keeps the file's units.
+
+    Raises
+    ------
+    RecordFormatError
+        (a ValueError) naming the file, line and/or column and the rule, for:
+        a missing sidecar or key, an unknown column or unit, a column missing
+        from the CSV or the sidecar, a line with the wrong number of fields
+        or fewer/more lines than ``samples``, a value that is not a finite
+        number (NaN included), a time that repeats or goes back, sampling
+        that departs from ``sample_rate``.
+    OSError
+        When the CSV cannot be read.
+    """
+    path = Path(path)
+    side, meta = _read_sidecar(path)
+    cols = meta["columns"]
+    with open(path, encoding="utf-8", newline="") as fh:
+        lines = fh.read().splitlines()
+    while lines and not lines[-1].strip():
+        lines.pop()
+    if not lines:
+        raise RecordFormatError(path, "the first line is a header naming the columns", line=1, detail="empty file")
+    header = [h.strip() for h in lines[0].split(",")]
+    for name in header:
+        if name not in cols:
+            raise RecordFormatError(path, "every CSV column has a unit in the sidecar's 'columns'", line=1,
+                                    column=name, detail=f"not in {side.name}")
+    if len(set(header)) != len(header):
+        raise RecordFormatError(path, "column names are unique", line=1, detail=f"header {header}")
+    for name in cols:
+        if name not in header:
+            raise RecordFormatError(path, "every column the sidecar lists is in the CSV header", line=1,
+                                    column=name, detail="missing column")
+    for name in ("t", "U"):
+        if name not in header:
+            raise RecordFormatError(path, "a record has a time column `t` and a voltage column `U`", line=1,
+                                    column=name, detail="missing column")
+    measured = [h for h in header if h in SIGNALS]
+    if not measured:
+        raise RecordFormatError(path, f"a record has at least one measured signal among {list(SIGNALS)}", line=1)
+    ok = allowed_signals(meta["condition"])
+    for name in measured:
+        if name not in ok:
+            raise RecordFormatError(path, f"a {meta['condition']['kind']} experiment measures only {ok}", line=1,
+                                    column=name)
+    body = lines[1:]
+    n = meta["samples"]
+    if len(body) != n:
+        raise RecordFormatError(path, f"the CSV has as many data lines as the sidecar's 'samples' ({n})",
+                                line=len(body) + 1, detail=f"found {len(body)} data lines")
+    ncol = len(header)
+    data = np.empty((n, ncol))
+    for i, text in enumerate(body):
+        fields_ = text.split(",")
+        if len(fields_) != ncol:
+            raise RecordFormatError(path, f"every line has as many fields as the header ({ncol})", line=i + 2,
+                                    detail=f"found {len(fields_)} fields")
+        for j, s in enumerate(fields_):
+            try:
+                v = float(s)
+            except ValueError:
+                raise RecordFormatError(path, "every value is a finite number", line=i + 2, column=header[j],
+                                        detail=f"value {s.strip()!r}") from None
+            if not math.isfinite(v):
+                raise RecordFormatError(path, "every value is a finite number", line=i + 2, column=header[j],
+                                        detail=f"value {s.strip()!r}")
+            data[i, j] = v
+    si = {}
+    for j, name in enumerate(header):
+        si[name] = data[:, j] * UNITS[_COLUMNS[name][0]][cols[name]]
+    t = si["t"]
+    dt = np.diff(t)
+    bad = np.flatnonzero(dt <= 0)
+    if bad.size:
+        i = int(bad[0])
+        kind = "repeated" if dt[i] == 0 else "decreasing"
+        raise RecordFormatError(path, "time is strictly increasing", line=i + 3, column="t",
+                                detail=f"{kind} time {data[i + 1, header.index('t')]!r} after "
+                                       f"{data[i, header.index('t')]!r} on line {i + 2}")
+    ts = 1.0 / float(meta["sample_rate"])
+    off = np.flatnonzero(np.abs(dt - ts) > 0.01 * ts)
+    if off.size:
+        i = int(off[0])
+        raise RecordFormatError(path, "samples are uniform at the sidecar's 'sample_rate' (interval within 1 %)",
+                                line=i + 3, column="t",
+                                detail=f"interval {dt[i]!r} s where 1/sample_rate = {ts!r} s")
+    truth = None
+    if meta.get("truth") is not None:
+        try:
+            truth = Parameters.from_dict(meta["truth"])
+        except (TypeError, ValueError) as exc:
+            raise RecordFormatError(side, "'truth' holds valid Parameters fields", column="truth",
+                                    detail=str(exc)) from None
+    return ResponseRecord(
+        t=t, U=si["U"], signals={k: si[k] for k in measured}, sample_rate=float(meta["sample_rate"]),
+        condition=meta["condition"], excitation=meta.get("excitation", {}), sensor=meta.get("sensor", {}),
+        input_hold=meta.get("input_hold", "linear"), truth=truth, source=str(path), units=dict(cols),
+    )
+
+
+# ------------------------------------------------------------------ writing
+def write_record(record, path, *, units=None, digits=8):
+    """Write `record` as ``path`` (CSV) and its JSON sidecar (same name, ``.json``).
+
+    Parameters
+    ----------
+    record : ResponseRecord
+    path : str or Path
+        The CSV file to write; the sidecar goes beside it.
+    units : dict, optional
+        Unit per column (see :data:`UNITS`), e.g. ``{"t": "us", "dz": "nm"}``;
+        columns not named use ``record.units`` or SI.
+    digits : int
+        Significant digits written (1..17; 17 is lossless for float64).
+
+    Raises
+    ------
+    TypeError
+        When `record` is not a ResponseRecord.
+    ValueError
+        For an unknown unit or a bad `digits`.
+    """
+    if not isinstance(record, ResponseRecord):
+        raise TypeError(f"`record` must be a ResponseRecord, got {type(record).__name__}")
+    if isinstance(digits, bool) or not isinstance(digits, int) or not 1 <= digits <= 17:
+        raise ValueError(f"`digits` = {digits!r} breaks the rule: must be an integer in 1..17")
+    chosen = {**record.units, **(units or {})}
+    header = ["t", "U", *record.signal_names]
+    cols = {}
+    for name in header:
+        dim, si_unit, _ = _COLUMNS[name]
+        unit = chosen.get(name, si_unit)
+        if unit not in UNITS[dim]:
+            raise ValueError(f"`units[{name!r}]` = {unit!r} breaks the rule: a {dim} unit is one of {list(UNITS[dim])}")
+        cols[name] = unit
+    arrays = {"t": record.t, "U": record.U, **record.signals}
+    data = np.column_stack([arrays[h] / UNITS[_COLUMNS[h][0]][cols[h]] for h in header])
+    path = Path(path)
+    fmt = f"%.{digits}g"
+    with open(path, "w", encoding="utf-8", newline="") as fh:
+        fh.write(",".join(header) + "\n")
+        for row in data:
+            fh.write(",".join(fmt % v for v in row) + "\n")
+    meta = {
+        "format": FORMAT,
+        "version": VERSION,
+        "columns": cols,
+        "samples": int(record.t.size),
+        "sample_rate": record.sample_rate,
+        "input_hold": record.input_hold,
+        "condition": record.condition,
+        "excitation": record.excitation,
+        "sensor": record.sensor,
+    }
+    if record.truth is not None:
+        meta["truth"] = record.truth.to_dict()
+    _sidecar_path(path).write_text(json.dumps(meta, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
