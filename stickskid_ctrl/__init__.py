@@ -56,3 +56,21 @@ __all__ += [
     "stick_limit_amplitude",
     "hybrid_skid_slope",
 ]
+
+# issue 4: identification of the layer's coefficients from logged responses
+from .dataio import RecordFormatError, ResponseRecord, read_record, write_record  # noqa: E402
+from .experiment import Excitation, Experiment, simulate_experiment, with_layer_frequencies  # noqa: E402
+from .identify import PiezoIdentification, identify_piezo  # noqa: E402
+
+__all__ += [
+    "ResponseRecord",
+    "RecordFormatError",
+    "read_record",
+    "write_record",
+    "Excitation",
+    "Experiment",
+    "simulate_experiment",
+    "with_layer_frequencies",
+    "identify_piezo",
+    "PiezoIdentification",
+]

@@ -181,10 +181,41 @@ def _run_linearise(args):
     return 0
 
 
+# -------------------------------------------------------------- identify
+def _add_identify(sub):
+    s = sub.add_parser("identify", help="fit a1, b1, a2, b2 to a logged response (CSV + JSON sidecar, issue 4)")
+    s.add_argument("data", metavar="DATA.csv", help="the record; its sidecar DATA.json sits beside it")
+    s.add_argument("--params", default="dynamic",
+                   help="prior: 'paper', 'dynamic' (default) or a Parameters JSON file (geometry, material, contact)")
+    s.add_argument("--set", action="append", metavar="NAME=VALUE", help="change one prior parameter (SI units)")
+    s.add_argument("--gains", action="store_true", help="also fit the static gains q31, q33")
+    s.add_argument("--holdout", type=float, default=0.3, help="fraction kept at the end for validation (0.3)")
+    s.add_argument("--out", default="fitted.json", help="where to write the fitted Parameters (fitted.json)")
+
+
+def _run_identify(args):
+    from .dataio import read_record
+    from .identify import identify_piezo
+
+    prior = _params_from(args)
+    rec = read_record(args.data)
+    res = identify_piezo(rec, prior, gains=args.gains, holdout=args.holdout)
+    cond = rec.condition["kind"] + (f" ({rec.condition['mode']})" if "mode" in rec.condition else "")
+    print(f"{args.data}: {rec.t.size} samples at {rec.sample_rate:.6g} Hz, {cond}, "
+          f"signals {', '.join(rec.signal_names)}; prior '{args.params}'")
+    print(res.table())
+    res.params.to_json(args.out)
+    print(f"wrote the fitted parameters to {args.out}")
+    if not res.success:
+        print(f"warning: {res.message}", file=sys.stderr)
+    return 0 if res.success else 1
+
+
 COMMANDS = {
     "demo": (_add_demo, _run_demo),
     "simulate": (_add_simulate, _run_simulate),
     "linearise": (_add_linearise, _run_linearise),
+    "identify": (_add_identify, _run_identify),
 }
 
 

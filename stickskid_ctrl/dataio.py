@@ -120,7 +120,9 @@ def check_condition(condition):
     if condition["kind"] == "stick":
         mode = condition.get("mode", "linear")
         if mode not in MODES:
-            raise ValueError(f"`condition` = {condition!r} breaks the rule: a stick condition's 'mode' is one of {MODES}")
+            raise ValueError(
+                f"`condition` = {condition!r} breaks the rule: a stick condition's 'mode' is one of {MODES}"
+            )
         return {"kind": "stick", "mode": mode}
     return {"kind": "free"}
 
@@ -197,7 +199,8 @@ class ResponseRecord:
                 raise ValueError(f"`signals[{name!r}]` must have the shape of `t` {self.t.shape}, got {y.shape}")
             clean[name] = y
         self.signals = clean
-        if not (isinstance(self.sample_rate, (int, float)) and self.sample_rate > 0 and math.isfinite(self.sample_rate)):
+        fs = self.sample_rate
+        if isinstance(fs, bool) or not (isinstance(fs, (int, float)) and fs > 0 and math.isfinite(fs)):
             raise ValueError(f"`sample_rate` = {self.sample_rate!r} Hz breaks the rule: must be positive and finite")
         self.sample_rate = float(self.sample_rate)
         if self.input_hold not in _HOLDS:
@@ -396,15 +399,15 @@ def read_record(path) -> ResponseRecord:
         i = int(bad[0])
         kind = "repeated" if dt[i] == 0 else "decreasing"
         raise RecordFormatError(path, "time is strictly increasing", line=i + 3, column="t",
-                                detail=f"{kind} time {data[i + 1, header.index('t')]!r} after "
-                                       f"{data[i, header.index('t')]!r} on line {i + 2}")
+                                detail=f"{kind} time {float(data[i + 1, header.index('t')])!r} after "
+                                       f"{float(data[i, header.index('t')])!r} on line {i + 2}")
     ts = 1.0 / float(meta["sample_rate"])
     off = np.flatnonzero(np.abs(dt - ts) > 0.01 * ts)
     if off.size:
         i = int(off[0])
         raise RecordFormatError(path, "samples are uniform at the sidecar's 'sample_rate' (interval within 1 %)",
                                 line=i + 3, column="t",
-                                detail=f"interval {dt[i]!r} s where 1/sample_rate = {ts!r} s")
+                                detail=f"interval {float(dt[i])!r} s where 1/sample_rate = {ts!r} s")
     truth = None
     if meta.get("truth") is not None:
         try:

@@ -59,9 +59,8 @@ import scipy.signal
 from .dataio import CONDITIONS, SIGNALS, ResponseRecord, allowed_signals, check_condition
 from .drive import PiecewiseLinear
 from .params import MODES, Parameters
-from .piezo import static_dx, static_phi
-from .plant import NSTATE, STICK
-from .simulate import PlantState, simulate
+from .linear import equilibrium_state
+from .simulate import simulate
 
 __all__ = [
     "EXCITATIONS",
@@ -294,15 +293,6 @@ def with_layer_frequencies(params, f1, zeta1, f2, zeta2):
     return dataclasses.replace(params, a1=1.0 / w1**2, b1=2 * zeta1 / w1, a2=1.0 / w2**2, b2=2 * zeta2 / w2)
 
 
-def _equilibrium(plant_p, mode, U0):
-    # At rest at U0 in stick: phi' = dx_C' = 0, so phi'' = 0, sigma = 0 and the
-    # quasi-static angle and displacement hold (MODEL.md §11); x_C = gain phi.
-    y = np.zeros(NSTATE)
-    y[0] = static_phi(plant_p, U0)
-    y[2] = static_dx(plant_p, U0)
-    return PlantState(0.0, y, STICK, 0.0, math.nan, 0.0, mode, _gain=plant_p.position_gain(mode))
-
-
 def _measure(result, params, names):
     """Noise-free measured signals from a plant run (MODEL.md (6), (25), (46))."""
     out = {}
@@ -320,7 +310,8 @@ def simulate_experiment(params, experiment=None, *, seed=0, rtol=1e-9):
     The hybrid plant (:func:`~stickskid_ctrl.simulate`, its nonlinear
     equations of MODEL.md §6 integrated by Runge-Kutta) is driven by the
     excitation's samples joined linearly, from rest at the first sample's
-    voltage (its equilibrium), and sampled at the sample rate; white Gaussian sensor noise is added, seeded.
+    voltage (its equilibrium), and sampled at the sample rate; white
+    Gaussian sensor noise is added, seeded.
 
     Parameters
     ----------
@@ -361,7 +352,7 @@ def simulate_experiment(params, experiment=None, *, seed=0, rtol=1e-9):
     t = experiment.times()
     U = experiment.excitation.samples(t)
     ts = 1.0 / experiment.sample_rate
-    r = simulate(plant_p, PiecewiseLinear(t, U), mode, float(t[-1]), initial=_equilibrium(plant_p, mode, U[0]),
+    r = simulate(plant_p, PiecewiseLinear(t, U), mode, float(t[-1]), initial=equilibrium_state(plant_p, mode, U[0]),
                  sample_time=ts, stick_solver="rk", rtol=rtol)
     if not r.success:
         raise ValueError(f"the plant simulation of the experiment failed: {r.message}")

@@ -625,13 +625,13 @@ def identify_piezo(data, params=None, *, fit=None, gains=False, holdout=0.3, val
     u = est.U
     if not np.ptp(u) > 1e-12 * max(1.0, float(np.max(np.abs(u)))):
         raise ValueError(
-            f"`data` has a constant input U = {u[0]!r} V over its estimation part: a constant voltage "
+            f"`data` has a constant input U = {float(u[0])!r} V over its estimation part: a constant voltage "
             "excites no dynamics, so there is nothing to identify"
         )
     for name in names:
         y = est.signals[name]
         if not np.ptp(y) > 0:
-            raise ValueError(f"`data` signal {name!r} is constant ({y[0]!r}): no response to identify from")
+            raise ValueError(f"`data` signal {name!r} is constant ({float(y[0])!r}): no response to identify from")
 
     # --- sampling and length against the prior's resonances ---------------
     prior_f = _finite_freqs(params)
