@@ -249,6 +249,12 @@ def test_bad_arguments(clean_free):
 
 
 # --------------------------------------------------------- datasets and CLI
+def test_datasets_are_there():
+    names = {p.stem for p in DATASETS.glob("*.csv")}
+    assert {"free_multisine_dynamic", "stick_chirp_dynamic", "free_prbs_other"} <= names
+    assert all(p.with_suffix(".json").exists() for p in DATASETS.glob("*.csv"))
+
+
 @pytest.mark.parametrize("csv", sorted(DATASETS.glob("*.csv")), ids=lambda p: p.stem)
 def test_committed_datasets_give_back_their_truth(csv):
     rec = read_record(csv)
