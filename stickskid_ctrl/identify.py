@@ -470,9 +470,10 @@ class PiezoIdentification:
 
     def table(self) -> str:
         """The estimates, fits and whiteness tests as a text table."""
-        lines = [f"{'':>6} {'value':>12} {'std err':>10} {'95 % interval':>27}  unit"]
+        lines = [f"{'':>6} {'value':>12} {'std err':>10}   {'95 % interval':<28} unit"]
         for k, e in self.estimates.items():
-            lines.append(f"{k:>6} {e.value:12.6g} {e.stderr:10.3g}   [{e.ci95[0]:.6g}, {e.ci95[1]:.6g}]  {e.unit}")
+            ci = f"[{e.ci95[0]:.6g}, {e.ci95[1]:.6g}]"
+            lines.append(f"{k:>6} {e.value:12.6g} {e.stderr:10.3g}   {ci:<28} {e.unit}")
         lines.append("")
         lines.append(f"{'signal':>6} {'fit est. %':>11} {'fit val. %':>11} {'noise std':>11} {'Ljung-Box p':>12}")
         for name in self.record.signal_names:
@@ -490,7 +491,8 @@ class PiezoIdentification:
     def plot(self, fig=None, window=None):
         """Measured vs simulated, residuals and residual autocorrelation per signal; return the figure.
 
-        `window` (s, s) limits the time axis (default: the first 100 us).
+        `window` (s, s) limits the time axis of the left column (default:
+        the first 20 us, so single oscillations show).
         """
         import matplotlib.pyplot as plt
 
@@ -499,12 +501,12 @@ class PiezoIdentification:
             fig = plt.figure(figsize=(11, 2.6 * len(names)))
         axes = fig.subplots(len(names), 3, squeeze=False, gridspec_kw={"width_ratios": [3, 3, 2]})
         t = self.record.t - self.record.t[0]
-        lo, hi = window if window is not None else (0.0, min(100e-6, t[-1]))
+        lo, hi = window if window is not None else (0.0, min(20e-6, t[-1]))
         sel = (t >= lo) & (t <= hi)
         for row, name in zip(axes, names):
             unit = SIGNALS[name][1]
             y, ys = self.record.signals[name], self.simulated[name]
-            row[0].plot(t[sel] * 1e6, y[sel], lw=0.6, label="measured")
+            row[0].plot(t[sel] * 1e6, y[sel], ".", ms=3, label="measured")
             row[0].plot(t[sel] * 1e6, ys[sel], lw=0.8, label="fitted model")
             row[0].set_ylabel(f"{name} ({unit})")
             row[0].legend(loc="upper right", fontsize=7)
