@@ -1,0 +1,606 @@
+"""Closed-loop positioning on the hybrid plant: reachability, the run, its result, a test helper.
+
+The plant is :func:`stickskid_ctrl.simulate`, never a linear model: each mode
+is its own hybrid plant (MODEL.md §6 treats the linear and angular modes as
+separately driven), continued span after span with ``initial=`` (exact), the
+drive of each span chosen by the controller (a whole number of sawtooth
+periods, or a voltage ramp in stick). Between the plant and the controller
+sits the sensor (:class:`~stickskid_ctrl.sensor.PositionSensor`), with its
+noise, quantisation, latency and lost samples.
+
+Reachability (MODEL.md §7, §11): in stick the alumina moves only the
+push-pull residual per volt, (rs q33 d33 / ri + q31 d31) U in linear mode,
+so the voltage range covers a short *stick travel*; a sawtooth step shrinks
+with its amplitude until, below a threshold, the hemisphere no longer skids.
+A target is always reachable (one more step, then the voltage) only if the
+stick travel covers the smallest reliable step.
+
+Examples
+--------
+>>> from stickskid_ctrl import Parameters
+>>> from stickskid_ctrl.closed_loop import reachability
+>>> r = reachability(Parameters.dynamic(), "linear")
+>>> r.covered, f"{r.stick_travel * 1e9:.1f} nm", f"{r.threshold:.1f} V"
+(True, '12.0 nm', '12.3 V')
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import time
+from dataclasses import dataclass, field
+
+import control
+import numpy as np
+
+from .drive import Sawtooth
+from .linear import linearize_stick
+from .params import MODES, Parameters, check_mode
+from .simulate import PlantState, simulate
+
+__all__ = ["Reachability", "reachability", "ClosedLoopResult", "run_closed_loop", "assert_reaches",
+           "perturbed"]
+
+
+# ------------------------------------------------------------ reachability
+@dataclass(frozen=True)
+class Reachability:
+    """Stick travel against the smallest reliable step, for one mode of a parameter set.
+
+    Attributes
+    ----------
+    mode : str
+    u_range : tuple of float
+        Voltage range in stick (V).
+    fine_gain : float
+        Position per volt in stick (m/V or rad/V), the static gain of the
+        linear stick model: the push-pull residual.
+    stick_travel : float
+        |fine_gain| (U_max - U_min) (m or rad).
+    threshold : float
+        Smallest amplitude (V) found, to ``resolution``, at which every
+        period skids and steps, both directions.
+    smallest_step : float
+        Largest |mean step| of the two directions (m or rad) at the
+        amplitude threshold * (1 + margin): the smallest reliable step.
+    smallest_step_drive : Sawtooth
+        The drive giving it (forward; reverse mirrors it).
+    full_step : float
+        Mean step at the full amplitude (m or rad per period), forward.
+    covered : bool
+        stick_travel >= smallest_step.
+    message : str
+        Both figures and the verdict, in words.
+    """
+
+    mode: str
+    u_range: tuple
+    fine_gain: float
+    stick_travel: float
+    threshold: float
+    smallest_step: float
+    smallest_step_drive: Sawtooth
+    full_step: float
+    covered: bool
+    message: str
+
+    @property
+    def ratio(self) -> float:
+        """stick_travel / smallest_step: coverage holds when >= 1."""
+        return self.stick_travel / self.smallest_step if self.smallest_step > 0 else math.inf
+
+
+def _steps(params, mode, drive, n):
+    """Per-period steps and skids-per-period of n periods from rest, or None if the run failed."""
+    r = simulate(params, drive, mode, drive.t0 + n * drive.period, sample_time=drive.period / 2)
+    if not r.success or r.period_displacement.size != n:
+        return None, None
+    edges = drive.t0 + np.arange(n + 1) * drive.period
+    skids = np.histogram(r.switch_t[r.switch_kind == 1], bins=edges)[0]
+    if r.final_state.phase != 0:
+        skids[-1] = 0  # still sliding at the end: not a clean step
+    return r.period_displacement, skids
+
+
+def _reliable(params, mode, drive, A, n=4):
+    """Steps of both directions at amplitude A, or None unless every period skids and steps its way.
+
+    Each of n periods from rest must skid (at least once: on a light load the
+    first abrupt slope from rest can skid twice) and step in the drive's
+    direction by at least half the largest step of the run; just below the
+    threshold the hemisphere skids once or not at all and steps nothing.
+    """
+    out = []
+    for direction in (1, -1):
+        d = dataclasses.replace(drive, amplitude=float(A), direction=direction, t0=0.0)
+        steps, skids = _steps(params, mode, d, n)
+        if (steps is None or np.any(skids < 1) or np.any(np.sign(steps) != direction)
+                or np.min(np.abs(steps)) < 0.5 * np.max(np.abs(steps))):
+            return None
+        out.append(steps)
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _reach(params, mode, u_range, drive, margin, resolution):
+    from .observer import analytic_threshold
+
+    G = linearize_stick(params, mode)
+    g = float(control.dcgain(G)[0, 0])
+    travel = abs(g) * (u_range[1] - u_range[0])
+    unit, scale = ("nm", 1e9) if mode == "linear" else ("urad", 1e6)
+    full = _reliable(params, mode, drive, drive.amplitude)
+    if full is None:
+        msg = (f"{mode}: the full drive ({drive.amplitude:g} V, {drive.frequency:g} Hz) does not step reliably; "
+               "no reliable step at all")
+        return Reachability(mode, u_range, g, travel, math.inf, math.inf, drive, 0.0, False, msg)
+    full_step = float(np.mean(full[0][1:]))
+    # bracket the threshold around the analytic estimate, then bisect
+    guess = min(analytic_threshold(params, mode, drive), drive.amplitude)
+    hi = min(2.0 * guess, drive.amplitude)
+    while _reliable(params, mode, drive, hi) is None:
+        if hi >= drive.amplitude:
+            break
+        hi = min(2.0 * hi, drive.amplitude)
+    lo = 0.5 * guess
+    while lo > resolution and _reliable(params, mode, drive, lo) is not None:
+        hi, lo = lo, 0.5 * lo
+    while hi - lo > resolution:
+        mid = 0.5 * (lo + hi)
+        if _reliable(params, mode, drive, mid) is None:
+            lo = mid
+        else:
+            hi = mid
+    A = min(hi * (1.0 + margin), drive.amplitude)
+    steps = _reliable(params, mode, drive, A)
+    if steps is None:  # not monotone just above the threshold: take the bracket's top
+        A = hi
+        steps = _reliable(params, mode, drive, A)
+    smallest = max(abs(float(np.mean(s))) for s in steps)
+    covered = travel >= smallest
+    msg = (f"{mode}: stick travel {travel * scale:.3f} {unit} over [{u_range[0]:g}, {u_range[1]:g}] V "
+           f"{'covers' if covered else 'does NOT cover'} the smallest reliable step {smallest * scale:.3f} {unit} "
+           f"(amplitude {A:.2f} V at {drive.frequency:g} Hz; skid threshold {hi:.2f} V)")
+    return Reachability(mode, u_range, g, travel, float(hi), smallest,
+                        dataclasses.replace(drive, amplitude=float(A), direction=1, t0=0.0), full_step, covered, msg)
+
+
+def reachability(params, mode, *, u_range=(-150.0, 150.0), drive=None, margin=0.1, resolution=0.05):
+    """Does the stick travel cover the smallest reliable step? Both figures, measured.
+
+    The smallest reliable step is measured on the hybrid plant
+    (:func:`stickskid_ctrl.simulate`): the skid threshold amplitude is
+    bisected (from :func:`stickskid_ctrl.observer.analytic_threshold`) as
+    the smallest amplitude at which four periods from rest each skid and
+    step the right way, in both directions; the step is then
+    measured at ``threshold * (1 + margin)``. The stick travel is the static
+    gain of :func:`stickskid_ctrl.linear.linearize_stick` over `u_range`.
+    Results are cached per (params, mode, u_range, drive, margin, resolution).
+
+    Parameters
+    ----------
+    params : Parameters
+    mode : {"linear", "angular"}
+    u_range : (float, float)
+        Voltage range in stick (V).
+    drive : Sawtooth, optional
+        The full drive whose amplitude is scaled down (default
+        :class:`~stickskid_ctrl.Sawtooth`: 150 V, 9800 Hz).
+    margin : float
+        Relative margin above the threshold for a *reliable* step (default 0.1).
+    resolution : float
+        Bisection resolution on the amplitude (V).
+
+    Returns
+    -------
+    Reachability
+
+    Examples
+    --------
+    >>> import dataclasses
+    >>> from stickskid_ctrl import Parameters
+    >>> p = Parameters.dynamic()
+    >>> reachability(p, "angular").covered
+    True
+    >>> reachability(p, "linear", u_range=(0.0, 10.0)).covered   # 0.4 nm of travel
+    False
+    """
+    if not isinstance(params, Parameters):
+        raise TypeError(f"`params` must be a stickskid_ctrl.Parameters, got {type(params).__name__}")
+    mode = check_mode(mode)
+    from .controller import _u_range
+
+    u_range = _u_range(u_range)
+    drive = Sawtooth() if drive is None else drive
+    if not isinstance(drive, Sawtooth):
+        raise TypeError(f"`drive` must be a Sawtooth, got {type(drive).__name__}")
+    if not (isinstance(margin, (int, float)) and 0 <= margin < 1):
+        raise ValueError(f"`margin` = {margin!r} breaks the rule: must be in [0, 1)")
+    if not (isinstance(resolution, (int, float)) and resolution > 0):
+        raise ValueError(f"`resolution` = {resolution!r} V breaks the rule: must be positive")
+    drive = dataclasses.replace(drive, direction=1, t0=0.0)
+    return _reach(params, mode, u_range, drive, float(margin), float(resolution))
+
+
+def perturbed(params, rng, *, N=0.3, mu=0.2, q33=0.1):
+    """A copy of `params` with N, (mu_s, mu_c) and q33 scaled by uniform factors in 1 +- the given spans.
+
+    mu_s and mu_c take the same factor (mu_s >= mu_c is kept). `rng` is a
+    numpy Generator. The issue's plant/model mismatch: N +-30 %, mu +-20 %,
+    q33 +-10 %.
+    """
+    fN, fm, fq = (1 + s * rng.uniform(-1, 1) for s in (N, mu, q33))
+    return dataclasses.replace(params, N=params.N * fN, mu_s=params.mu_s * fm, mu_c=params.mu_c * fm,
+                               q33=params.q33 * fq)
+
+
+# ------------------------------------------------------------------ result
+@dataclass
+class ClosedLoopResult:
+    """A closed-loop run: final errors, steps, settling, mode history and trajectory.
+
+    Positions are x (m) and theta (rad); per-mode figures are dicts keyed
+    ``"linear"`` and ``"angular"``.
+
+    Attributes
+    ----------
+    target : tuple of float
+        (x, theta) asked.
+    final_position, final_estimate : tuple of float
+        True and estimated (x, theta) at the end.
+    final_error : tuple of float
+        True final error (x - x*, theta - theta*).
+    estimated_error : tuple of float
+        What the controller believes it is: estimate - target.
+    estimate_std : tuple of float
+        The observer's standard deviation of its final estimates.
+    tolerance : tuple of float
+        The controller's tolerances (m, rad).
+    steps_commanded, steps_made : dict
+        Sawtooth periods sent, and skids the plant made (stick -> skid events).
+    settling_time : float
+        First instant (s) after which both true errors stay within the
+        tolerances to the end of the run (NaN if they are not within at the end).
+    step_time : float
+        Time (s) the steps take at full amplitude and frequency: (|x*| /
+        full step + |theta*| / full step) / frequency, with the plant's steps.
+    settling_budget : float
+        1.2 step_time + 5 ms: the issue's allowance.
+    t_end : float
+        Simulated time (s).
+    mode_history : dict
+        Per mode, the list of (t, supervisor state) changes (see
+        :data:`stickskid_ctrl.controller.STATES`).
+    t, x, theta, z_x, z_theta, U_x, U_theta, state_x, state_theta : ndarray
+        The trajectory at the sensor's samples: time (s), true positions,
+        readings (NaN = lost), voltages (V) and state codes.
+    estimate_log : dict
+        Per mode, (t, estimate, std) arrays logged as readings were processed.
+    kappa, fine_gain : dict
+        Step per volt and fine gain learnt by the observers.
+    success : bool
+        The run ended in hold (not at t_max, no simulation failure).
+    message : str
+    wall_time : float
+        (s).
+    real_time_factor : float
+        wall_time / t_end: how many times slower than real time.
+    n_simulate : int
+        Calls to :func:`stickskid_ctrl.simulate`.
+    """
+
+    target: tuple
+    final_position: tuple
+    final_estimate: tuple
+    final_error: tuple
+    estimated_error: tuple
+    estimate_std: tuple
+    tolerance: tuple
+    steps_commanded: dict
+    steps_made: dict
+    settling_time: float
+    step_time: float
+    settling_budget: float
+    t_end: float
+    mode_history: dict
+    t: np.ndarray
+    x: np.ndarray
+    theta: np.ndarray
+    z_x: np.ndarray
+    z_theta: np.ndarray
+    U_x: np.ndarray
+    U_theta: np.ndarray
+    state_x: np.ndarray
+    state_theta: np.ndarray
+    estimate_log: dict
+    kappa: dict
+    fine_gain: dict
+    success: bool
+    message: str
+    wall_time: float
+    real_time_factor: float
+    n_simulate: int
+    params: Parameters = field(repr=False, default=None)
+
+    @property
+    def reached(self) -> bool:
+        """Both true final errors within the tolerances."""
+        return abs(self.final_error[0]) <= self.tolerance[0] and abs(self.final_error[1]) <= self.tolerance[1]
+
+    def summary(self) -> str:
+        """Final errors, steps and settling in a few lines."""
+        ex, et = self.final_error
+        hx, ht = self.estimated_error
+        lines = [
+            f"target x = {self.target[0] * 1e6:.4f} um, theta = {self.target[1] * 1e3:.5f} mrad",
+            f"final true error: x {ex * 1e9:+.3f} nm (tol {self.tolerance[0] * 1e9:g}), "
+            f"theta {et * 1e6:+.4f} urad (tol {self.tolerance[1] * 1e6:g})",
+            f"estimated error:  x {hx * 1e9:+.3f} nm +- {self.estimate_std[0] * 1e9:.3f}, "
+            f"theta {ht * 1e6:+.4f} urad +- {self.estimate_std[1] * 1e6:.4f}",
+            f"steps commanded / made: linear {self.steps_commanded['linear']} / {self.steps_made['linear']}, "
+            f"angular {self.steps_commanded['angular']} / {self.steps_made['angular']}",
+            f"settling time {self.settling_time * 1e3:.3f} ms (budget {self.settling_budget * 1e3:.3f} ms, "
+            f"steps at full frequency {self.step_time * 1e3:.3f} ms); run {self.t_end * 1e3:.3f} ms",
+            f"{'ok' if self.success else 'FAILED'}: {self.message}; wall {self.wall_time:.2f} s, "
+            f"{self.real_time_factor:.1f} x real time, {self.n_simulate} simulate calls",
+        ]
+        return "\n".join(lines)
+
+    def plot(self, fig=None):
+        """Errors (true and estimated, symlog around the tolerance), voltages and states; return the figure."""
+        import matplotlib.pyplot as plt
+
+        from .controller import STATES
+
+        fig = fig or plt.figure(figsize=(9, 9))
+        axes = fig.subplots(4, 1, sharex=True)
+        tms = self.t * 1e3
+        for ax, pos, key, tol, sc, unit in (
+            (axes[0], self.x, "linear", self.tolerance[0], 1e9, "nm"),
+            (axes[1], self.theta, "angular", self.tolerance[1], 1e6, "urad"),
+        ):
+            tgt = self.target[0 if key == "linear" else 1]
+            te, xe, se = self.estimate_log[key]
+            ax.plot(tms, (pos - tgt) * sc, lw=0.9, label="true")
+            ax.plot(te * 1e3, (xe - tgt) * sc, lw=0.7, ls="--", label="estimate")
+            ax.axhspan(-tol * sc, tol * sc, color="tab:green", alpha=0.15, lw=0)
+            ax.set_yscale("symlog", linthresh=tol * sc)
+            ax.set_ylabel(f"{'x' if key == 'linear' else 'theta'} - target ({unit})")
+            ax.legend(loc="upper right", fontsize=8)
+        axes[2].plot(tms, self.U_x, lw=0.6, label="U linear")
+        axes[2].plot(tms, self.U_theta, lw=0.6, label="U angular")
+        axes[2].set_ylabel("U (V)")
+        axes[2].legend(loc="upper right", fontsize=8)
+        axes[3].step(tms, self.state_x, where="post", label="linear")
+        axes[3].step(tms, self.state_theta + 0.1, where="post", label="angular")
+        axes[3].set_yticks(range(len(STATES)), STATES)
+        axes[3].legend(loc="upper right", fontsize=8)
+        axes[3].set_xlabel("t (ms)")
+        for ax in axes:
+            ax.grid(True, alpha=0.3)
+            if math.isfinite(self.settling_time):
+                ax.axvline(self.settling_time * 1e3, color="k", lw=0.6, ls=":")
+        fig.suptitle(f"closed loop: final error {self.final_error[0] * 1e9:+.3f} nm, "
+                     f"{self.final_error[1] * 1e6:+.4f} urad; settling {self.settling_time * 1e3:.2f} ms")
+        return fig
+
+
+# --------------------------------------------------------------------- run
+def run_closed_loop(params, controller, target=(0.0, 0.0), *, sensor=None, t_max=None):
+    """Run `controller` on the hybrid plant `params` until it holds `target`.
+
+    Each span the controller chooses (a chunk of sawtooth periods for the
+    mode that steps, a ramp of U for modes in fine mode, a held U otherwise)
+    is simulated for both modes with :func:`stickskid_ctrl.simulate`,
+    continued from the previous span's final state; the sensor samples
+    both; readings reach the observers once their latency has passed.
+
+    Parameters
+    ----------
+    params : Parameters
+        The plant (may differ from the controller's model).
+    controller : PositioningController
+    target : (float, float)
+        (x in m, theta in rad), within the controller's stated travel.
+    sensor : PositionSensor, optional
+        The plant's sensor; default the controller's.
+    t_max : float, optional
+        Give up after this much simulated time (s); default twice the
+        settling budget plus 20 ms.
+
+    Returns
+    -------
+    ClosedLoopResult
+
+    Raises
+    ------
+    ValueError
+        For a target beyond the travel, or a plant on which a mode is not
+        reachable (the reason is :func:`reachability`'s message).
+    TypeError
+        For a `params` or `controller` of the wrong type.
+    """
+    from .controller import _STATE_CODE, PositioningController
+    from .sensor import PositionSensor
+
+    if not isinstance(params, Parameters):
+        raise TypeError(f"`params` must be a stickskid_ctrl.Parameters, got {type(params).__name__}")
+    if not isinstance(controller, PositioningController):
+        raise TypeError(f"`controller` must be a PositioningController, got {type(controller).__name__}")
+    sensor = controller.sensor if sensor is None else sensor
+    if not isinstance(sensor, PositionSensor):
+        raise TypeError(f"`sensor` must be a PositionSensor, got {type(sensor).__name__}")
+    tx, tth = controller.check_target(target)
+    reach = {m: reachability(params, m, u_range=controller.u_range, drive=controller.drive) for m in MODES}
+    for m in MODES:
+        if not reach[m].covered:
+            raise ValueError(f"the plant is not reachable in {m} mode: {reach[m].message}")
+    step_time = (abs(tx) / reach["linear"].full_step + abs(tth) / reach["angular"].full_step) / controller.frequency
+    budget = 1.2 * step_time + 5e-3
+    if t_max is None:
+        t_max = 2 * budget + 20e-3
+
+    wall = time.perf_counter()
+    stream = sensor.open()
+    session = controller.start((tx, tth))
+    dt_s = sensor.period
+    states = {m: PlantState.rest(m) for m in MODES}
+    last_pos = {m: 0.0 for m in MODES}
+    steps_made = {m: 0 for m in MODES}
+    next_k = {m: 1 for m in MODES}
+    queue = {m: [] for m in MODES}  # (t_k, z) arrays awaiting their latency
+    rec = {m: {"t": [], "pos": [], "z": [], "U": [], "s": []} for m in MODES}
+    n_sim = 0
+    t = 0.0
+    success, message = False, ""
+    while True:
+        plan = session.plan(t)
+        if plan is None:
+            success, message = True, "both modes held their targets"
+            break
+        t_next, drives = plan
+        if t_next > t_max + 1e-12:
+            message = f"gave up at t_max = {t_max!r} s"
+            break
+        failed = None
+        for m in MODES:
+            r = simulate(params, drives[m], m, t_next, initial=states[m], sample_time=dt_s)
+            n_sim += 1
+            if not r.success:
+                failed = f"{m} plant: {r.message}"
+                break
+            states[m] = r.final_state
+            last_pos[m] = float(r.position[-1])
+            k = np.rint(r.t / dt_s).astype(np.int64)
+            sel = (k >= next_k[m]) & (r.t == k * dt_s)
+            tk, pos = r.t[sel], r.position[sel]
+            z = stream.read(m, k[sel], pos)
+            if tk.size:
+                next_k[m] = int(k[sel][-1]) + 1
+            queue[m].append((tk, z))
+            if isinstance(drives[m], Sawtooth):
+                steps_made[m] += int(np.count_nonzero(r.switch_kind == 1))
+            R = rec[m]
+            R["t"].append(tk)
+            R["pos"].append(pos)
+            R["z"].append(z)
+            R["U"].append(r.U[sel])
+            R["s"].append(np.full(tk.size, _STATE_CODE[session.axes[m].state]))
+        if failed:
+            message = failed
+            break
+        t = t_next
+        for m in MODES:
+            keep = []
+            for tk, z in queue[m]:
+                ready = tk + sensor.latency <= t + 1e-12
+                if np.any(ready):
+                    session.deliver(m, tk[ready], z[ready])
+                if not np.all(ready):
+                    keep.append((tk[~ready], z[~ready]))
+            queue[m] = keep
+    wall = time.perf_counter() - wall
+
+    cat = {m: {k: (np.concatenate(v) if v else np.zeros(0)) for k, v in rec[m].items()} for m in MODES}
+    ests, stds = {}, {}
+    for m in MODES:
+        ax = session.axes[m]
+        ests[m], stds[m] = ax.obs.estimate(t, U=ax.U)
+    tol = (controller.tol["linear"], controller.tol["angular"])
+    ts = cat["linear"]["t"]
+    ex = cat["linear"]["pos"] - tx
+    et = cat["angular"]["pos"] - tth
+    n = min(ex.size, et.size)
+    out = (np.abs(ex[:n]) > tol[0]) | (np.abs(et[:n]) > tol[1])
+    final_err = (last_pos["linear"] - tx, last_pos["angular"] - tth)
+    if abs(final_err[0]) > tol[0] or abs(final_err[1]) > tol[1] or n == 0 or out[-1]:
+        settling = math.nan
+    elif not np.any(out):
+        settling = float(ts[0])
+    else:
+        settling = float(ts[np.nonzero(out)[0][-1] + 1])
+    logs = {m: (np.asarray(session.axes[m].obs.log_t), np.asarray(session.axes[m].obs.log_x),
+                np.asarray(session.axes[m].obs.log_s)) for m in MODES}
+    return ClosedLoopResult(
+        target=(tx, tth),
+        final_position=(last_pos["linear"], last_pos["angular"]),
+        final_estimate=(ests["linear"], ests["angular"]),
+        final_error=final_err,
+        estimated_error=(ests["linear"] - tx, ests["angular"] - tth),
+        estimate_std=(stds["linear"], stds["angular"]),
+        tolerance=tol,
+        steps_commanded={m: session.axes[m].steps_commanded for m in MODES},
+        steps_made=steps_made,
+        settling_time=settling,
+        step_time=step_time,
+        settling_budget=budget,
+        t_end=t,
+        mode_history={m: list(session.axes[m].history) for m in MODES},
+        t=ts,
+        x=cat["linear"]["pos"],
+        theta=cat["angular"]["pos"],
+        z_x=cat["linear"]["z"],
+        z_theta=cat["angular"]["z"],
+        U_x=cat["linear"]["U"],
+        U_theta=cat["angular"]["U"],
+        state_x=cat["linear"]["s"],
+        state_theta=cat["angular"]["s"],
+        estimate_log=logs,
+        kappa={m: session.axes[m].obs.kappa for m in MODES},
+        fine_gain={m: session.axes[m].obs.fine_gain for m in MODES},
+        success=success,
+        message=message,
+        wall_time=wall,
+        real_time_factor=wall / t if t > 0 else math.nan,
+        n_simulate=n_sim,
+        params=params,
+    )
+
+
+def assert_reaches(result, tol_x=None, tol_theta=None, *, max_settling_time=None):
+    """Raise AssertionError, saying what missed and by how much, unless `result` reached its target.
+
+    For users' own tests of closed-loop accuracy.
+
+    Parameters
+    ----------
+    result : ClosedLoopResult
+    tol_x, tol_theta : float, optional
+        Tolerances on the true final error (m, rad); default the
+        controller's (``result.tolerance``).
+    max_settling_time : float or "budget", optional
+        Also require the settling time (s) to be at most this; "budget" is
+        ``result.settling_budget`` (1.2 x the time of the steps at full
+        frequency + 5 ms).
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> r = SimpleNamespace(final_error=(0.4e-9, -0.05e-6), tolerance=(1e-9, 0.1e-6), success=True,
+    ...                     message="", settling_time=0.01, settling_budget=0.02, target=(1e-6, 0.0))
+    >>> assert_reaches(r)
+    >>> assert_reaches(r, tol_x=0.2e-9)
+    Traceback (most recent call last):
+    ...
+    AssertionError: closed loop missed the target (x 1 um, theta 0 mrad): x error +0.400 nm > 0.200 nm
+    """
+    tx = result.tolerance[0] if tol_x is None else float(tol_x)
+    tt = result.tolerance[1] if tol_theta is None else float(tol_theta)
+    ex, et = result.final_error
+    problems = []
+    if not result.success:
+        problems.append(f"the run did not end in hold ({result.message})")
+    if not abs(ex) <= tx:
+        problems.append(f"x error {ex * 1e9:+.3f} nm > {tx * 1e9:.3f} nm")
+    if not abs(et) <= tt:
+        problems.append(f"theta error {et * 1e6:+.4f} urad > {tt * 1e6:.4f} urad")
+    if max_settling_time is not None:
+        limit = result.settling_budget if max_settling_time == "budget" else float(max_settling_time)
+        if not result.settling_time <= limit:
+            problems.append(f"settling time {result.settling_time * 1e3:.3f} ms > {limit * 1e3:.3f} ms")
+    if problems:
+        raise AssertionError(
+            f"closed loop missed the target (x {result.target[0] * 1e6:g} um, theta {result.target[1] * 1e3:g} "
+            f"mrad): " + "; ".join(problems))

@@ -1,0 +1,627 @@
+"""The positioning controller: fine-loop design and the supervisor (coarse steps, fine voltage, hold).
+
+(Named ``controller`` rather than ``control`` so that a script run from
+inside the package folder can never shadow python-control, which every
+module here imports as ``control``.)
+
+The supervisor brings one mode after the other near its target with
+sawtooth steps (coarse), then holds the hemisphere in stick and moves the
+voltage alone (fine) and finally holds:
+
+* **coarse**: from the estimated distance D and the learnt step per volt
+  kappa, n = ceil(|D| / (kappa A_max)) periods at the amplitude
+  A = |D| / (n kappa), so that they land on the target (voltage-proportional
+  control, Rakotondrabe): the amplitude falls with the remaining distance,
+  the frequency stays at its maximum (the settling budget counts steps at
+  full frequency). Long runs are sent as one chunk, the last three periods
+  one by one, re-planned with what the observer learnt. No amplitude goes
+  below the *floor*, the model's skid threshold times
+  ``1 + threshold_margin``: the threshold scales as mu_s N / q33, and the
+  margin covers the plant's uncertainty. A distance shorter than a step at
+  the floor is covered by one step at the floor when the overshoot lands
+  in the fine window, else by a step back then one forward.
+* **fine**: a PI in velocity form (so no windup: it integrates the applied
+  voltage, clamped to ``u_range``) on the observer's estimate, designed on
+  the linear stick model by :func:`design_fine_loop`; the voltage moves as
+  a ramp between control instants, slower than the stick limit
+  (:func:`stickskid_ctrl.linear.stick_limit_slope`). Entered from U = 0
+  with the PI's memory set to the present error: bumpless. When the voltage
+  sits at a bound while the error pushes past it, the residual is outside
+  the fine window: the voltage ramps back to 0 and coarse mode resumes.
+* **hold**: U frozen once the error is small and the estimate certain;
+  back to fine when the estimate leaves a wider band (hysteresis).
+
+Both modes: the linear move first, then the angular one, one mode stepping
+at a time while the other holds its voltage in stick; fine and hold run on
+both together (the two modes are separate plants, MODEL.md §6).
+
+Examples
+--------
+>>> from stickskid_ctrl import Parameters
+>>> from stickskid_ctrl.controller import design_fine_loop
+>>> d = design_fine_loop(Parameters.dynamic(), "linear", bandwidth=300.0)
+>>> bool(d.phase_margin > 45 and d.gain_margin > 2), round(d.crossover)
+(True, 300)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import control
+import numpy as np
+
+from .linear import discrete_stick_model, stick_limit_slope
+from .params import MODES, Parameters, check_mode
+
+__all__ = ["FineLoopDesign", "design_fine_loop", "PositioningController"]
+
+
+def _real(name, value, unit, rule, ok):
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise TypeError(f"`{name}` must be a real number ({unit}), got {value!r}")
+    value = float(value)
+    if not (math.isfinite(value) and ok(value)):
+        raise ValueError(f"`{name}` = {value!r} {unit} breaks the rule: must be {rule}")
+    return value
+
+
+def _u_range(u_range):
+    try:
+        lo, hi = (float(v) for v in u_range)
+    except (TypeError, ValueError):
+        raise TypeError(f"`u_range` must be a pair (U_min, U_max) in volts, got {u_range!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo <= 0.0 < hi):
+        raise ValueError(f"`u_range` = {u_range!r} V breaks the rule: must satisfy U_min <= 0 < U_max, finite")
+    return lo, hi
+
+
+# ------------------------------------------------------------ fine design
+@dataclass(frozen=True)
+class FineLoopDesign:
+    """A fine-mode PI and what python-control says about its loop.
+
+    The controller, with e the position error (m or rad) at control instant
+    k and dt the control period, is in velocity form
+
+        U[k] = U[k-1] + kp (e[k] - e[k-1]) + ki dt e[k],
+
+    i.e. C(z) = kp + ki dt z / (z - 1). The loop is L = C P with P the
+    linear stick model (zero-order hold, U -> position) followed by
+    ``delay`` samples of measurement latency.
+
+    Attributes
+    ----------
+    mode : str
+    kp : float
+        Proportional gain (V/m or V/rad).
+    ki : float
+        Integral gain (V/(m s) or V/(rad s)).
+    dt : float
+        Control period (s).
+    bandwidth : float
+        The crossover asked (Hz).
+    crossover : float
+        Gain crossover of L (Hz).
+    gain_margin : float
+        (absolute; inf when the phase never crosses -180 deg).
+    phase_margin : float
+        (deg).
+    stability_margin : float
+        Smallest distance of L to -1 (1 / peak sensitivity).
+    delay : int
+        Samples of latency in the design model.
+    dc_gain : float
+        Static position per volt of the plant model (m/V or rad/V).
+    slew_limit : float
+        Largest |dU/dt| (V/s) the fine mode uses: ``slew_margin`` times the
+        stick limit, halved so a ramp can reverse (the slope change is then
+        twice the slope).
+    u_range : tuple of float
+        Voltage range of the fine mode (V).
+    plant, controller, loop : control.StateSpace / TransferFunction
+        P (U in V -> position in units of the plant's DC gain, i.e. scaled to
+        a unit static gain), C scaled likewise, and L = C P.
+    """
+
+    mode: str
+    kp: float
+    ki: float
+    dt: float
+    bandwidth: float
+    crossover: float
+    gain_margin: float
+    phase_margin: float
+    stability_margin: float
+    delay: int
+    dc_gain: float
+    slew_limit: float
+    u_range: tuple
+    plant: object = field(repr=False)
+    controller: object = field(repr=False)
+    loop: object = field(repr=False)
+
+    def closed_loop(self):
+        """Reference (position) to position, T = L / (1 + L), discrete."""
+        return control.feedback(self.loop, 1)
+
+    def plot(self, fig=None):
+        """Bode plot of L with the margins, and the closed-loop step response; return the figure."""
+        import matplotlib.pyplot as plt
+
+        fig = fig or plt.figure(figsize=(8, 7))
+        ax1, ax2, ax3 = fig.subplots(3, 1)
+        w = np.logspace(np.log10(2 * np.pi * 1.0), np.log10(np.pi / self.dt), 400)
+        resp = control.frequency_response(self.loop, w)
+        mag = np.abs(resp.complex.ravel())
+        phase = np.unwrap(np.angle(resp.complex.ravel())) * 180 / np.pi
+        f = w / (2 * np.pi)
+        ax1.loglog(f, mag)
+        ax1.axhline(1.0, color="k", lw=0.6)
+        ax1.axvline(self.crossover, color="tab:red", lw=0.6, ls="--")
+        ax1.set_ylabel("|L|")
+        ax2.semilogx(f, phase)
+        ax2.axhline(-180, color="k", lw=0.6)
+        ax2.set_ylabel("phase L (deg)")
+        ax2.set_xlabel("f (Hz)")
+        resp = control.step_response(self.closed_loop(), T=np.arange(0, 40) * self.dt)
+        ax3.step(resp.time * 1e3, np.ravel(resp.outputs), where="post")
+        ax3.set_xlabel("t (ms)")
+        ax3.set_ylabel("step response")
+        for ax in (ax1, ax2, ax3):
+            ax.grid(True, alpha=0.3)
+        fig.suptitle(
+            f"fine loop, {self.mode}: crossover {self.crossover:.0f} Hz, PM {self.phase_margin:.0f} deg, "
+            f"GM {20 * np.log10(self.gain_margin):.1f} dB"
+        )
+        fig.tight_layout()
+        return fig
+
+
+def design_fine_loop(params, mode, *, bandwidth=300.0, phase_margin=60.0, dt=100e-6, latency=40e-6,
+                     u_range=(-150.0, 150.0), slew_margin=0.25):
+    """Design the fine-mode PI on the linear stick model; report its margins.
+
+    The plant is :func:`stickskid_ctrl.linear.discrete_stick_model` at the
+    control period (U -> position), with ``ceil(latency / dt)`` samples of
+    delay. The PI C(z) = kp + ki dt z/(z-1) is chosen so that |L| = 1 at
+    `bandwidth` with the phase margin `phase_margin`; when a PI cannot give
+    that much phase there (a static plant with delay leaves at most the
+    integrator's), kp = 0 and the margin is what the integrator leaves.
+    The margins are python-control's :func:`control.stability_margins`.
+
+    Parameters
+    ----------
+    params : Parameters
+        The model.
+    mode : {"linear", "angular"}
+    bandwidth : float
+        Gain crossover (Hz), below a fifth of the Nyquist frequency 1/(2 dt).
+    phase_margin : float
+        Phase margin asked at the crossover (deg), in (0, 90).
+    dt : float
+        Control period (s).
+    latency : float
+        Measurement latency (s), >= 0.
+    u_range : (float, float)
+        Voltage range of the fine mode (V), U_min <= 0 < U_max.
+    slew_margin : float
+        Fraction in (0, 1] of the stick limit slope the voltage may use.
+
+    Returns
+    -------
+    FineLoopDesign
+
+    Raises
+    ------
+    ValueError
+        For a bandwidth or margin out of range, or a design whose loop is
+        not stable.
+
+    Examples
+    --------
+    >>> from stickskid_ctrl import Parameters
+    >>> d = design_fine_loop(Parameters.dynamic(), "angular", bandwidth=200.0)
+    >>> d.kp >= 0 and d.ki > 0, f"{d.slew_limit:.2e} V/s"
+    (True, '6.98e+05 V/s')
+    """
+    if not isinstance(params, Parameters):
+        raise TypeError(f"`params` must be a stickskid_ctrl.Parameters, got {type(params).__name__}")
+    mode = check_mode(mode)
+    dt = _real("dt", dt, "s", "positive", lambda v: v > 0)
+    bandwidth = _real("bandwidth", bandwidth, "Hz", f"in (0, {0.1 / dt:g}] (a fifth of Nyquist)",
+                      lambda v: 0 < v <= 0.1 / dt)
+    phase_margin = _real("phase_margin", phase_margin, "deg", "in (0, 90)", lambda v: 0 < v < 90)
+    latency = _real("latency", latency, "s", "non-negative", lambda v: v >= 0)
+    slew_margin = _real("slew_margin", slew_margin, "", "in (0, 1]", lambda v: 0 < v <= 1)
+    u_range = _u_range(u_range)
+
+    Gd = discrete_stick_model(params, mode, dt)
+    P = Gd[0, 0]
+    g = float(control.dcgain(P))
+    if not g != 0:
+        raise ValueError("the stick model has no static gain from U to the position: nothing to control")
+    # scale to a unit static gain: python-control's margins are computed on O(1) coefficients
+    Pn = control.ss(P.A, P.B, P.C / g, P.D / g, dt)
+    delay = int(math.ceil(latency / dt - 1e-9))
+    if delay:
+        Pn = control.ss(control.tf([1.0], [1.0] + [0.0] * delay, dt)) * Pn
+    wc = 2 * math.pi * bandwidth
+    z = np.exp(1j * wc * dt)
+    Pz = complex(np.ravel(Pn(z))[0])
+    Ct = np.exp(1j * math.radians(phase_margin - 180.0)) / Pz  # C(z) needed at the crossover
+    w = z / (z - 1.0)  # the integrator's z / (z - 1)
+    kin = Ct.imag / (dt * w.imag)  # ki dt Im(w) = Im(Ct)
+    kpn = Ct.real - kin * dt * w.real
+    if kpn < 0 or kin <= 0:
+        # a PI cannot give that phase: integral only, |L(z)| = 1 at the crossover
+        kpn = 0.0
+        kin = 1.0 / (dt * abs(w * Pz))
+    C = control.tf([kpn + kin * dt, -kpn], [1.0, -1.0], dt)
+    L = control.ss(C) * Pn
+    gm, pm, sm, wpc, wgc, wms = control.stability_margins(L, returnall=False)
+    cl = control.feedback(L, 1)
+    if not np.all(np.abs(cl.poles()) < 1):
+        raise ValueError(f"the fine loop at {bandwidth!r} Hz is unstable; lower `bandwidth`")
+    slew = slew_margin * stick_limit_slope(params, mode) / 2.0
+    return FineLoopDesign(
+        mode=mode,
+        kp=float(kpn / g),
+        ki=float(kin / g),
+        dt=dt,
+        bandwidth=bandwidth,
+        crossover=float(wgc) / (2 * math.pi),
+        gain_margin=float(gm),
+        phase_margin=float(pm),
+        stability_margin=float(sm),
+        delay=delay,
+        dc_gain=g,
+        slew_limit=float(slew),
+        u_range=u_range,
+        plant=Pn,
+        controller=C,
+        loop=L,
+    )
+
+
+# ------------------------------------------------------------- supervisor
+#: Supervisor states of one mode, in the order a move goes through them.
+STATES = ("wait", "coarse", "fine", "exit", "hold")
+_STATE_CODE = {s: i for i, s in enumerate(STATES)}
+
+
+class PositioningController:
+    """The supervisor of both modes, its fine loops, observers and limits.
+
+    Built on a *model* of the plant (``params``): the fine loops are designed
+    on its linear stick model, the step size and skid threshold are measured
+    on its hybrid simulation (:func:`stickskid_ctrl.closed_loop.reachability`);
+    the observers start from them and learn the real ones on line.
+    :func:`stickskid_ctrl.closed_loop.run_closed_loop` runs it on a plant.
+
+    Parameters
+    ----------
+    params : Parameters
+        The controller's model of the plant.
+    sensor : PositionSensor, optional
+        The sensor the observers are tuned for (default
+        :class:`~stickskid_ctrl.sensor.PositionSensor`).
+    tol_x, tol_theta : float
+        Tolerances on the final position (m, rad). Defaults 1 nm and 0.1 urad.
+    u_range : (float, float)
+        Voltage range in stick (V), default +-150 V: the push-pull
+        electrodes are driven at +U and -U (MODEL.md §1), so reversing U
+        swaps them at the same field strength. Coarse drives use 0..amplitude.
+    amplitude, frequency : float
+        Full sawtooth amplitude (V) and frequency (Hz): 150 V, 9800 Hz.
+    threshold_margin : float
+        The lowest amplitude used is the model's skid threshold times
+        ``1 + threshold_margin`` (default 0.75: the threshold scales as
+        mu_s N / q33, and N +-30 %, mu_s +-20 %, q33 +-10 % move it by up to
+        1.3 * 1.2 / 0.9 = 1.73).
+    bandwidth : float
+        Fine-loop crossover (Hz), default 300 Hz (see :func:`design_fine_loop`).
+    control_period : float
+        Fine control period (s), a whole number of sensor periods; default 100 us.
+    travel_x, travel_theta : float
+        Stated travel: targets with |x| > travel_x (m) or |theta| >
+        travel_theta (rad) are refused. Defaults 1 mm and pi rad.
+    hold_time : float
+        Time (s) both modes must stay in hold before the run ends; default 2 ms.
+    verify_std : float
+        The run ends only when both estimates' standard deviations are below
+        ``verify_std`` times their tolerances (default 0.2), so that a
+        remaining error is seen, and corrected, before the end.
+    observer_options : dict, optional
+        Keyword arguments for :class:`~stickskid_ctrl.observer.AxisObserver`.
+
+    Raises
+    ------
+    ValueError
+        When a mode of the model is not reachable (its stick travel does
+        not cover its smallest reliable step), for an impossible tolerance
+        (below three times the steady-state standard deviation the observer
+        can reach), or bad settings.
+    """
+
+    def __init__(self, params, *, sensor=None, tol_x=1e-9, tol_theta=0.1e-6, u_range=(-150.0, 150.0),
+                 amplitude=150.0, frequency=9800.0, threshold_margin=0.75, bandwidth=300.0,
+                 control_period=100e-6, travel_x=1e-3, travel_theta=math.pi, hold_time=2e-3,
+                 verify_std=0.2, observer_options=None):
+        from .closed_loop import reachability
+        from .drive import Sawtooth
+        from .sensor import PositionSensor
+
+        if not isinstance(params, Parameters):
+            raise TypeError(f"`params` must be a stickskid_ctrl.Parameters, got {type(params).__name__}")
+        self.params = params
+        self.sensor = PositionSensor() if sensor is None else sensor
+        if not isinstance(self.sensor, PositionSensor):
+            raise TypeError(f"`sensor` must be a PositionSensor, got {type(self.sensor).__name__}")
+        self.u_range = _u_range(u_range)
+        self.amplitude = _real("amplitude", amplitude, "V", "in (0, 1000]", lambda v: 0 < v <= 1000)
+        self.frequency = _real("frequency", frequency, "Hz", "positive", lambda v: v > 0)
+        self.threshold_margin = _real("threshold_margin", threshold_margin, "", "non-negative", lambda v: v >= 0)
+        self.control_period = _real("control_period", control_period, "s", "positive", lambda v: v > 0)
+        ratio = self.control_period / self.sensor.period
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(f"`control_period` = {control_period!r} s breaks the rule: must be a whole number "
+                             f"of sensor periods ({self.sensor.period!r} s)")
+        self.travel = {"linear": _real("travel_x", travel_x, "m", "positive", lambda v: v > 0),
+                       "angular": _real("travel_theta", travel_theta, "rad", "positive", lambda v: v > 0)}
+        self.tol = {"linear": _real("tol_x", tol_x, "m", "positive", lambda v: v > 0),
+                    "angular": _real("tol_theta", tol_theta, "rad", "positive", lambda v: v > 0)}
+        self.hold_time = _real("hold_time", hold_time, "s", "non-negative", lambda v: v >= 0)
+        self.verify_std = _real("verify_std", verify_std, "", "in (0, 1]", lambda v: 0 < v <= 1)
+        self.drive = Sawtooth(self.amplitude, self.frequency)
+        self.observer_options = dict(observer_options or {})
+        self.reach, self.fine, self.kappa, self.floor = {}, {}, {}, {}
+        for mode in MODES:
+            r = reachability(params, mode, u_range=self.u_range, drive=self.drive)
+            if not r.covered:
+                raise ValueError(f"the model is not reachable in {mode} mode: {r.message}")
+            self.reach[mode] = r
+            self.kappa[mode] = r.full_step / self.amplitude
+            self.floor[mode] = min(self.amplitude, r.threshold * (1.0 + self.threshold_margin))
+            self.fine[mode] = design_fine_loop(params, mode, bandwidth=bandwidth, dt=self.control_period,
+                                               latency=self.sensor.latency, u_range=self.u_range)
+            obs = self.new_observer(mode)
+            floor_std = obs.steady_state_std()
+            if not self.verify_std * self.tol[mode] >= 1.2 * floor_std:
+                name = "tol_x" if mode == "linear" else "tol_theta"
+                raise ValueError(
+                    f"`{name}` = {self.tol[mode]!r} is impossible: the estimate must reach a standard deviation of "
+                    f"{self.verify_std:g} x tolerance, but the {mode} observer settles at {floor_std:.3g} (sensor "
+                    f"noise averaged against the assumed drift); the smallest tolerance is "
+                    f"{1.2 * floor_std / self.verify_std:.3g}")
+
+    def new_observer(self, mode):
+        """A fresh :class:`~stickskid_ctrl.observer.AxisObserver` of `mode`, primed with the model's step."""
+        from .observer import AxisObserver
+
+        opts = dict(kappa=self.kappa[mode], threshold=self.reach[mode].threshold)
+        opts.update(self.observer_options)
+        return AxisObserver(self.params, mode, self.sensor, **opts)
+
+    def check_target(self, target):
+        """Return the target as two floats (m, rad) or raise ValueError naming the stated travel."""
+        try:
+            x, th = (float(v) for v in target)
+        except (TypeError, ValueError):
+            raise TypeError(f"`target` must be a pair (x in m, theta in rad), got {target!r}") from None
+        for name, v, mode, unit in (("x", x, "linear", "m"), ("theta", th, "angular", "rad")):
+            if not math.isfinite(v):
+                raise ValueError(f"`target` {name} = {v!r} {unit} breaks the rule: must be finite")
+            if abs(v) > self.travel[mode]:
+                raise ValueError(f"`target` {name} = {v!r} {unit} is beyond the stated travel "
+                                 f"+-{self.travel[mode]!r} {unit}")
+        return x, th
+
+    def start(self, target, t0=0.0):
+        """A new :class:`Session` bringing the microsystem from rest at `t0` to `target`."""
+        return Session(self, self.check_target(target), t0)
+
+
+class _Axis:
+    """Supervisor state of one mode."""
+
+    def __init__(self, ctl, mode, target):
+        self.ctl = ctl
+        self.mode = mode
+        self.target = target
+        self.tol = ctl.tol[mode]
+        self.obs = ctl.new_observer(mode)
+        self.design = ctl.fine[mode]
+        self.state = "wait"
+        self.U = 0.0
+        self.e_prev = None
+        self.sat = 0
+        self.settle = 0
+        self.hold_since = None
+        self.steps_commanded = 0
+        self.history = []  # (t, state)
+
+    def set_state(self, t, state):
+        if state != self.state or not self.history:
+            self.history.append((t, state))
+        self.state = state
+        if state == "hold":
+            self.hold_since = t
+        if state == "fine":
+            self.e_prev = None
+            self.sat = 0
+            self.settle = 0
+
+    # ---------------------------------------------------------------- coarse
+    def next_chunk(self, t):
+        """(n periods, amplitude V, direction) of the next coarse chunk, or None when in the fine window."""
+        ctl = self.ctl
+        x, _ = self.obs.estimate(t)
+        kappa = self.obs.kappa
+        g = self.obs.fine_gain
+        lo, hi = ctl.u_range
+        half = 0.5 * abs(g) * (hi - lo)
+        D = self.target - x - g * 0.5 * (lo + hi)  # aim at the middle of the fine window
+        enter = 0.5 * half  # hysteresis: fine mode leaves only when its voltage saturates
+        if abs(D) <= enter:
+            return None
+        sgn = 1 if D > 0 else -1
+        s_max = kappa * ctl.amplitude
+        floor = ctl.floor[self.mode]
+        s_floor = kappa * floor
+        if abs(D) >= s_floor:
+            n = math.ceil(abs(D) / s_max - 1e-9)
+            A = min(max(abs(D) / (n * kappa), floor), ctl.amplitude)
+            # long runs in one chunk; the last three periods one by one, re-planned
+            return (n - 3 if n > 4 else 1), A, sgn
+        if abs(abs(D) - s_floor) <= enter:
+            return 1, floor, sgn
+        return 1, floor, -sgn  # a step back; the next one lands
+
+    # ---------------------------------------------------------------- fine
+    def fine_tick(self, t, dt):
+        """New voltage at t + dt (V) from the PI; updates the state (fine -> hold or exit)."""
+        d = self.design
+        x, s = self.obs.estimate(t, U=self.U)
+        e = self.target - x
+        if self.e_prev is None:
+            self.e_prev = e  # bumpless: no proportional kick on entry
+        # gains designed for the model's static gain; scaled to the learnt one
+        k = d.dc_gain / self.obs.fine_gain if self.obs.fine_gain * d.dc_gain > 0 else 1.0
+        du = k * (d.kp * (e - self.e_prev) + d.ki * dt * e)
+        self.e_prev = e
+        lim = d.slew_limit * dt
+        du = min(max(du, -lim), lim)
+        lo, hi = d.u_range
+        u = min(max(self.U + du, lo), hi)
+        push = (u >= hi and e * d.dc_gain > 0) or (u <= lo and e * d.dc_gain < 0)
+        self.sat = self.sat + 1 if (push and abs(e) > 2 * self.tol) else 0
+        if self.sat >= 3:
+            self.set_state(t, "exit")
+        elif abs(e) <= 0.25 * self.tol and s <= 0.25 * self.tol:
+            self.settle += 1
+            if self.settle >= 2:
+                self.set_state(t, "hold")
+                u = self.U
+        else:
+            self.settle = 0
+        return u
+
+    def exit_tick(self, dt):
+        lim = self.design.slew_limit * dt
+        return math.copysign(max(abs(self.U) - lim, 0.0), self.U)
+
+    def hold_check(self, t):
+        x, s = self.obs.estimate(t, U=self.U)
+        # in hold the estimate is certain (std < tol / 4): a drift past a quarter tol is real
+        if abs(self.target - x) > 0.25 * self.tol:
+            self.set_state(t, "fine")
+
+
+class Session:
+    """One run of a :class:`PositioningController` towards a target: decisions and observers.
+
+    :func:`stickskid_ctrl.closed_loop.run_closed_loop` calls :meth:`plan` at
+    the end of every span of simulated time, after delivering the readings
+    that have arrived (:meth:`deliver`); :meth:`plan` returns the next span
+    and the drive of each mode over it, or None when the move is over.
+    """
+
+    def __init__(self, ctl, target, t0=0.0):
+        self.ctl = ctl
+        self.target = {"linear": target[0], "angular": target[1]}
+        self.axes = {m: _Axis(ctl, m, self.target[m]) for m in MODES}
+        for ax in self.axes.values():
+            ax.set_state(t0, "wait")
+        self.done = False
+        self.t = t0
+
+    @property
+    def observers(self):
+        return {m: ax.obs for m, ax in self.axes.items()}
+
+    def deliver(self, mode, t, z):
+        """Give the observer of `mode` the readings z taken at times t (in time order)."""
+        self.axes[mode].obs.process(t, z)
+
+    def _tick_after(self, t):
+        # control instants on the sensor's grid, computed as the simulator's grid is
+        dt = self.ctl.sensor.period
+        m = int(round(self.ctl.control_period / dt))
+        k = (math.floor(t / (m * dt) + 1e-9) + 1) * m
+        return k * dt
+
+    def plan(self, t):
+        """The next span: (t_next, {mode: drive}), or None when every mode has held long enough."""
+        from .drive import PiecewiseLinear, Sawtooth
+
+        ctl = self.ctl
+        self.t = t
+        axes = [self.axes[m] for m in MODES]
+        on_tick = abs(t / ctl.control_period - round(t / ctl.control_period)) < 1e-6
+        coarse = next((a for a in axes if a.state == "coarse"), None)
+        chunk = None
+        if coarse is not None:
+            chunk = coarse.next_chunk(t)
+            if chunk is None:
+                coarse.set_state(t, "fine")
+                coarse = None
+        if coarse is None:
+            # hand out the coarse token: modes in order, one at a time
+            for a in axes:
+                if a.state == "wait":
+                    if a.obs.n_updates >= 3:
+                        chunk = a.next_chunk(t)
+                        if chunk is None:
+                            a.set_state(t, "fine")
+                        else:
+                            a.set_state(t, "coarse")
+                            coarse = a
+                    break
+                if a.state == "exit" and a.U == 0.0:
+                    chunk = a.next_chunk(t)
+                    if chunk is None:
+                        a.set_state(t, "fine")
+                    else:
+                        a.set_state(t, "coarse")
+                        coarse = a
+                        break
+        drives = {}
+        if coarse is not None:
+            n, A, sgn = chunk
+            saw = Sawtooth(A, ctl.frequency, direction=sgn, t0=t)
+            t_next = t + n * saw.period
+            coarse.steps_commanded += n
+            drives[coarse.mode] = saw
+        else:
+            waiting = any(a.state == "wait" for a in axes)
+            if all(a.state == "hold" for a in axes):
+                for a in axes:
+                    a.hold_check(t)
+                held = all(a.state == "hold" for a in axes)
+                if held and t - max(a.hold_since for a in axes) >= ctl.hold_time - 1e-12 and all(
+                        a.obs.estimate(t, U=a.U)[1] <= ctl.verify_std * a.tol for a in axes):
+                    self.done = True
+                    return None
+            active = any(a.state in ("fine", "exit") for a in axes)
+            if active or waiting:
+                t_next = self._tick_after(t)
+            else:
+                # everything holds: long spans, checked at each
+                t_next = self._tick_after(t + max(ctl.hold_time / 4, ctl.control_period) - ctl.control_period)
+            dt = t_next - t
+            for a in axes:
+                if a.state == "fine" and on_tick and not waiting:
+                    u = a.fine_tick(t, dt)
+                elif a.state == "exit" and on_tick:
+                    u = a.exit_tick(dt)
+                else:
+                    u = a.U
+                drives[a.mode] = PiecewiseLinear([t, t_next], [a.U, u])
+                a.U = u
+        for a in axes:
+            if a.mode not in drives:
+                drives[a.mode] = PiecewiseLinear([t, t_next], [a.U, a.U])
+            a.obs.add_drive(t, t_next, drives[a.mode])
+        return t_next, drives

@@ -1,0 +1,233 @@
+"""Closed-loop positioning on the hybrid plant (stickskid_ctrl.closed_loop, stickskid_ctrl.controller)."""
+
+import dataclasses
+import math
+from types import SimpleNamespace
+
+import control
+import numpy as np
+import pytest
+
+from stickskid_ctrl import Parameters
+from stickskid_ctrl.closed_loop import assert_reaches, perturbed, reachability, run_closed_loop
+from stickskid_ctrl.controller import PositioningController, design_fine_loop
+from stickskid_ctrl.observer import analytic_step_gain
+
+P = Parameters.dynamic()
+MODES = ("linear", "angular")
+
+
+@pytest.fixture(scope="module")
+def ctl():
+    return PositioningController(P)
+
+
+# ------------------------------------------------------------ reachability
+@pytest.mark.parametrize("mode", MODES)
+def test_default_set_is_reachable_and_the_figures_are_physical(mode):
+    r = reachability(P, mode)
+    assert r.covered and r.ratio > 1.5
+    # the step is rs (or rs/R) times the swing of phi, q33 d33 A / ri (MODEL.md §10), to 1 %
+    assert r.full_step == pytest.approx(analytic_step_gain(P, mode) * 150.0, rel=0.01)
+    A = r.smallest_step_drive.amplitude
+    assert A == pytest.approx(1.1 * r.threshold, rel=1e-9)
+    # near the threshold the skid starts late in the fall: the step is a few % short of proportional
+    assert 0.9 * analytic_step_gain(P, mode) * A < r.smallest_step <= 1.01 * analytic_step_gain(P, mode) * A
+    # stick travel: the push-pull residual over 300 V (MODEL.md §7)
+    g = (P.rs * P.q33 * P.d33 / P.ri + P.q31 * P.d31) if mode == "linear" else \
+        (P.rs / P.R * P.q33 * P.d33 / P.ri + P.q31 * P.d31 / (P.R + P.rs + P.e))
+    assert r.stick_travel == pytest.approx(300.0 * g, rel=1e-9)
+
+
+def test_skid_threshold_scales_with_static_friction():
+    # the fall's transient demand is proportional to the amplitude, so the threshold scales as mu_s N
+    base = reachability(P, "angular").threshold
+    heavy = reachability(dataclasses.replace(P, N=1.3 * P.N), "angular").threshold
+    assert heavy / base == pytest.approx(1.3, rel=0.03)
+
+
+def test_short_voltage_range_is_not_covered_and_says_why():
+    r = reachability(P, "linear", u_range=(0.0, 30.0))
+    assert not r.covered
+    assert "does NOT cover" in r.message and "nm" in r.message
+
+
+def test_loop_refuses_an_unreachable_plant(ctl):
+    # q33 down 15 %: the push-pull residual nearly cancels (0.0025 nm/V), 0.75 nm of stick travel
+    plant = dataclasses.replace(P, q33=0.85)
+    with pytest.raises(ValueError, match="not reachable in linear mode: .*does NOT cover the smallest reliable step"):
+        run_closed_loop(plant, ctl, target=(1e-6, 0.0))
+
+
+def test_controller_refuses_an_unreachable_model():
+    with pytest.raises(ValueError, match="model is not reachable"):
+        PositioningController(P, u_range=(0.0, 30.0))
+
+
+# -------------------------------------------------------------- refusals
+def test_target_beyond_travel_is_refused(ctl):
+    with pytest.raises(ValueError, match=r"`target` x = 0.002 m is beyond the stated travel \+-0.001 m"):
+        run_closed_loop(P, ctl, target=(2e-3, 0.0))
+
+
+def test_impossible_tolerance_is_refused():
+    with pytest.raises(ValueError, match="`tol_theta` = 1e-09 is impossible"):
+        PositioningController(P, tol_theta=1e-9)
+
+
+# ------------------------------------------------------------ fine design
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("bandwidth", [100.0, 300.0, 800.0])
+def test_fine_design_meets_its_crossover_and_margins(mode, bandwidth):
+    d = design_fine_loop(P, mode, bandwidth=bandwidth, phase_margin=60.0)
+    # independent check of the loop at the crossover, rebuilt from the gains and the ZOH model
+    Gd = control.ss(*control.ssdata(d.plant), d.dt)
+    z = np.exp(1j * 2 * math.pi * bandwidth * d.dt)
+    C = d.kp * d.dc_gain + d.ki * d.dc_gain * d.dt * z / (z - 1)
+    L = C * complex(np.ravel(Gd(z))[0])
+    assert abs(L) == pytest.approx(1.0, rel=1e-6)
+    pm = 180 + math.degrees(np.angle(L))
+    assert pm == pytest.approx(d.phase_margin, abs=0.1)
+    assert d.phase_margin >= 60 - 1e-6  # the PI meets it, or the integrator alone gives more
+    assert d.crossover == pytest.approx(bandwidth, rel=1e-3)
+    assert d.gain_margin > 1 and np.all(np.abs(d.closed_loop().poles()) < 1)
+
+
+def test_fine_design_refuses_a_crossover_near_nyquist():
+    with pytest.raises(ValueError, match="`bandwidth`"):
+        design_fine_loop(P, "linear", bandwidth=2000.0, dt=100e-6)
+
+
+# ---------------------------------------------------------- closed loop
+@pytest.mark.parametrize("target", [(4.1e-6, -0.37e-3), (-35e-9, 2.2e-6)])
+def test_reaches_targets_within_tolerance_and_budget(ctl, target):
+    r = run_closed_loop(P, ctl, target=target)
+    # the issue's accuracy: 1 nm and 0.1 urad, settled within 1.2 x the steps' time + 5 ms
+    assert_reaches(r, tol_x=1e-9, tol_theta=0.1e-6, max_settling_time="budget")
+    # the observer beat the sensor noise (2 nm, 0.5 urad) by averaging
+    assert r.estimate_std[0] < 0.25 * 2e-9 and r.estimate_std[1] < 0.25 * 0.5e-6
+    # every commanded period made one skid
+    assert r.steps_made == r.steps_commanded
+    # the step count is what the distance asks at full amplitude, plus the approach's few
+    full = {m: reachability(P, m).full_step for m in MODES}
+    for m, tgt in zip(MODES, target):
+        assert abs(tgt) / full[m] <= r.steps_commanded[m] <= math.ceil(abs(tgt) / full[m]) + 4
+    # both modes went through coarse (or needed none), fine and hold
+    for m in MODES:
+        states = [s for _, s in r.mode_history[m]]
+        assert states[0] == "wait" and states[-1] == "hold"
+
+
+def test_reaches_target_on_a_plant_unlike_its_model(ctl):
+    plant = dataclasses.replace(P, N=1.25 * P.N, mu_s=0.85 * P.mu_s, mu_c=0.85 * P.mu_c, q33=0.93)
+    r = run_closed_loop(plant, ctl, target=(-2.6e-6, 0.21e-3))
+    assert_reaches(r, max_settling_time="budget")
+    # it learnt the plant's step, 7 % smaller than the model's
+    full = reachability(plant, "linear").full_step / 150.0
+    assert r.kappa["linear"] == pytest.approx(full, rel=0.005)
+    assert abs(r.kappa["linear"] / ctl.kappa["linear"] - 1) > 0.05
+
+
+def test_lost_samples_and_long_latency_do_not_derail_it(ctl):
+    sensor = dataclasses.replace(ctl.sensor, dropout=0.3, latency=250e-6, seed=21)
+    r = run_closed_loop(P, ctl, target=(1.3e-6, -0.08e-3), sensor=sensor)
+    assert np.isnan(r.z_x).mean() > 0.25 and np.isnan(r.z_theta).mean() > 0.25
+    assert_reaches(r, max_settling_time="budget")
+
+
+def test_nan_readings_in_hold_leave_the_voltage_alone(ctl):
+    from stickskid_ctrl.drive import PiecewiseLinear
+
+    s = ctl.start((0.0, 0.0))
+    ax = s.axes["linear"]
+    ax.obs.add_drive(0.0, 1e-3, PiecewiseLinear([0.0, 1e-3], [0.0, 0.0]))
+    t = np.arange(1, 51) * 2e-5
+    ax.obs.process(t, np.full(50, 1e-10))
+    x_before, s_before = ax.obs.estimate(t[-1])
+    ax.obs.add_drive(1e-3, 2e-3, PiecewiseLinear([1e-3, 2e-3], [0.0, 0.0]))
+    ax.obs.process(np.arange(51, 101) * 2e-5, np.full(50, np.nan))
+    x_after, s_after = ax.obs.estimate(2e-3)
+    assert x_after == pytest.approx(x_before, rel=1e-12) and s_after >= s_before
+    assert ax.obs.n_lost == 50
+
+
+# ---------------------------------------------------------- supervisor
+class _StubObserver:
+    """Estimates on demand: the supervisor's logic without a plant."""
+
+    def __init__(self, x, s, kappa=2.5e-10, g=4e-11):
+        self.x, self.s, self.kappa, self.fine_gain, self.n_updates = x, s, kappa, g, 10
+
+    def estimate(self, t=None, U=None):
+        return self.x + self.fine_gain * (U or 0.0), self.s
+
+    def add_drive(self, *a):
+        pass
+
+
+def test_coarse_plan_is_proportional_to_the_remaining_distance(ctl):
+    ax = ctl.start((10e-6, 0.0)).axes["linear"]
+    ax.obs = _StubObserver(0.0, 1e-9)
+    n, A, sgn = ax.next_chunk(0.0)
+    # 10 um at 37.5 nm a period: 267 periods at 149.8 V, sent as 264 then three single ones
+    assert (n, sgn) == (264, 1) and A == pytest.approx(10e-6 / (267 * 2.5e-10), rel=1e-12)
+    ax.obs.x = 10e-6 - 30e-9  # 30 nm to go: one period at 30 / 0.25 = 120 V
+    assert ax.next_chunk(0.0) == (1, pytest.approx(120.0), 1)
+    ax.obs.x = 10e-6 + 4e-9  # inside the fine window (+-6 nm) but past its inner half: one floor step back
+    assert ax.next_chunk(0.0) == (1, pytest.approx(ctl.floor["linear"]), -1)
+    ax.obs.x = 10e-6 + 2e-9  # within half the half-window: fine mode's turn
+    assert ax.next_chunk(0.0) is None
+
+
+def test_short_distance_takes_a_step_back_then_lands(ctl):
+    c = PositioningController(P, u_range=(-45.0, 45.0))  # +-1.8 nm of fine window, floor step 5.4 nm
+    ax = c.start((4e-9, 0.0)).axes["linear"]
+    ax.obs = _StubObserver(0.0, 1e-10)
+    n, A, sgn = ax.next_chunk(0.0)
+    assert (n, A, sgn) == (1, pytest.approx(c.floor["linear"]), -1)
+    ax.obs.x = -c.floor["linear"] * 2.5e-10
+    n, A, sgn = ax.next_chunk(0.0)
+    assert sgn == 1 and A * 2.5e-10 == pytest.approx(4e-9 + c.floor["linear"] * 2.5e-10)
+
+
+def test_fine_saturation_hands_back_to_coarse_and_hold_has_hysteresis(ctl):
+    ax = ctl.start((0.0, 0.0)).axes["linear"]
+    ax.obs = _StubObserver(-50e-9, 1e-11)  # 50 nm short: far beyond the 6 nm the voltage can reach
+    ax.set_state(0.0, "fine")
+    for k in range(400):
+        ax.U = ax.fine_tick(k * 1e-4, 1e-4)
+        if ax.state != "fine":
+            break
+    assert ax.state == "exit" and ax.U == pytest.approx(150.0)
+    for _ in range(100):
+        ax.U = ax.exit_tick(1e-4)  # slew-limited ramp back to 0 V, then coarse
+    assert ax.U == 0.0
+    # hold: entered below a quarter tolerance with a certain estimate, left only past a quarter
+    ax.obs = _StubObserver(0.1e-9, 0.1e-9, g=4e-11)
+    ax.set_state(0.0, "fine")
+    for k in range(5):
+        ax.U = ax.fine_tick(k * 1e-4, 1e-4)
+    assert ax.state == "hold"
+    ax.obs.x = 0.2e-9 - ax.obs.fine_gain * ax.U
+    ax.hold_check(1e-3)
+    assert ax.state == "hold"
+    ax.obs.x = 0.3e-9 - ax.obs.fine_gain * ax.U
+    ax.hold_check(1e-3)
+    assert ax.state == "fine"
+
+
+# --------------------------------------------------------- assert helper
+def test_assert_reaches_says_what_missed():
+    r = SimpleNamespace(final_error=(1.5e-9, -0.2e-6), tolerance=(1e-9, 0.1e-6), success=True, message="",
+                        settling_time=0.03, settling_budget=0.02, target=(1e-6, 0.5e-3))
+    with pytest.raises(AssertionError, match=r"x error \+1.500 nm > 1.000 nm; theta error -0.2000 urad > "
+                                             r"0.1000 urad; settling time 30.000 ms > 20.000 ms"):
+        assert_reaches(r, max_settling_time="budget")
+
+
+def test_perturbed_stays_inside_the_stated_box():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        q = perturbed(P, rng)
+        assert 0.7 <= q.N / P.N <= 1.3 and 0.8 <= q.mu_s / P.mu_s <= 1.2 and 0.9 <= q.q33 / P.q33 <= 1.1
+        assert q.mu_s / P.mu_s == pytest.approx(q.mu_c / P.mu_c)
