@@ -74,3 +74,22 @@ __all__ += [
     "identify_piezo",
     "PiezoIdentification",
 ]
+
+# issue 5: closed-loop positioning (sensor, observer, supervisor, runs on the hybrid plant)
+from .closed_loop import ClosedLoopResult, Reachability, assert_reaches, reachability, run_closed_loop  # noqa: E402
+from .controller import FineLoopDesign, PositioningController, design_fine_loop  # noqa: E402
+from .observer import AxisObserver  # noqa: E402
+from .sensor import PositionSensor  # noqa: E402
+
+__all__ += [
+    "PositionSensor",
+    "AxisObserver",
+    "FineLoopDesign",
+    "design_fine_loop",
+    "PositioningController",
+    "Reachability",
+    "reachability",
+    "ClosedLoopResult",
+    "run_closed_loop",
+    "assert_reaches",
+]

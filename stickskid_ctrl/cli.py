@@ -211,11 +211,59 @@ def _run_identify(args):
     return 0 if res.success else 1
 
 
+# ----------------------------------------------------------------- track
+def _add_track(sub):
+    s = sub.add_parser("track", help="bring the hybrid plant to (x, theta) in closed loop; print errors, steps, "
+                                     "settling; write a plot")
+    s.add_argument("--x", type=float, required=True, metavar="METRES",
+                   help="target along the spindle (m); a negative one as --x=-2e-6")
+    s.add_argument("--theta", type=float, required=True, metavar="RADIANS",
+                   help="target angle (rad); a negative one as --theta=-2e-4")
+    s.add_argument("--params", default="dynamic",
+                   help="the plant: 'dynamic' (default), 'paper' or a Parameters JSON file")
+    s.add_argument("--set", action="append", metavar="NAME=VALUE", help="change one plant parameter (SI units)")
+    s.add_argument("--model", default="dynamic",
+                   help="the controller's model: 'dynamic' (default), 'paper' or a Parameters JSON file")
+    s.add_argument("--tol-x", type=float, default=1e-9, help="tolerance on x in m (default 1e-9)")
+    s.add_argument("--tol-theta", type=float, default=0.1e-6, help="tolerance on theta in rad (default 1e-7)")
+    s.add_argument("--seed", type=int, default=0, help="sensor noise seed (default 0)")
+    s.add_argument("--out", default="stickskid-out", help="folder for closed_loop.png (default stickskid-out)")
+
+
+def _run_track(args):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .closed_loop import run_closed_loop
+    from .controller import PositioningController
+    from .params import Parameters
+    from .sensor import PositionSensor
+
+    plant = _params_from(args)
+    model = {"dynamic": Parameters.dynamic, "paper": Parameters.paper}.get(args.model)
+    model = model() if model else Parameters.from_json(args.model)
+    ctl = PositioningController(model, sensor=PositionSensor(seed=args.seed), tol_x=args.tol_x,
+                                tol_theta=args.tol_theta)
+    r = run_closed_loop(plant, ctl, target=(args.x, args.theta))
+    print(r.summary())
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    fig = r.plot()
+    png = out / "closed_loop.png"
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    print(f"wrote {png}")
+    return 0 if (r.success and r.reached) else 1
+
+
 COMMANDS = {
     "demo": (_add_demo, _run_demo),
     "simulate": (_add_simulate, _run_simulate),
     "linearise": (_add_linearise, _run_linearise),
     "identify": (_add_identify, _run_identify),
+    "track": (_add_track, _run_track),
 }
 
 

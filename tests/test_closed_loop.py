@@ -231,3 +231,15 @@ def test_perturbed_stays_inside_the_stated_box():
         q = perturbed(P, rng)
         assert 0.7 <= q.N / P.N <= 1.3 and 0.8 <= q.mu_s / P.mu_s <= 1.2 and 0.9 <= q.q33 / P.q33 <= 1.1
         assert q.mu_s / P.mu_s == pytest.approx(q.mu_c / P.mu_c)
+
+
+# ------------------------------------------------------------------- CLI
+def test_cli_track_prints_errors_and_writes_a_plot(tmp_path, capsys):
+    from stickskid_ctrl.cli import main
+
+    assert main(["track", "--x", "2.5e-7", "--theta=-1.5e-5", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "final true error" in out and "steps commanded / made" in out and "settling time" in out
+    assert (tmp_path / "closed_loop.png").stat().st_size > 10_000
+    assert main(["track", "--x", "0.5", "--theta", "0"]) == 2
+    assert "beyond the stated travel" in capsys.readouterr().err
