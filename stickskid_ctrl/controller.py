@@ -152,7 +152,7 @@ class FineLoopDesign:
 
         fig = fig or plt.figure(figsize=(8, 7))
         ax1, ax2, ax3 = fig.subplots(3, 1)
-        w = np.logspace(np.log10(2 * np.pi * 1.0), np.log10(np.pi / self.dt), 400)
+        w = np.logspace(np.log10(2 * np.pi * 1.0), np.log10(0.99 * np.pi / self.dt), 400)
         resp = control.frequency_response(self.loop, w)
         mag = np.abs(resp.complex.ravel())
         phase = np.unwrap(np.angle(resp.complex.ravel())) * 180 / np.pi
