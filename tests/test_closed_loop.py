@@ -39,11 +39,16 @@ def test_default_set_is_reachable_and_the_figures_are_physical(mode):
     assert r.stick_travel == pytest.approx(300.0 * g, rel=1e-9)
 
 
-def test_skid_threshold_scales_with_static_friction():
-    # the fall's transient demand is proportional to the amplitude, so the threshold scales as mu_s N
+@pytest.mark.parametrize("change, ratio", [
+    ({"N": 1.3 * P.N}, 1.3),
+    ({"mu_s": 1.2 * P.mu_s, "mu_c": 1.2 * P.mu_c}, 1.2),
+    ({"q33": 0.9}, 1 / 0.9),
+])
+def test_skid_threshold_scales_as_static_friction_over_q33(change, ratio):
+    # the fall's transient demand is m rs phi'' with phi proportional to q33 d33 U / ri: a skid
+    # needs it to reach mu_s N, so the threshold amplitude scales as mu_s N / q33
     base = reachability(P, "angular").threshold
-    heavy = reachability(dataclasses.replace(P, N=1.3 * P.N), "angular").threshold
-    assert heavy / base == pytest.approx(1.3, rel=0.03)
+    assert reachability(dataclasses.replace(P, **change), "angular").threshold / base == pytest.approx(ratio, rel=0.03)
 
 
 def test_short_voltage_range_is_not_covered_and_says_why():
