@@ -58,7 +58,7 @@ import numpy as np
 
 from .params import MODES, Parameters
 
-__all__ = ["SIGNALS", "UNITS", "CONDITIONS", "ResponseRecord", "RecordFormatError", "read_record", "write_record"]
+__all__ = ["CONDITIONS", "SIGNALS", "UNITS", "RecordFormatError", "ResponseRecord", "read_record", "write_record"]
 
 FORMAT = "stickskid-ctrl response record"
 VERSION = 1
@@ -463,8 +463,7 @@ def write_record(record, path, *, units=None, digits=8):
     fmt = f"%.{digits}g"
     with open(path, "w", encoding="utf-8", newline="") as fh:
         fh.write(",".join(header) + "\n")
-        for row in data:
-            fh.write(",".join(fmt % v for v in row) + "\n")
+        fh.writelines(",".join(fmt % v for v in row) + "\n" for row in data)
     meta = {
         "format": FORMAT,
         "version": VERSION,

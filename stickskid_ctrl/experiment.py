@@ -58,16 +58,16 @@ import scipy.signal
 
 from .dataio import CONDITIONS, SIGNALS, ResponseRecord, allowed_signals, check_condition
 from .drive import PiecewiseLinear
-from .params import MODES, Parameters
 from .linear import equilibrium_state
+from .params import MODES, Parameters
 from .simulate import simulate
 
 __all__ = [
     "EXCITATIONS",
     "Excitation",
     "Experiment",
-    "simulate_experiment",
     "plant_parameters",
+    "simulate_experiment",
     "with_layer_frequencies",
 ]
 
@@ -141,14 +141,14 @@ class Excitation:
             T = tau[-1]
             u = self.amplitude * np.sin(2 * np.pi * (self.f_min * tau + (self.f_max - self.f_min) * tau**2 / (2 * T)))
         elif self.kind == "prbs":
-            hold = int(round(1.0 / (self.f_max * ts)))
+            hold = round(1.0 / (self.f_max * ts))
             if hold < 1:
                 raise ValueError(
                     f"`f_max` = {self.f_max!r} Hz breaks the rule: a PRBS clock must not exceed the sample rate "
                     f"{1 / ts!r} Hz"
                 )
             nbits = (t.size - 1) // hold + 1
-            order = min(max(int(math.ceil(math.log2(nbits + 1))), 4), 30)
+            order = min(max(math.ceil(math.log2(nbits + 1)), 4), 30)
             rng = np.random.default_rng(self.seed)
             state = rng.integers(0, 2, order)
             state[rng.integers(order)] = 1  # a register of zeros never leaves zero
@@ -234,7 +234,7 @@ class Experiment:
 
     def times(self):
         """Sample times (s): ``k / sample_rate`` for k = 0 .. round(duration * sample_rate)."""
-        n = int(round(self.duration * self.sample_rate)) + 1
+        n = round(self.duration * self.sample_rate) + 1
         return np.arange(n) * (1.0 / self.sample_rate)
 
 

@@ -67,13 +67,13 @@ from .plant import output_position, stick_matrices
 
 __all__ = [
     "FITTABLE",
-    "identify_piezo",
-    "PiezoIdentification",
     "ParameterEstimate",
+    "PiezoIdentification",
     "ResidualDiagnostics",
+    "identify_piezo",
     "linear_model",
-    "simulate_model",
     "nrmse_fit",
+    "simulate_model",
 ]
 
 #: Names identify_piezo can fit.
@@ -127,7 +127,7 @@ def linear_model(params, condition, signals):
     """
     condition = check_condition(condition)
     plant_p, mode = plant_parameters(params, condition)
-    A, B, _, _, active = stick_matrices(plant_p, mode)
+    A, B, _, _, _ = stick_matrices(plant_p, mode)
     n = A.shape[0]
     C = np.zeros((len(signals), n))
     for i, name in enumerate(signals):
@@ -619,7 +619,7 @@ def identify_piezo(data, params=None, *, fit=None, gains=False, holdout=0.3, val
             fit += [g for g, ok in (("q33", has_axial), ("q31", has_trans)) if ok and g not in fit]
     fit = [f for f in FITTABLE if f in fit]
     n_all = data.t.size
-    n_est = n_all - int(round(holdout * n_all))
+    n_est = n_all - round(holdout * n_all)
     est = data.segment(0, n_est)
     val = validation if validation is not None else data
 
@@ -779,7 +779,6 @@ def identify_piezo(data, params=None, *, fit=None, gains=False, holdout=0.3, val
     se = np.sqrt(np.diag(cov))
     estimates = {}
     for i, k in enumerate(fit):
-        v = float(math.exp(theta[i]))
         estimates[k] = _estimate(k, theta[i], se[i])
     for mode_i, (ka, kb, kf, kz) in enumerate((("a1", "b1", "f1", "zeta1"), ("a2", "b2", "f2", "zeta2"))):
         if ka in fit and kb in fit:

@@ -272,7 +272,7 @@ def test_cli_identify(tmp_path, capsys, clean_free):
     printed = capsys.readouterr().out
     assert "zeta2" in printed and str(out) in printed
     fitted = Parameters.from_json(out)
-    (f1, z1), (f2, z2) = fitted.layer_frequencies()
+    _, (f2, z2) = fitted.layer_frequencies()
     assert abs(f2 / 5e5 - 1) < 0.01 and abs(z2 / 0.005 - 1) < 0.1
     assert fitted.N == Parameters.paper().N  # the prior's contact is kept
 
