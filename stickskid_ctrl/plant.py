@@ -30,6 +30,7 @@ Examples
 True
 """
 
+import functools
 import math
 
 import numpy as np
@@ -154,6 +155,14 @@ def skid_bristle(T, w, p):
 
 
 # ----------------------------------------------------------------- Python API
+@functools.lru_cache(maxsize=64)
+def _packed(params, mode):
+    # Parameters is frozen and hashable: pack once per (params, mode), read-only.
+    p = pack(params, mode)
+    p.flags.writeable = False
+    return p
+
+
 def _state(state):
     y = np.asarray(state, dtype=np.float64)
     if y.shape != (NSTATE,):
@@ -185,7 +194,7 @@ def rhs(state, U, params, mode, phase):
     if phase not in (STICK, SKID):
         raise ValueError(f"`phase` must be STICK (0) or SKID (1), got {phase!r}")
     dy = np.zeros((1, NSTATE))
-    T, _, _ = derivs(_state(state), float(U), int(phase), pack(params, mode), dy, 0)
+    T, _, _ = derivs(_state(state), float(U), int(phase), _packed(params, mode), dy, 0)
     return dy[0], T
 
 
@@ -196,7 +205,7 @@ def stick_outputs(state, U, params, mode):
     transversal effect has no inertia (a1 = 0) or no dynamics (a1 = b1 = 0).
     """
     dy = np.zeros((1, NSTATE))
-    return derivs(_state(state), float(U), STICK, pack(params, mode), dy, 0)
+    return derivs(_state(state), float(U), STICK, _packed(params, mode), dy, 0)
 
 
 def stick_demand(state, U, params, mode):
@@ -206,13 +215,13 @@ def stick_demand(state, U, params, mode):
 
 def skid_onset_bristle(T, phi_dot, params, mode):
     """Bristle deflection a (m) that makes T continuous at a stick -> skid switch."""
-    return float(skid_bristle(float(T), float(phi_dot), pack(params, mode)))
+    return float(skid_bristle(float(T), float(phi_dot), _packed(params, mode)))
 
 
 def output_position(contact_position, state, U, params, mode):
     """Alumina position x (m) or theta (rad) in stick, given x_C or theta_C of the contact centre."""
     y = _state(state)
-    p = pack(params, mode)
+    p = _packed(params, mode)
     dy = np.zeros((1, NSTATE))
     _, dx, _ = derivs(y, float(U), STICK, p, dy, 0)
     return float(position(contact_position - p[_PGAIN] * y[0], y[0], dx, STICK, p))
