@@ -68,7 +68,8 @@ def _run_demo(args):
     d = Sawtooth()
     print(f"Fig. 14: {d.amplitude:g} V sawtooth at {d.frequency:g} Hz, 3 periods, parameters '{args.params}'")
     for mode, unit, scale in (("linear", "nm", 1e9), ("angular", "urad", 1e6)):
-        r = simulate(p, d, mode, 3 * d.period)
+        # 5 ns samples: the quasi-static layer rings at ~12 MHz in stick; coarser samples alias it
+        r = simulate(p, d, mode, 3 * d.period, sample_time=5e-9)
         if not r.success:
             raise CLIError(f"{mode} run failed: {r.message}")
         steps = ", ".join(f"{s * scale:.3f}" for s in r.period_displacement)
