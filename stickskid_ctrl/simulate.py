@@ -508,6 +508,7 @@ def _simulate_with_progress(params, drive, mode, t_end, initial, rtol, atol, sam
     chunk = max(1, int(n_total // 50))
     parts = []
     state = initial
+    shown = False
     start = time.perf_counter()
     origin = float(getattr(drive, "t0", 0.0))
     k = math.floor((t0 - origin) / period + 1e-9)
@@ -520,10 +521,14 @@ def _simulate_with_progress(params, drive, mode, t_end, initial, rtol, atol, sam
         state = r.final_state
         done = (state.t - t0) / (t_end - t0)
         el = time.perf_counter() - start
-        bar = "#" * int(30 * done)
-        sys.stderr.write(f"\r[{bar:<30}] {100 * done:5.1f} %  {el:6.1f} s elapsed")
-        sys.stderr.flush()
+        if el > 2.0:  # only runs longer than a couple of seconds get a bar
+            bar = "#" * int(30 * done)
+            sys.stderr.write(f"\r[{bar:<30}] {100 * done:5.1f} %  {el:6.1f} s elapsed, "
+                             f"{el / done * (1 - done):6.1f} s to go")
+            sys.stderr.flush()
+            shown = True
         if not r.success:
             break
-    sys.stderr.write("\n")
+    if shown:
+        sys.stderr.write("\n")
     return concatenate(parts)

@@ -314,3 +314,12 @@ def test_bad_simulate_arguments_raise():
     r = simulate(p, D, "linear", 1e-5)
     with pytest.raises(ValueError, match="`initial`"):
         simulate(p, D, "angular", 2e-5, initial=r)
+
+
+def test_progress_mode_splits_at_period_boundaries_without_changing_the_result():
+    p = Parameters.dynamic()
+    plain = simulate(p, D, "linear", 60 * D.period, sample_time=1e-6)
+    chunked = simulate(p, D, "linear", 60 * D.period, sample_time=1e-6, progress=True)
+    assert np.array_equal(plain.t, chunked.t)
+    assert np.allclose(chunked.x, plain.x, rtol=0, atol=1e-15)
+    assert chunked.n_switches == plain.n_switches == 120
