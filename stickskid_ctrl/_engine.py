@@ -201,7 +201,7 @@ def _stick_segment(t, t_stop, y, U0, U1, muN, lam, V, Vinv, beta, qT, dT, act, d
         hi = tau + d
         ghi = g
         side = 0
-        for it in range(200):
+        for _ in range(200):
             if hi - lo <= 1e-15 + 4e-16 * abs(t):
                 break
             th = (lo * ghi - hi * glo) / (ghi - glo)
@@ -362,7 +362,7 @@ def integrate(
                 hi = 1.0
                 ghi = g1
                 side = 0
-                for it in range(100):
+                for _ in range(100):
                     if (hi - lo) * h <= 1e-15 + 4e-16 * abs(t):
                         break
                     th = (lo * ghi - hi * glo) / (ghi - glo)

@@ -24,7 +24,7 @@ import scipy.linalg
 from . import _engine
 from .drive import as_drive
 from .params import Parameters, check_mode
-from .plant import NSTATE, SKID, STATE_NAMES, STICK, pack, stick_matrices
+from .plant import NSTATE, STATE_NAMES, STICK, pack, stick_matrices
 
 __all__ = ["simulate", "SimulationResult", "PlantState", "SWITCH_KINDS", "concatenate"]
 

@@ -110,7 +110,7 @@ def test_transversal_law_equals_printed_23(phase):
 def test_lugre_settles_to_steady_state_at_constant_velocity():
     p = Parameters.paper()
     for V in (-3e-3, -1e-4, 2e-4, 5e-3):
-        sol = solve_ivp(lambda t, a: [bristle_rate(V, a[0], p.sigma0, stribeck(V, p.mu_c, p.mu_s, p.v_s))],
+        sol = solve_ivp(lambda t, a, V=V: [bristle_rate(V, a[0], p.sigma0, stribeck(V, p.mu_c, p.mu_s, p.v_s))],
                         (0, 1e-2), [0.0], method="LSODA", rtol=1e-10, atol=1e-18)
         T, _ = lugre_force(V, sol.y[0, -1], p.N, p.sigma0, p.sigma1, p.sigma2, p.mu_c, p.mu_s, p.v_s)
         g = p.mu_c + (p.mu_s - p.mu_c) * math.exp(-((V / p.v_s) ** 2))
@@ -124,7 +124,7 @@ def test_lugre_presliding_deflection_under_small_force():
     m = 1e-6  # kg
     sigma1 = 2 * math.sqrt(p.sigma0 * m / p.N)  # critical bristle damping (MODEL.md §10)
     for F in (0.1 * p.mu_s * p.N, -0.5 * p.mu_s * p.N):
-        def f(t, s):
+        def f(t, s, F=F):
             v, a = s
             T, adot = lugre_force(v, a, p.N, p.sigma0, sigma1, p.sigma2, p.mu_c, p.mu_s, p.v_s)
             return [(F - T) / m, adot]
