@@ -350,7 +350,7 @@ def equilibrium_state(params, mode, U0, t=0.0):
     y = np.zeros(NSTATE)
     y[: op.x0.size] = op.x0
     y[2] = op.dx_C0  # also when dx_C is algebraic, so the state vector is consistent
-    return PlantState(t, y, STICK, 0.0, math.nan, 0.0, op.mode, _gain=params.position_gain(op.mode))
+    return PlantState(t, y, STICK, 0.0, math.nan, 0.0, op.mode, params.position_gain(op.mode))
 
 
 # --------------------------------------------------------------- linear model

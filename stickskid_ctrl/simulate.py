@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
@@ -53,6 +53,9 @@ class PlantState:
     s_ref : float
         Sign of V_I in the current skid (0 in stick).
     mode : str
+    gain : float
+        d(contact position)/d(phi) of the mode: rs (m/rad) or rs/R (rad/rad);
+        only :attr:`contact_position` uses it.
     """
 
     t: float
@@ -63,17 +66,19 @@ class PlantState:
     s_ref: float
     mode: str
 
+    gain: float = 0.0
+
     @classmethod
-    def rest(cls, mode, t=0.0):
-        """The microsystem at rest, U = 0, in stick, at position 0."""
-        return cls(float(t), np.zeros(NSTATE), STICK, 0.0, math.nan, 0.0, check_mode(mode))
+    def rest(cls, mode, t=0.0, params=None):
+        """The microsystem at rest, U = 0, in stick, at position 0, at time `t` (s)."""
+        mode = check_mode(mode)
+        gain = params.position_gain(mode) if params is not None else 0.0
+        return cls(float(t), np.zeros(NSTATE), STICK, 0.0, math.nan, 0.0, mode, gain)
 
     @property
     def contact_position(self) -> float:
         """x_C (m) or theta_C (rad) of the contact centre (MODEL.md §7, Correction 3)."""
-        return self.offset + (self._gain * self.y[0] if self.phase == STICK else 0.0)
-
-    _gain: float = field(default=0.0, repr=False)
+        return self.offset + (self.gain * self.y[0] if self.phase == STICK else 0.0)
 
 
 @dataclass
@@ -312,7 +317,7 @@ def simulate(
     if isinstance(initial, SimulationResult):
         initial = initial.final_state
     if initial is None:
-        initial = PlantState.rest(mode)
+        initial = PlantState.rest(mode, params=params)
     if not isinstance(initial, PlantState):
         raise TypeError(f"`initial` must be a PlantState or a SimulationResult, got {type(initial).__name__}")
     if initial.mode != mode:
@@ -432,7 +437,7 @@ def simulate(
         period_disp = np.zeros(0)
     kinds = ev_kind[:nev].copy()
     final = PlantState(float(t_f), y_f.copy(), int(ph_f), float(off_f), float(h_f), float(s_f), mode,
-                       _gain=params.position_gain(mode))
+                       params.position_gain(mode))
     return SimulationResult(
         t=t_s.copy(),
         U=out_U[sl].copy(),
