@@ -22,15 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._validate import check_real as _check_real
+
 __all__ = ["Sawtooth", "PiecewiseLinear", "as_drive"]
-
-
-def _check_real(name, value, rule, ok):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise TypeError(f"`{name}` must be a real number, got {value!r}")
-    if not math.isfinite(value) or not ok(value):
-        raise ValueError(f"`{name}` = {value!r} breaks the rule: must be {rule}")
-    return float(value)
 
 
 @dataclass(frozen=True)

@@ -56,6 +56,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.signal
 
+from ._validate import check_real
 from .dataio import CONDITIONS, SIGNALS, ResponseRecord, allowed_signals, check_condition
 from .drive import PiecewiseLinear
 from .linear import equilibrium_state
@@ -79,12 +80,7 @@ EXCITATIONS = ("step", "chirp", "prbs", "multisine")
 _FREE_MASS_FRACTION = 1e-12
 
 
-def _real(name, value, rule, ok):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"`{name}` must be a real number, got {value!r}")
-    if not (math.isfinite(value) and ok(value)):
-        raise ValueError(f"`{name}` = {value!r} breaks the rule: must be {rule}")
-    return float(value)
+_real = check_real
 
 
 @dataclass(frozen=True)

@@ -50,6 +50,7 @@ import control
 import numpy as np
 import scipy.linalg
 
+from ._validate import check_real
 from .params import Parameters, check_mode
 from .piezo import compliance_k0
 from .plant import NSTATE, STATE_NAMES, STICK, output_position, rhs, stick_outputs
@@ -77,12 +78,7 @@ def _check_params(params):
 
 
 def _check_real(name, value, unit, rule="finite", ok=math.isfinite):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise TypeError(f"`{name}` must be a real number ({unit}), got {value!r}")
-    value = float(value)
-    if not (math.isfinite(value) and ok(value)):
-        raise ValueError(f"`{name}` = {value!r} {unit} breaks the rule: must be {rule}")
-    return value
+    return check_real(name, value, rule, ok, unit)
 
 
 def _order(params):

@@ -1,0 +1,37 @@
+"""Execute every workflow notebook from top to bottom (committed without outputs)."""
+
+from pathlib import Path
+
+import pytest
+
+nbformat = pytest.importorskip("nbformat")
+nbclient = pytest.importorskip("nbclient")
+
+NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
+
+# what each notebook's story must print (beyond running without error)
+EXPECTED_TEXT = {
+    "linearisation.ipynb": [],
+    "identification.ipynb": ["refused: the estimation record lasts", "steps with the fitted set"],
+    "closed_loop_tuning.ipynb": [],
+}
+
+
+def test_every_notebook_is_listed():
+    assert sorted(p.name for p in NOTEBOOKS.glob("*.ipynb")) == sorted(EXPECTED_TEXT)
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED_TEXT))
+def test_notebook_runs(name):
+    path = NOTEBOOKS / name
+    nb = nbformat.read(path, as_version=4)
+    # committed without outputs, so the notebook in the repository is what runs here
+    assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code")
+    client = nbclient.NotebookClient(nb, kernel_name="python3", timeout=300,
+                                     resources={"metadata": {"path": str(NOTEBOOKS)}})
+    client.execute()
+    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
+    assert not [o for o in outputs if o.output_type == "error"]
+    text = "".join(o.get("text", "") for o in outputs)
+    for fragment in EXPECTED_TEXT[name]:
+        assert fragment in text
