@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 import control
 import numpy as np
 
+from ._validate import check_real
 from .drive import Sawtooth
 from .linear import linearize_stick
 from .params import MODES, Parameters, check_mode
@@ -216,10 +217,8 @@ def reachability(params, mode, *, u_range=(-150.0, 150.0), drive=None, margin=0.
     drive = Sawtooth() if drive is None else drive
     if not isinstance(drive, Sawtooth):
         raise TypeError(f"`drive` must be a Sawtooth, got {type(drive).__name__}")
-    if not (isinstance(margin, (int, float)) and 0 <= margin < 1):
-        raise ValueError(f"`margin` = {margin!r} breaks the rule: must be in [0, 1)")
-    if not (isinstance(resolution, (int, float)) and resolution > 0):
-        raise ValueError(f"`resolution` = {resolution!r} V breaks the rule: must be positive")
+    margin = check_real("margin", margin, "in [0, 1)", lambda v: 0 <= v < 1)
+    resolution = check_real("resolution", resolution, "positive", lambda v: v > 0, unit="V")
     drive = dataclasses.replace(drive, direction=1, t0=0.0)
     return _reach(params, mode, u_range, drive, float(margin), float(resolution))
 
@@ -446,7 +445,7 @@ def run_closed_loop(params, controller, target=(0.0, 0.0), *, sensor=None, t_max
     stream = sensor.open()
     session = controller.start((tx, tth))
     dt_s = sensor.period
-    states = {m: PlantState.rest(m) for m in MODES}
+    states = {m: PlantState.rest(m, params=params) for m in MODES}
     last_pos = {m: 0.0 for m in MODES}
     steps_made = {m: 0 for m in MODES}
     next_k = {m: 1 for m in MODES}

@@ -52,6 +52,7 @@ from dataclasses import dataclass, field
 import control
 import numpy as np
 
+from ._validate import check_real
 from .linear import discrete_stick_model, stick_limit_slope
 from .params import MODES, Parameters, check_mode
 
@@ -59,12 +60,7 @@ __all__ = ["FineLoopDesign", "design_fine_loop", "PositioningController"]
 
 
 def _real(name, value, unit, rule, ok):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise TypeError(f"`{name}` must be a real number ({unit}), got {value!r}")
-    value = float(value)
-    if not (math.isfinite(value) and ok(value)):
-        raise ValueError(f"`{name}` = {value!r} {unit} breaks the rule: must be {rule}")
-    return value
+    return check_real(name, value, rule, ok, unit=unit)
 
 
 def _u_range(u_range):

@@ -67,6 +67,7 @@ import numpy as np
 import scipy.linalg
 from filterpy.kalman import KalmanFilter
 
+from ._validate import check_real
 from .drive import Sawtooth
 from .linear import linearize_stick, stick_limit_slope, stick_state_names
 from .params import Parameters, check_mode
@@ -154,8 +155,7 @@ def fine_model(params, mode, dt):
     if not isinstance(params, Parameters):
         raise TypeError(f"`params` must be a stickskid_ctrl.Parameters, got {type(params).__name__}")
     mode = check_mode(mode)
-    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-        raise ValueError(f"`dt` = {dt!r} s breaks the rule: must be positive and finite")
+    dt = check_real("dt", dt, "positive and finite", lambda v: v > 0, unit="s")
     G = linearize_stick(params, mode)
     n = G.nstates
     M = np.zeros((n + 2, n + 2))

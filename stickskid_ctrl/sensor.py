@@ -34,20 +34,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._validate import check_real
 from .params import check_mode
 
 __all__ = ["PositionSensor", "SensorStream"]
 
 
 def _positive(name, value, unit, allow_zero=False):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise TypeError(f"`{name}` must be a real number ({unit}), got {value!r}")
-    value = float(value)
-    ok = value >= 0 if allow_zero else value > 0
-    if not (math.isfinite(value) and ok):
-        rule = "non-negative and finite" if allow_zero else "positive and finite"
-        raise ValueError(f"`{name}` = {value!r} {unit} breaks the rule: must be {rule}")
-    return value
+    if allow_zero:
+        return check_real(name, value, "non-negative and finite", lambda v: v >= 0, unit=unit)
+    return check_real(name, value, "positive and finite", lambda v: v > 0, unit=unit)
 
 
 @dataclass(frozen=True)
