@@ -258,7 +258,7 @@ class ClosedLoopResult:
     tolerance : tuple of float
         The controller's tolerances (m, rad).
     steps_commanded, steps_made : dict
-        Sawtooth periods sent, and skids the plant made (stick -> skid events).
+        Sawtooth periods sent, and those in which the plant skidded (made its step).
     settling_time : float
         First instant (s) after which both true errors stay within the
         tolerances to the end of the run (NaN if they are not within at the end).
@@ -480,7 +480,12 @@ def run_closed_loop(params, controller, target=(0.0, 0.0), *, sensor=None, t_max
                 next_k[m] = int(k[sel][-1]) + 1
             queue[m].append((tk, z))
             if isinstance(drives[m], Sawtooth):
-                steps_made[m] += int(np.count_nonzero(r.switch_kind == 1))
+                # a period made its step if the hemisphere skidded in it (a light or undamped
+                # contact may skid more than once in a period: still one step)
+                d = drives[m]
+                edges = d.t0 + d.period * np.arange(round((t_next - t) / d.period) + 1)
+                skids = np.histogram(r.switch_t[r.switch_kind == 1], bins=edges)[0]
+                steps_made[m] += int(np.count_nonzero(skids))
             R = rec[m]
             R["t"].append(tk)
             R["pos"].append(pos)

@@ -212,8 +212,8 @@ def design_fine_loop(params, mode, *, bandwidth=300.0, phase_margin=60.0, dt=100
     Raises
     ------
     ValueError
-        For a bandwidth or margin out of range, or a design whose loop is
-        not stable.
+        For a bandwidth or margin out of range, a design whose loop is not
+        stable, or a stick model with an undamped mode (a quasi-static layer).
 
     Examples
     --------
@@ -235,6 +235,12 @@ def design_fine_loop(params, mode, *, bandwidth=300.0, phase_margin=60.0, dt=100
 
     Gd = discrete_stick_model(params, mode, dt)
     P = Gd[0, 0]
+    if np.any(np.abs(np.abs(P.poles()) - 1.0) < 1e-9):
+        # a quasi-static layer (MODEL.md §6): the hemisphere's stick ringing has no damping;
+        # sampled, it aliases to an arbitrary frequency inside the control band
+        raise ValueError("the stick model has an undamped mode (a quasi-static layer, a2 = b2 = 0, such as "
+                         "Parameters.paper()): sampled, it aliases into the fine loop; design on a layer with "
+                         "damping (Parameters.dynamic())")
     g = float(control.dcgain(P))
     if not g != 0:
         raise ValueError("the stick model has no static gain from U to the position: nothing to control")

@@ -248,3 +248,9 @@ def test_cli_track_prints_errors_and_writes_a_plot(tmp_path, capsys):
     assert (tmp_path / "closed_loop.png").stat().st_size > 10_000
     assert main(["track", "--x", "0.5", "--theta", "0"]) == 2
     assert "beyond the stated travel" in capsys.readouterr().err
+
+
+def test_quasi_static_layer_is_refused_for_the_fine_loop():
+    # Parameters.paper(): no layer damping, the 12 MHz stick ringing aliases into the loop
+    with pytest.raises(ValueError, match="undamped mode .* aliases into the fine loop"):
+        design_fine_loop(Parameters.paper(), "linear")
