@@ -618,8 +618,8 @@ class AxisObserver:
             else:
                 self.n_lost += 1
             self.t = float(ti)
-        H = f.H
-        self._log(self.t, (H @ f.x).item() + self._d * u[int(ks[-1]) - k0], (H @ f.P @ H.T).item())
+            H = f.H
+            self._log(self.t, (H @ f.x).item() + self._d * u[ki - k0], (H @ f.P @ H.T).item())
 
     def _log(self, t, x, var):
         self.log_t.append(t)
