@@ -13,6 +13,7 @@ True
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
 import time
@@ -213,14 +214,23 @@ def _stick_modal(params, mode, u_ref, stick_solver, U_fn):
     phi_peak = params.q33 * params.d33 * u_ref / params.ri
     if stick_solver == "auto" and phi_peak > 1e-3:
         return _NO_LIN
+    modal, cond = _modal_form(params, mode)
+    if modal is None:
+        if stick_solver == "linear":
+            raise ValueError(f"the linear stick model is not diagonalisable (cond {cond:.3g}); use 'rk'")
+        return _NO_LIN
+    return modal
+
+
+@functools.lru_cache(maxsize=64)
+def _modal_form(params, mode):
+    # Parameters is frozen and hashable: one eigen-decomposition per (params, mode).
     A, B, c, d, act = stick_matrices(params, mode)
     Ab, Tb = scipy.linalg.matrix_balance(A, permute=False)
     lam, Vb = np.linalg.eig(Ab)
     cond = np.linalg.cond(Vb)
     if not np.all(np.abs(lam) > 0) or not cond < 1e6:
-        if stick_solver == "linear":
-            raise ValueError(f"the linear stick model is not diagonalisable (cond {cond:.3g}); use 'rk'")
-        return _NO_LIN
+        return None, cond
     V = Tb @ Vb
     Vinv = np.linalg.solve(Vb, np.diag(1.0 / np.diag(Tb)))
     gain = params.stick_force_gain(mode)
@@ -228,9 +238,10 @@ def _stick_modal(params, mode, u_ref, stick_solver, U_fn):
     qT = gain * (c @ V)
     w = np.max(np.abs(lam))
     dtmin = 2 * math.pi / w / 32 if np.any(np.abs(lam.imag) > 0) else 1.0 / w / 32
-    return (True, lam.astype(np.complex128), np.ascontiguousarray(V, dtype=np.complex128),
-            np.ascontiguousarray(Vinv, dtype=np.complex128), beta.astype(np.complex128),
-            qT.astype(np.complex128), float(gain * d), np.asarray(act, dtype=np.int64), float(dtmin))
+    modal = (True, lam.astype(np.complex128), np.ascontiguousarray(V, dtype=np.complex128),
+             np.ascontiguousarray(Vinv, dtype=np.complex128), beta.astype(np.complex128),
+             qT.astype(np.complex128), float(gain * d), np.asarray(act, dtype=np.int64), float(dtmin))
+    return modal, cond
 
 
 def simulate(
