@@ -28,36 +28,13 @@ __all__ = [
 
 __version__ = "0.1.0"
 
-# issue 3: the stick phase as a python-control system
-from .linear import (  # noqa: E402
-    StickOperatingPoint,
-    discrete_stick_model,
-    equilibrium_state,
-    hybrid_skid_slope,
-    linearize_stick,
-    operating_point,
-    stick_limit_amplitude,
-    stick_limit_slope,
-    stick_output_names,
-    stick_state_names,
-    stick_system,
-)
+# the stick phase as a python-control system
+from . import linear as _linear  # noqa: E402
+from .linear import *  # noqa: E402,F401,F403
 
-__all__ += [
-    "stick_system",
-    "stick_state_names",
-    "stick_output_names",
-    "StickOperatingPoint",
-    "operating_point",
-    "equilibrium_state",
-    "linearize_stick",
-    "discrete_stick_model",
-    "stick_limit_slope",
-    "stick_limit_amplitude",
-    "hybrid_skid_slope",
-]
+__all__ += _linear.__all__
 
-# issue 4: identification of the layer's coefficients from logged responses
+# identification of the layer's coefficients from logged responses
 from .dataio import RecordFormatError, ResponseRecord, read_record, write_record  # noqa: E402
 from .experiment import Excitation, Experiment, simulate_experiment, with_layer_frequencies  # noqa: E402
 from .identify import PiezoIdentification, identify_piezo  # noqa: E402
@@ -75,7 +52,7 @@ __all__ += [
     "PiezoIdentification",
 ]
 
-# issue 5: closed-loop positioning (sensor, observer, supervisor, runs on the hybrid plant)
+# closed-loop positioning (sensor, observer, supervisor, runs on the hybrid plant)
 from .closed_loop import ClosedLoopResult, Reachability, assert_reaches, reachability, run_closed_loop  # noqa: E402
 from .controller import FineLoopDesign, PositioningController, design_fine_loop  # noqa: E402
 from .observer import AxisObserver  # noqa: E402
