@@ -225,6 +225,67 @@ def test_linear_stick_solver_agrees_with_nonlinear_rk(name):
     assert lin.n_switches == rk.n_switches
 
 
+def _reference_solve_ivp(p, drive, mode, t_end):
+    """An independent hybrid integration: scipy's DOP853 on plant.rhs with terminal events,
+    the switching rules of MODEL.md §8 applied in Python. Returns (x or theta at t_end,
+    event times, event kinds)."""
+    from stickskid_ctrl.plant import skid_onset_bristle
+
+    muN = p.mu_s * p.N
+    gain = p.position_gain(mode)
+    t, y, phase, offset, reversal = 0.0, np.zeros(5), STICK, 0.0, False
+    times, kinds = [], []
+    while t < t_end:
+        if phase == STICK:
+            def ev(tt, yy):
+                return muN - abs(rhs(yy, drive(tt), p, mode, STICK)[1])
+        else:
+            # the slide's direction: that of phi'' right after a reversal, else that of phi_dot
+            s0 = np.sign(rhs(y, drive(t), p, mode, SKID)[0][1]) if reversal else np.sign(y[1])
+
+            def ev(tt, yy, s0=s0, t0=t):
+                return s0 * yy[1] if tt > t0 + 1e-13 else 1.0
+        ev.terminal = True
+        ev.direction = -1
+        ph = phase
+        sol = solve_ivp(lambda tt, yy, ph=ph: rhs(yy, drive(tt), p, mode, ph)[0], (t, t_end), y,
+                        method="DOP853", rtol=1e-9, atol=[1e-16, 1e-10, 1e-19, 1e-13, 1e-19], events=ev,
+                        first_step=1e-9)  # scipy's own first guess overshoots to phi ~ 1 and NaN
+        assert sol.status >= 0, sol.message
+        t, y = sol.t[-1], sol.y[:, -1].copy()
+        reversal = False
+        if sol.status == 1:
+            times.append(t)
+            if phase == STICK:
+                y[4] = skid_onset_bristle(rhs(y, drive(t), p, mode, STICK)[1], y[1], p, mode)
+                offset += gain * y[0]
+                phase, kind = SKID, 1
+            elif abs(rhs(y, drive(t), p, mode, STICK)[1]) < muN:
+                offset -= gain * y[0]
+                phase, kind = STICK, 2
+            else:
+                reversal, kind = True, 3
+            kinds.append(kind)
+    contact = offset + (gain * y[0] if phase == STICK else 0.0)
+    _, dx, _ = stick_outputs(y, drive(t), p, mode)
+    pos = contact + (dx if mode == "linear" else math.atan(dx / (p.R + p.rs + p.e)))
+    return pos, np.array(times), np.array(kinds)
+
+
+@pytest.mark.parametrize("mode, direction", [("linear", 1), ("angular", 1), ("linear", -1)])
+def test_agrees_with_independent_solve_ivp_hybrid_reference(mode, direction):
+    p = Parameters.dynamic()
+    d = dataclasses.replace(D, direction=direction)
+    pos_ref, t_ref, k_ref = _reference_solve_ivp(p, d, mode, d.period)
+    r = simulate(p, d, mode, d.period, rtol=1e-8)
+    # the same events in the same order, at the same instants (both locate them to ~1e-15 s;
+    # the states they are found from differ by the solvers' tolerances)
+    assert np.array_equal(r.switch_kind, k_ref)
+    assert np.allclose(r.switch_t, t_ref, rtol=0, atol=1e-5 * d.fall_time)
+    # one step of 37.6 nm (3.76 urad): measured agreement 4e-9 of it; 1e-6 allows for the tolerances
+    assert r.position[-1] == pytest.approx(pos_ref, rel=1e-6)
+
+
 def test_first_skid_agrees_with_independent_solve_ivp():
     """scipy's DOP853 on the nonlinear stick equations (plant.rhs), with a terminal event
     at |T| = mu_s N, must find the same skid onset as the compiled hybrid integrator."""
