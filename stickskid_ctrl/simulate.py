@@ -437,9 +437,9 @@ def simulate(
     t_s = t_out[sl]
     zeros = np.zeros(filled)
     # displacement over each whole period inside the run
-    if bounds.size >= 2:
-        idx = np.searchsorted(t_s, bounds[bounds <= t_s[-1] if filled else bounds])
-        idx = idx[idx < filled]
+    done = bounds[bounds <= t_s[-1]] if filled else bounds[:0]  # a failed run stops early
+    if done.size >= 2:
+        idx = np.searchsorted(t_s, done)  # the boundaries are samples, inserted exactly
         pb = pos[idx]
         period_t = t_s[idx][:-1]
         period_disp = np.diff(pb)

@@ -384,3 +384,13 @@ def test_progress_mode_splits_at_period_boundaries_without_changing_the_result()
     assert np.array_equal(plain.t, chunked.t)
     assert np.allclose(chunked.x, plain.x, rtol=0, atol=1e-15)
     assert chunked.n_switches == plain.n_switches == 120
+
+
+def test_a_run_that_gives_up_says_why_and_keeps_what_it_computed():
+    p = Parameters.dynamic()
+    r = simulate(p, D, "linear", 3 * D.period, max_events=2)
+    assert not r.success and "phase events" in r.message
+    assert r.switch_kind.size == 2 and r.t[-1] < 3 * D.period
+    assert r.period_displacement.size == 0  # the first period never ended
+    r = simulate(p, D, "linear", 3 * D.period, max_steps=5)
+    assert not r.success and "integrator steps" in r.message
