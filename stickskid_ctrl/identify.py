@@ -127,7 +127,7 @@ def linear_model(params, condition, signals):
     """
     condition = check_condition(condition)
     plant_p, mode = plant_parameters(params, condition)
-    A, B, _, _, _ = stick_matrices(plant_p, mode)
+    A, B = stick_matrices(plant_p, mode)[:2]
     n = A.shape[0]
     C = np.zeros((len(signals), n))
     for i, name in enumerate(signals):

@@ -52,8 +52,7 @@ import scipy.linalg
 
 from ._validate import check_real
 from .params import Parameters, check_mode
-from .piezo import compliance_k0
-from .plant import NSTATE, STATE_NAMES, STICK, output_position, rhs, stick_outputs
+from .plant import NSTATE, STATE_NAMES, STICK, output_position, rhs, stick_matrices, stick_outputs
 
 __all__ = [
     "stick_system",
@@ -351,71 +350,29 @@ def equilibrium_state(params, mode, U0, t=0.0):
 
 # --------------------------------------------------------------- linear model
 def _stick_jacobian(params, mode, op):
-    """(A, B, C, D) of the stick phase at the equilibrium `op`, by hand.
+    """(A, B, C, D) of the stick phase at the equilibrium `op`.
 
-    phi'' = num / den with (MODEL.md §6, stick: tau = 0, k = k0 / cos phi)
-
-        num = q33 d33 U - ri (b2 cos(phi) phi' - a2 sin(phi) phi'^2 + sin(phi))
-        den = ri a2 cos(phi) + k0 J / cos(phi)
-
-    At the equilibrium num = 0 (sin phi0 = q33 d33 U0 / ri) and phi' = 0, so
-    d(phi'') = d(num) / den: the derivative of den drops out, as do the
-    phi' terms' derivatives with respect to phi and the phi'^2 term.
+    A, B and phi'' are the plant's own Jacobian (:func:`plant.stick_matrices`
+    at phi0); here only the outputs are added: the position (46)/(25) and
+    T = gain phi'' (39), Correction 2.
     """
     p = params
-    J = p.stick_inertia(mode)
-    k0 = compliance_k0(p)
-    c = math.cos(op.phi0)
-    den = p.ri * p.a2 * c + k0 * J / c
-    # partial derivatives of phi'' with respect to (phi, phi_dot) and U
-    pdd_x = np.array([-p.ri * c, -p.ri * p.b2 * c]) / den
-    pdd_u = p.q33 * p.d33 / den
-    # sigma = Gamma / (2 ri S cos phi) with Gamma = -J phi'' (3)-(4), (18)/(40);
-    # sigma0 = 0, so only the phi'' factor varies to first order
-    sig = -J / (2.0 * p.ri * p.S * c)
-    # F1 = q31 (d31 U + e s13 sigma), the right side of (5)
-    order = _order(p)
-    n = 2 + order
-    F_x = np.zeros(n)
-    F_x[:2] = p.q31 * p.e * p.s13 * sig * pdd_x
-    F_u = p.q31 * (p.d31 + p.e * p.s13 * sig * pdd_u)
-
-    A = np.zeros((n, n))
-    B = np.zeros(n)
-    A[0, 1] = 1.0
-    A[1, :2] = pdd_x
-    B[1] = pdd_u
-    if order == 2:  # a1 dx'' + b1 dx' + dx = F1
-        A[2, 3] = 1.0
-        A[3] = F_x / p.a1
-        A[3, 2] -= 1.0 / p.a1
-        A[3, 3] -= p.b1 / p.a1
-        B[3] = F_u / p.a1
-    elif order == 1:  # b1 dx' + dx = F1
-        A[2] = F_x / p.b1
-        A[2, 2] -= 1.0 / p.b1
-        B[2] = F_u / p.b1
-    # dx_C as a function of the state and input: the state itself, or F1 when algebraic
-    if order == 0:
-        dx_x, dx_u = F_x, F_u
-    else:
-        dx_x, dx_u = np.eye(n)[2], 0.0
+    m = stick_matrices(p, mode, op.phi0)
+    n = m.A.shape[0]
     if mode == "linear":
         # x = rs phi + dx_C (46)
-        pos_x = p.rs * np.eye(n)[0] + dx_x
-        pos_u = dx_u
+        pos_x = p.rs * np.eye(n)[0] + m.c_dx
+        pos_u = m.d_dx
     else:
         # theta = (rs/R) phi + arctan(dx_C / L) (25), d arctan(v/L)/dv = L / (L^2 + v^2)
         L = p.R + p.rs + p.e
         w = L / (L * L + op.dx_C0**2)
-        pos_x = p.rs / p.R * np.eye(n)[0] + w * dx_x
-        pos_u = w * dx_u
-    g = p.stick_force_gain(mode)  # T = g phi'' (39), Correction 2
-    T_x = np.zeros(n)
-    T_x[:2] = g * pdd_x
-    C = np.vstack([pos_x, T_x])
-    D = np.array([[pos_u], [g * pdd_u]])
-    return A, B.reshape(n, 1), C, D
+        pos_x = p.rs / p.R * np.eye(n)[0] + w * m.c_dx
+        pos_u = w * m.d_dx
+    g = p.stick_force_gain(mode)
+    C = np.vstack([pos_x, g * m.c_phidd])
+    D = np.array([[pos_u], [g * m.d_phidd]])
+    return m.A, m.B.reshape(n, 1), C, D
 
 
 def linearize_stick(params, mode, U0=0.0, *, name=None):
@@ -425,8 +382,9 @@ def linearize_stick(params, mode, U0=0.0, *, name=None):
     (MODEL.md §6, (8'), (5), outputs (46)/(25) and T = gain phi'') at
     :func:`operating_point`, with the cos(phi0) of (8') and of
     k = k0 / cos(phi0) and the stress term sigma = -J phi'' / (2 ri S cos phi0)
-    that couples phi'' into the transversal effect. At U0 = 0 it equals
-    :func:`stickskid_ctrl.plant.stick_matrices`. The model's signals are
+    that couples phi'' into the transversal effect: the plant's
+    :func:`stickskid_ctrl.plant.stick_matrices` at phi0, the same matrices the
+    simulator propagates in stick at phi0 = 0. The model's signals are
     deviations from the operating point: x - x0, U - U0, and so on.
 
     Parameters

@@ -32,6 +32,7 @@ True
 
 import functools
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -50,6 +51,7 @@ __all__ = [
     "stick_demand",
     "stick_outputs",
     "stick_matrices",
+    "StickMatrices",
     "skid_onset_bristle",
     "output_position",
 ]
@@ -227,40 +229,57 @@ def output_position(contact_position, state, U, params, mode):
     return float(position(contact_position - p[_PGAIN] * y[0], y[0], dx, STICK, p))
 
 
-def stick_matrices(params, mode):
-    """The stick phase linearised about phi = 0: (A, B, c_phidd, d_phidd, active).
+class StickMatrices(NamedTuple):
+    """The stick phase linearised at an equilibrium (see :func:`stick_matrices`)."""
 
-    In stick (MODEL.md §6 with J the stick inertia and tau = 0), about
-    phi = 0 (cos phi = 1, sin phi = phi, the a2 sin(phi) phi_dot^2 term
-    dropped, all O(phi^2) ~ 1e-8 relative at 150 V):
+    A: np.ndarray  #: state matrix of the active states
+    B: np.ndarray  #: input vector (per V)
+    c_phidd: np.ndarray  #: phi'' = c_phidd @ x + d_phidd U (rad/s^2)
+    d_phidd: float
+    c_dx: np.ndarray  #: dx_C = c_dx @ x + d_dx U (m): the state, or F1 when algebraic
+    d_dx: float
+    active: tuple  #: indices of the active states in STATE_NAMES
 
-        phi''  = (q33 d33 U - ri b2 phi' - ri phi) / (ri a2 + k0 J)
-        sigma  = -J phi'' / (2 ri S)
-        a1 dx_C'' + b1 dx_C' + dx_C = q31 (d31 U + e s13 sigma)
 
-    Returns the state matrix A and input vector B of the active states
-    (``active`` lists their indices in ``STATE_NAMES``: phi and phi_dot,
-    then dx_C and dx_C_dot as the transversal effect's order allows), and
-    phi'' = c_phidd @ x + d_phidd U.
+def stick_matrices(params, mode, phi0=0.0):
+    """The stick phase linearised at the equilibrium angle `phi0` (rad).
+
+    The analytic Jacobian of MODEL.md §6 in stick (J the stick inertia,
+    tau = 0, k = k0 / cos phi) at an equilibrium (phi' = dx_C' = 0,
+    sin(phi0) = q33 d33 U0 / ri, sigma = 0, MODEL.md §11). There the
+    numerator of phi'' vanishes, so the derivative of its denominator drops
+    out, and so do those of the phi' terms with respect to phi:
+
+        phi''  = (q33 d33 U - ri b2 cos(phi0) phi' - ri cos(phi0) phi) / D,
+                 D = ri a2 cos(phi0) + k0 J / cos(phi0)
+        sigma  = -J phi'' / (2 ri S cos(phi0))
+        a1 dx_C'' + b1 dx_C' + dx_C = F1 = q31 (d31 U + e s13 sigma)
+
+    (all in deviations from the equilibrium). At phi0 = 0 this is also the
+    model the simulator propagates exactly in stick, whose neglected terms
+    are O(phi^2), about 1e-8 relative at 150 V.
+
+    Returns a :class:`StickMatrices` on the active states: phi and phi_dot,
+    then dx_C and dx_C_dot as the transversal effect's order allows.
     """
     mode = check_mode(mode)
     p = params
     J = p.stick_inertia(mode)
-    D = p.ri * p.a2 + compliance_k0(p) * J
-    c_pdd = np.array([-p.ri / D, -p.ri * p.b2 / D])
-    d_pdd = p.q33 * p.d33 / D
-    kappa = p.q31 * p.e * p.s13 * J / (2.0 * p.ri * p.S)
+    c0 = math.cos(phi0)
+    D = p.ri * p.a2 * c0 + compliance_k0(p) * J / c0
     order = 2 if p.a1 > 0 else (1 if p.b1 > 0 else 0)
     n = 2 + order
+    c_pdd = np.zeros(n)
+    c_pdd[:2] = [-p.ri * c0 / D, -p.ri * p.b2 * c0 / D]
+    d_pdd = p.q33 * p.d33 / D
+    kappa = p.q31 * p.e * p.s13 * J / (2.0 * p.ri * p.S * c0)
+    cF = -kappa * c_pdd  # F1 = q31 d31 U - kappa phi''
+    dF = p.q31 * p.d31 - kappa * d_pdd
     A = np.zeros((n, n))
     B = np.zeros(n)
     A[0, 1] = 1.0
-    A[1, :2] = c_pdd
+    A[1] = c_pdd
     B[1] = d_pdd
-    # F1 = q31 d31 U - kappa phi''
-    cF = np.zeros(n)
-    cF[:2] = -kappa * c_pdd
-    dF = p.q31 * p.d31 - kappa * d_pdd
     if order == 2:
         A[2, 3] = 1.0
         A[3] = cF / p.a1
@@ -271,6 +290,8 @@ def stick_matrices(params, mode):
         A[2] = cF / p.b1
         A[2, 2] -= 1.0 / p.b1
         B[2] = dF / p.b1
-    c_full = np.zeros(n)
-    c_full[:2] = c_pdd
-    return A, B, c_full, d_pdd, tuple(range(n))
+    if order == 0:
+        c_dx, d_dx = cF, dF
+    else:
+        c_dx, d_dx = np.eye(n)[2], 0.0
+    return StickMatrices(A, B, c_pdd, d_pdd, c_dx, d_dx, tuple(range(n)))

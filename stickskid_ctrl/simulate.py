@@ -225,7 +225,7 @@ def _stick_modal(params, mode, u_ref, stick_solver, U_fn):
 @functools.lru_cache(maxsize=64)
 def _modal_form(params, mode):
     # Parameters is frozen and hashable: one eigen-decomposition per (params, mode).
-    A, B, c, d, act = stick_matrices(params, mode)
+    A, B, c, d, _, _, act = stick_matrices(params, mode)
     Ab, Tb = scipy.linalg.matrix_balance(A, permute=False)
     lam, Vb = np.linalg.eig(Ab)
     cond = np.linalg.cond(Vb)

@@ -17,7 +17,7 @@ from stickskid_ctrl.linear import (
     stick_state_names,
     stick_system,
 )
-from stickskid_ctrl.plant import STICK, rhs, stick_matrices
+from stickskid_ctrl.plant import STICK, rhs
 
 SETS = {"paper": Parameters.paper(), "dynamic": Parameters.dynamic()}
 MODES = ("linear", "angular")
@@ -133,17 +133,6 @@ def test_analytic_jacobian_equals_control_linearize(name, mode, U0):
     Gn = control.linearize(stick_system(p, mode), op.x0, U0)
     assert _relerr(G.A[:2, :2], Gn.A[:2, :2]) < 1e-6
     assert _relerr(G.B[:2], Gn.B[:2]) < 1e-6
-
-
-@pytest.mark.parametrize("name", SETS)
-@pytest.mark.parametrize("mode", MODES)
-def test_jacobian_at_zero_is_the_plants_stick_matrices(name, mode):
-    p = SETS[name]
-    A, B, c, d, _ = stick_matrices(p, mode)
-    G = linearize_stick(p, mode, 0.0)
-    assert _relerr(A, G.A) < 1e-14 and _relerr(B, G.B[:, 0]) < 1e-14
-    g = p.stick_force_gain(mode)
-    assert _relerr(g * c, G.C[1]) < 1e-14 and _relerr(g * d, G.D[1, 0]) < 1e-14
 
 
 def test_operating_voltage_enters_through_cos_phi0():
