@@ -562,31 +562,29 @@ class Session:
         self.t = t
         axes = [self.axes[m] for m in MODES]
         on_tick = abs(t / ctl.control_period - round(t / ctl.control_period)) < 1e-6
+        def take_coarse(a):
+            # the next coarse chunk of axis a, or None after sending a to fine mode
+            plan = a.next_chunk(t)
+            a.set_state(t, "fine" if plan is None else "coarse")
+            return plan
+
         coarse = next((a for a in axes if a.state == "coarse"), None)
         chunk = None
         if coarse is not None:
-            chunk = coarse.next_chunk(t)
+            chunk = take_coarse(coarse)
             if chunk is None:
-                coarse.set_state(t, "fine")
                 coarse = None
         if coarse is None:
             # hand out the coarse token: modes in order, one at a time
             for a in axes:
                 if a.state == "wait":
                     if a.obs.n_updates >= 3:
-                        chunk = a.next_chunk(t)
-                        if chunk is None:
-                            a.set_state(t, "fine")
-                        else:
-                            a.set_state(t, "coarse")
-                            coarse = a
+                        chunk = take_coarse(a)
+                        coarse = a if chunk is not None else None
                     break
                 if a.state == "exit" and a.U == 0.0:
-                    chunk = a.next_chunk(t)
-                    if chunk is None:
-                        a.set_state(t, "fine")
-                    else:
-                        a.set_state(t, "coarse")
+                    chunk = take_coarse(a)
+                    if chunk is not None:
                         coarse = a
                         break
         drives = {}
