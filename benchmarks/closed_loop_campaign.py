@@ -1,7 +1,7 @@
 """Closed-loop campaign: random targets on the nominal plant and on perturbed plants.
 
 For each of ``--targets`` random targets (x uniform in +-10 um, theta in
-+-1 mrad) the default :class:`~stickskid_ctrl.controller.PositioningController`
++-1 mrad) the default :class:`~stickskid_ctrl.positioning.controller.PositioningController`
 (designed on ``Parameters.dynamic()``) brings the hybrid plant there, once on
 the nominal plant and once on a plant perturbed within N +-30 %, mu_s and
 mu_c +-20 %, q33 +-10 % (uniform), each run with its own sensor seed. A run
@@ -25,8 +25,8 @@ import time
 import numpy as np
 
 from stickskid_ctrl import Parameters
-from stickskid_ctrl.closed_loop import perturbed, run_closed_loop
-from stickskid_ctrl.controller import PositioningController
+from stickskid_ctrl.positioning.closed_loop import perturbed, run_closed_loop
+from stickskid_ctrl.positioning.controller import PositioningController
 
 
 def campaign(n, seed, verbose):

@@ -19,8 +19,8 @@ import time
 import numpy as np
 
 from stickskid_ctrl import Parameters
-from stickskid_ctrl.experiment import Excitation, Experiment, simulate_experiment, with_layer_frequencies
-from stickskid_ctrl.identify import identify_piezo
+from stickskid_ctrl.ident.experiment import Excitation, Experiment, simulate_experiment, with_layer_frequencies
+from stickskid_ctrl.ident.identify import identify_piezo
 
 NAMES = ("a1", "b1", "a2", "b2")
 

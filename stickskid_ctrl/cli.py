@@ -20,7 +20,7 @@ class CLIError(Exception):
 
 
 def _params_from(args):
-    from .params import Parameters
+    from .model.params import Parameters
 
     base = getattr(args, "params", "paper")
     if base == "paper":
@@ -59,8 +59,8 @@ def _run_demo(args):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .drive import Sawtooth
-    from .simulate import simulate
+    from .sim.drive import Sawtooth
+    from .sim.simulate import simulate
 
     p = _params_from(args)
     out = Path(args.out)
@@ -109,8 +109,8 @@ def _run_simulate(args):
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from .drive import Sawtooth
-    from .simulate import simulate
+    from .sim.drive import Sawtooth
+    from .sim.simulate import simulate
 
     if args.mode not in ("linear", "angular"):
         raise CLIError(f"--mode must be 'linear' or 'angular', got {args.mode!r}")
@@ -160,7 +160,7 @@ def _run_linearise(args):
     import control
     import numpy as np
 
-    from .linear import linearize_stick, operating_point, stick_limit_amplitude, stick_limit_slope
+    from .analysis.linear import linearize_stick, operating_point, stick_limit_amplitude, stick_limit_slope
 
     if args.mode not in ("linear", "angular", "both"):
         raise CLIError(f"--mode must be 'linear', 'angular' or 'both', got {args.mode!r}")
@@ -195,8 +195,8 @@ def _add_identify(sub):
 
 
 def _run_identify(args):
-    from .dataio import read_record
-    from .identify import identify_piezo
+    from .ident.dataio import read_record
+    from .ident.identify import identify_piezo
 
     prior = _params_from(args)
     rec = read_record(args.data)
@@ -237,10 +237,10 @@ def _run_track(args):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .closed_loop import run_closed_loop
-    from .controller import PositioningController
-    from .params import Parameters
-    from .sensor import PositionSensor
+    from .model.params import Parameters
+    from .positioning.closed_loop import run_closed_loop
+    from .positioning.controller import PositioningController
+    from .positioning.sensor import PositionSensor
 
     plant = _params_from(args)
     model = {"dynamic": Parameters.dynamic, "paper": Parameters.paper}.get(args.model)

@@ -15,7 +15,7 @@ by the plant; the quasi-static helpers give the analytic slow-ramp limits.
 Examples
 --------
 >>> from stickskid_ctrl import Parameters
->>> from stickskid_ctrl.piezo import static_phi, static_dx
+>>> from stickskid_ctrl.model.piezo import static_phi, static_dx
 >>> p = Parameters.paper()
 >>> f"{static_phi(p, 150.0):.4e} rad, {static_dx(p, 150.0):.4e} m"
 '7.5000e-05 rad, -3.1500e-08 m'

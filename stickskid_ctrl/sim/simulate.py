@@ -22,10 +22,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from ..model.params import Parameters, check_mode
+from ..model.plant import NSTATE, STATE_NAMES, STICK, pack, stick_matrices
 from . import _engine
 from .drive import as_drive
-from .params import Parameters, check_mode
-from .plant import NSTATE, STATE_NAMES, STICK, pack, stick_matrices
 
 __all__ = ["simulate", "SimulationResult", "PlantState", "SWITCH_KINDS", "concatenate"]
 
@@ -174,7 +174,7 @@ class SimulationResult:
 
     def plot(self, fig=None):
         """Draw the Fig. 14 panels (U, phi, position, T with +-mu_s N); return the figure."""
-        from .plotting import plot_result
+        from ..plotting import plot_result
 
         return plot_result(self, fig=fig)
 

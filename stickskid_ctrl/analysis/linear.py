@@ -6,9 +6,9 @@ by the voltage U. This module makes it a python-control citizen:
 
 * :func:`stick_system` -- the nonlinear stick phase as a
   ``control.NonlinearIOSystem`` whose update and output functions call the
-  plant's own equations (:func:`stickskid_ctrl.plant.rhs`,
-  :func:`stickskid_ctrl.plant.stick_outputs`,
-  :func:`stickskid_ctrl.plant.output_position`);
+  plant's own equations (:func:`stickskid_ctrl.model.plant.rhs`,
+  :func:`stickskid_ctrl.model.plant.stick_outputs`,
+  :func:`stickskid_ctrl.model.plant.output_position`);
 * :func:`operating_point` -- the analytic equilibrium of MODEL.md §11;
 * :func:`linearize_stick` -- a ``control.StateSpace`` from the analytic
   Jacobian at that equilibrium; :func:`discrete_stick_model` its zero-order
@@ -31,7 +31,7 @@ Examples
 --------
 >>> import control
 >>> from stickskid_ctrl import Parameters
->>> from stickskid_ctrl.linear import linearize_stick, stick_limit_slope
+>>> from stickskid_ctrl.analysis.linear import linearize_stick, stick_limit_slope
 >>> G = linearize_stick(Parameters.dynamic(), "linear")
 >>> G.state_labels, G.input_labels, G.output_labels
 (['phi', 'phi_dot', 'dx_C', 'dx_C_dot'], ['U'], ['x', 'T'])
@@ -50,9 +50,10 @@ import control
 import numpy as np
 import scipy.linalg
 
-from ._validate import check_real
-from .params import Parameters, check_mode
-from .plant import NSTATE, STATE_NAMES, STICK, output_position, rhs, stick_matrices, stick_outputs
+from .._validate import check_real
+from ..model.params import Parameters, check_mode
+from ..model.plant import NSTATE, STATE_NAMES, STICK, output_position, rhs, stick_matrices, stick_outputs
+from ..sim.simulate import PlantState
 
 __all__ = [
     "stick_system",
@@ -65,7 +66,6 @@ __all__ = [
     "discrete_stick_model",
     "stick_limit_slope",
     "stick_limit_amplitude",
-    "hybrid_skid_slope",
 ]
 
 
@@ -91,7 +91,7 @@ def stick_state_names(params):
     ``("phi", "phi_dot")`` when the transversal effect is static (a1 = b1 = 0),
     plus ``"dx_C"`` when it is of first order (a1 = 0, b1 > 0), plus
     ``"dx_C_dot"`` when it is of second order (a1 > 0). The same ordering as
-    :func:`stickskid_ctrl.plant.stick_matrices`.
+    :func:`stickskid_ctrl.model.plant.stick_matrices`.
 
     Examples
     --------
@@ -118,12 +118,12 @@ def stick_system(params, mode, *, name=None):
     """The nonlinear stick phase as a ``control.NonlinearIOSystem``.
 
     The update function is the stick branch of the plant's state equations,
-    :func:`stickskid_ctrl.plant.rhs` with ``phase = STICK`` (MODEL.md §6 with
+    :func:`stickskid_ctrl.model.plant.rhs` with ``phase = STICK`` (MODEL.md §6 with
     tau = 0, (8') and (5)); the outputs are the alumina position of the first
     step, x = rs phi + dx_C (46) or theta = (rs/R) phi + arctan(dx_C/(R+rs+e))
-    (25), from :func:`stickskid_ctrl.plant.output_position`, and the friction
+    (25), from :func:`stickskid_ctrl.model.plant.output_position`, and the friction
     demand T = m rs phi'' (39) or J_O rs phi''/R^2 (Correction 2), from
-    :func:`stickskid_ctrl.plant.stick_outputs`. No formula is repeated here.
+    :func:`stickskid_ctrl.model.plant.stick_outputs`. No formula is repeated here.
 
     Parameters
     ----------
@@ -338,7 +338,6 @@ def equilibrium_state(params, mode, U0, t=0.0):
     >>> bool(abs(r.x[-1] - operating_point(p, "linear", 75.0).y0[0]) < 1e-15)   # m: stays put
     True
     """
-    from .simulate import PlantState
 
     op = operating_point(params, mode, U0)
     t = _check_real("t", t, "s")
@@ -383,7 +382,7 @@ def linearize_stick(params, mode, U0=0.0, *, name=None):
     :func:`operating_point`, with the cos(phi0) of (8') and of
     k = k0 / cos(phi0) and the stress term sigma = -J phi'' / (2 ri S cos phi0)
     that couples phi'' into the transversal effect: the plant's
-    :func:`stickskid_ctrl.plant.stick_matrices` at phi0, the same matrices the
+    :func:`stickskid_ctrl.model.plant.stick_matrices` at phi0, the same matrices the
     simulator propagates in stick at phi0 = 0. The model's signals are
     deviations from the operating point: x - x0, U - U0, and so on.
 
@@ -641,92 +640,3 @@ def stick_limit_amplitude(params, mode, frequency, U0=0.0):
         amp = np.where(np.isfinite(mag) & (mag > 0), params.mu_s * params.N / mag, 0.0)
     amp = amp.reshape(f.shape)
     return float(amp) if amp.ndim == 0 else amp
-
-
-def hybrid_skid_slope(params, mode, U0=0.0, *, rel_tol=0.01, guess=None, t_end=None, stick_solver="auto"):
-    """The slope at which the hybrid plant first skids, found by bisection.
-
-    Each run starts the hybrid plant (:func:`stickskid_ctrl.simulate`) at rest
-    in stick at the equilibrium of `U0` and drives it with the ramp
-    U = U0 + r t (a ``PiecewiseLinear`` drive); r is bisected between a
-    slope that stays in stick and one that skids (a stick -> skid event).
-    The independent counterpart of :func:`stick_limit_slope`.
-
-    Parameters
-    ----------
-    params : Parameters
-    mode : {"linear", "angular"}
-    U0 : float
-        Operating voltage (V), default 0.
-    rel_tol : float
-        Relative width of the final bracket, in (0, 0.5]. Default 1 %.
-    guess : float, optional
-        Starting slope (V/s), default :func:`stick_limit_slope`; the bracket
-        is widened by factors of 2 from it.
-    t_end : float, optional
-        Length of each run (s); default the horizon of the linear ramp
-        response (20 periods of the phi mode, or 5 decay times).
-    stick_solver : {"auto", "linear", "rk"}
-        Passed to :func:`stickskid_ctrl.simulate`.
-
-    Returns
-    -------
-    float
-        The middle of the final bracket (V/s).
-
-    Raises
-    ------
-    ValueError
-        For a bad `rel_tol` or `guess`, an unknown `mode` or a `U0` with no
-        equilibrium; RuntimeError if no bracket is found in 20 doublings.
-
-    Examples
-    --------
-    >>> from stickskid_ctrl import Parameters
-    >>> p = Parameters.dynamic()
-    >>> r = hybrid_skid_slope(p, "linear", rel_tol=0.05)
-    >>> bool(abs(r / stick_limit_slope(p, "linear") - 1) < 0.05)
-    True
-    """
-    from .drive import PiecewiseLinear
-    from .simulate import simulate
-
-    params = _check_params(params)
-    mode = check_mode(mode)
-    rel_tol = _check_real("rel_tol", rel_tol, "", "in (0, 0.5]", lambda v: 0 < v <= 0.5)
-    op = operating_point(params, mode, U0)
-    if guess is None:
-        guess = stick_limit_slope(params, mode, U0)
-    guess = _check_real("guess", guess, "V/s", "positive and finite", lambda v: v > 0)
-    if t_end is None:
-        t_end = _ramp_force(params, mode, U0)[0][-1]
-    t_end = _check_real("t_end", t_end, "s", "positive and finite", lambda v: v > 0)
-    start = equilibrium_state(params, mode, U0)
-
-    def skids(r):
-        drive = PiecewiseLinear([0.0, t_end], [op.U0, op.U0 + r * t_end])
-        res = simulate(params, drive, mode, t_end, initial=start, max_events=2, stick_solver=stick_solver)
-        return bool(np.any(res.switch_kind == 1))
-
-    lo, hi = guess, guess
-    for _ in range(20):
-        if skids(hi):
-            break
-        lo, hi = hi, 2 * hi
-    else:
-        raise RuntimeError(f"no skid up to a slope of {hi!r} V/s")
-    if lo == hi:
-        for _ in range(20):
-            lo = lo / 2
-            if not skids(lo):
-                break
-            hi = lo
-        else:
-            raise RuntimeError(f"the plant skids down to a slope of {lo!r} V/s")
-    while hi - lo > rel_tol * lo:
-        mid = 0.5 * (lo + hi)
-        if skids(mid):
-            hi = mid
-        else:
-            lo = mid
-    return 0.5 * (lo + hi)

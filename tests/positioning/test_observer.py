@@ -1,4 +1,4 @@
-"""The Kalman observer (stickskid_ctrl.observer): its models, its steady state, what it learns."""
+"""The Kalman observer (stickskid_ctrl.positioning.observer): its models, its steady state, what it learns."""
 
 import dataclasses
 import math
@@ -10,10 +10,11 @@ import scipy.integrate
 from filterpy.kalman import KalmanFilter
 
 from stickskid_ctrl import Parameters, PiecewiseLinear, Sawtooth, simulate
-from stickskid_ctrl.closed_loop import reachability
-from stickskid_ctrl.linear import discrete_stick_model, linearize_stick
-from stickskid_ctrl.observer import AxisObserver, analytic_step_gain, analytic_threshold, fine_model
-from stickskid_ctrl.sensor import PositionSensor
+from stickskid_ctrl.analysis.linear import discrete_stick_model, linearize_stick
+from stickskid_ctrl.analysis.reach import reachability
+from stickskid_ctrl.analysis.steps import analytic_step_gain, analytic_threshold
+from stickskid_ctrl.positioning.observer import AxisObserver, fine_model
+from stickskid_ctrl.positioning.sensor import PositionSensor
 
 P = Parameters.dynamic()
 MODES = ("linear", "angular")

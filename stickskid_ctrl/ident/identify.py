@@ -1,8 +1,8 @@
 """Identify the layer's a1, b1, a2, b2 (and q31, q33) from a logged response.
 
 The model of an experiment (:func:`linear_model`) is the plant's stick phase
-linearised about phi = 0 (:func:`stickskid_ctrl.plant.stick_matrices`) for
-the experiment's condition (:func:`stickskid_ctrl.experiment.plant_parameters`:
+linearised about phi = 0 (:func:`stickskid_ctrl.model.plant.stick_matrices`) for
+the experiment's condition (:func:`stickskid_ctrl.ident.experiment.plant_parameters`:
 J = J_C when free, the stick inertia on the spindle), with outputs
 
 * phi, and dz = ri sin(phi) ~ ri phi (6);
@@ -38,7 +38,7 @@ The fit, :func:`identify_piezo`:
 Examples
 --------
 >>> from stickskid_ctrl import Parameters
->>> from stickskid_ctrl.experiment import Experiment, simulate_experiment
+>>> from stickskid_ctrl.ident.experiment import Experiment, simulate_experiment
 >>> truth = Parameters.dynamic()
 >>> rec = simulate_experiment(truth, Experiment(duration=0.4e-3), seed=3)
 >>> res = identify_piezo(rec, Parameters.paper())
@@ -60,10 +60,10 @@ import scipy.optimize
 import scipy.signal
 import scipy.stats
 
+from ..model.params import Parameters
+from ..model.plant import output_position, stick_matrices
 from .dataio import SIGNALS, ResponseRecord, check_condition
 from .experiment import plant_parameters
-from .params import Parameters
-from .plant import output_position, stick_matrices
 
 __all__ = [
     "FITTABLE",
@@ -108,7 +108,7 @@ def linear_model(params, condition, signals):
     B : ndarray, shape (n,)
     C : ndarray, shape (len(signals), n)
         dx/dt = A x + B U, y = C x, with the states of
-        :func:`~stickskid_ctrl.plant.stick_matrices` (phi, phi_dot, then
+        :func:`~stickskid_ctrl.model.plant.stick_matrices` (phi, phi_dot, then
         dx_C, dx_C_dot as the transversal effect's order allows), SI units.
 
     Raises
@@ -528,7 +528,7 @@ class PiezoIdentification:
 # =============================================================== the fit
 def _check_record(rec, name):
     if not isinstance(rec, ResponseRecord):
-        raise TypeError(f"`{name}` must be a ResponseRecord (see stickskid_ctrl.dataio.read_record), "
+        raise TypeError(f"`{name}` must be a ResponseRecord (see stickskid_ctrl.ident.dataio.read_record), "
                         f"got {type(rec).__name__}")
 
 
@@ -543,8 +543,8 @@ def identify_piezo(data, params=None, *, fit=None, gains=False, holdout=0.3, val
     Parameters
     ----------
     data : ResponseRecord
-        The record (:func:`~stickskid_ctrl.dataio.read_record`,
-        :func:`~stickskid_ctrl.experiment.simulate_experiment`); it starts at
+        The record (:func:`~stickskid_ctrl.ident.dataio.read_record`,
+        :func:`~stickskid_ctrl.ident.experiment.simulate_experiment`); it starts at
         rest at U[0].
     params : Parameters, optional
         The prior: geometry, material and contact (kept), layer values used

@@ -9,7 +9,7 @@ The functions are compiled with numba and callable from Python with floats.
 
 Examples
 --------
->>> from stickskid_ctrl.friction import stribeck, steady_state_force
+>>> from stickskid_ctrl.model.friction import stribeck, steady_state_force
 >>> stribeck(0.0, 0.2, 0.25, 1e-3)
 0.25
 >>> round(steady_state_force(1.0, 1.0, 0.2, 0.25, 1e-3, 0.4), 6)   # N, at 1 m/s

@@ -13,7 +13,7 @@ compiled, with these additions:
   located state is as accurate as a step, not an interpolant);
 * samples are interpolated at requested output times with the dense output;
 * in stick, when the caller supplies the modal form of the stick phase
-  linearised about phi = 0 (:func:`stickskid_ctrl.plant.stick_matrices`),
+  linearised about phi = 0 (:func:`stickskid_ctrl.model.plant.stick_matrices`),
   each drive segment is propagated exactly (the drive is affine there): a
   bound on |T| from the modal amplitudes lets whole ramps go by in one
   evaluation, and only where the bound reaches mu_s N is T evaluated on a
@@ -31,7 +31,7 @@ import numpy as np
 from numba import njit, objmode
 from scipy.integrate import RK45
 
-from .plant import NSTATE, SKID, STICK, derivs, position, skid_bristle
+from ..model.plant import NSTATE, SKID, STICK, derivs, position, skid_bristle
 
 _A = np.zeros((7, 7))
 _A[:6, :5] = RK45.A

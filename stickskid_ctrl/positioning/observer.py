@@ -20,10 +20,10 @@ ringing) are skipped. kappa and g are learnt on line; both depend on q33,
 so their prior is correlated through its uncertainty.
 
 **Fine filter** (the hemisphere held in stick, U moved slowly, or held):
-the linear stick model of :func:`stickskid_ctrl.linear.linearize_stick`,
+the linear stick model of :func:`stickskid_ctrl.analysis.linear.linearize_stick`,
 sampled at the sensor period for a piecewise-linear U (exact for the ramps
 the controller sends, and equal to
-:func:`stickskid_ctrl.linear.discrete_stick_model` for a held U), plus a
+:func:`stickskid_ctrl.analysis.linear.discrete_stick_model` for a held U), plus a
 bias state: the contact-centre position (the alumina position at U = 0),
 
     [b, phi, phi_dot, dx_C, dx_C_dot],   z = b + s * (c @ x_s + d U),
@@ -32,7 +32,7 @@ with ``s = g_hat / g_model`` the fine gain learnt by the coarse filter.
 
 **Noise matrices**, each a physical statement:
 
-* R = noise^2 + LSB^2 / 12: the sensor (see :class:`~stickskid_ctrl.sensor.PositionSensor`);
+* R = noise^2 + LSB^2 / 12: the sensor (see :class:`~stickskid_ctrl.positioning.sensor.PositionSensor`);
 * b: a random walk of intensity ``drift`` (m/sqrt(s)): thermal drift and
   creep of the rest position; plus ``(sigma_g * dU)^2`` per sample, the
   position error of a voltage change dU made with a fine gain known to
@@ -47,8 +47,8 @@ with ``s = g_hat / g_model`` the fine gain learnt by the coarse filter.
 Examples
 --------
 >>> from stickskid_ctrl import Parameters
->>> from stickskid_ctrl.sensor import PositionSensor
->>> from stickskid_ctrl.observer import AxisObserver
+>>> from stickskid_ctrl.positioning.sensor import PositionSensor
+>>> from stickskid_ctrl.positioning.observer import AxisObserver
 >>> obs = AxisObserver(Parameters.dynamic(), "linear", PositionSensor())
 >>> f"{obs.kappa * 1e9:.3f} nm/V, {obs.fine_gain * 1e9:.4f} nm/V"   # priors
 '0.250 nm/V, 0.0400 nm/V'
@@ -67,12 +67,13 @@ import numpy as np
 import scipy.linalg
 from filterpy.kalman import KalmanFilter
 
-from ._validate import check_real
-from .drive import Sawtooth
-from .linear import linearize_stick, stick_limit_slope, stick_state_names
-from .params import Parameters, check_mode
+from .._validate import check_real
+from ..analysis.linear import linearize_stick, stick_state_names
+from ..analysis.steps import analytic_step_gain, analytic_threshold
+from ..model.params import Parameters, check_mode
+from ..sim.drive import Sawtooth
 
-__all__ = ["FineModel", "fine_model", "analytic_step_gain", "analytic_threshold", "AxisObserver"]
+__all__ = ["FineModel", "fine_model", "AxisObserver"]
 
 
 # --------------------------------------------------------------- models
@@ -94,7 +95,7 @@ class FineModel:
         position = c @ x_s + d U    (relative to the contact centre),
 
     exact for the linear stick model. ``Gamma0`` is the zero-order-hold
-    input matrix (:func:`stickskid_ctrl.linear.discrete_stick_model`).
+    input matrix (:func:`stickskid_ctrl.analysis.linear.discrete_stick_model`).
 
     Attributes
     ----------
@@ -129,7 +130,7 @@ class FineModel:
 def fine_model(params, mode, dt):
     """The linear stick model (about U = 0) sampled at `dt` for ramps of U.
 
-    Built from :func:`stickskid_ctrl.linear.linearize_stick`: the
+    Built from :func:`stickskid_ctrl.analysis.linear.linearize_stick`: the
     exponential of the augmented matrix [[A, B, 0], [0, 0, 1], [0, 0, 0]] dt
     of the state, the voltage and its slope gives Phi, Gamma0 and Gamma1 at
     once.
@@ -174,45 +175,6 @@ def fine_model(params, mode, dt):
         state_names=tuple(stick_state_names(params)),
         mode=mode,
     )
-
-
-def analytic_step_gain(params, mode):
-    """Step per volt of sawtooth amplitude (m/V or rad/V): gain * q33 d33 / ri.
-
-    The step is roughly rs times the swing of phi during the stick
-    (MODEL.md §10), with sin(phi) = q33 d33 U / ri on a slow ramp; in
-    angular mode rs/R times it. The hybrid plant's steps are within a few
-    tenths of a percent of it at full amplitude (measured by
-    :func:`stickskid_ctrl.closed_loop.reachability`).
-
-    Examples
-    --------
-    >>> from stickskid_ctrl import Parameters
-    >>> f"{analytic_step_gain(Parameters.dynamic(), 'linear') * 150 * 1e9:.1f} nm"
-    '37.5 nm'
-    """
-    p = params
-    return p.position_gain(check_mode(mode)) * p.q33 * p.d33 / p.ri
-
-
-def analytic_threshold(params, mode, drive=None):
-    """Amplitude (V) below which a sawtooth no longer makes the hemisphere skid.
-
-    At the top of the ramp the slope of U jumps from A / ramp_time to
-    -A / fall_time; the friction demand of that jump exceeds mu_s N when the
-    jump exceeds :func:`stickskid_ctrl.linear.stick_limit_slope`, so
-    A_th = limit / (1 / fall_time + 1 / ramp_time). The bisection of
-    :func:`stickskid_ctrl.closed_loop.reachability` on the hybrid plant is
-    the reference; this estimate is its starting bracket.
-
-    Examples
-    --------
-    >>> from stickskid_ctrl import Parameters
-    >>> f"{analytic_threshold(Parameters.dynamic(), 'linear'):.1f} V"
-    '12.1 V'
-    """
-    d = Sawtooth() if drive is None else drive
-    return stick_limit_slope(params, check_mode(mode)) / (1.0 / d.fall_time + 1.0 / d.ramp_time)
 
 
 # ------------------------------------------------------------- observer

@@ -23,7 +23,7 @@ Examples
 --------
 >>> import numpy as np
 >>> from stickskid_ctrl import Parameters
->>> from stickskid_ctrl.plant import rhs, STICK
+>>> from stickskid_ctrl.model.plant import rhs, STICK
 >>> p = Parameters.dynamic()
 >>> dy, T = rhs(np.zeros(5), 0.0, p, "linear", STICK)
 >>> float(dy[1]) == 0.0 and T == 0.0      # at rest with U = 0 nothing moves

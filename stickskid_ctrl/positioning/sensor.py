@@ -17,7 +17,7 @@ simulation chunks.
 Examples
 --------
 >>> import numpy as np
->>> from stickskid_ctrl.sensor import PositionSensor
+>>> from stickskid_ctrl.positioning.sensor import PositionSensor
 >>> s = PositionSensor(seed=1)
 >>> s.period, s.noise("linear"), s.noise("angular")
 (2e-05, 2e-09, 5e-07)
@@ -34,8 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validate import check_real
-from .params import check_mode
+from .._validate import check_real
+from ..model.params import check_mode
 
 __all__ = ["PositionSensor", "SensorStream"]
 

@@ -1,11 +1,11 @@
-"""The position sensor (stickskid_ctrl.sensor): noise, quantisation, dropouts, seeding, sample grid."""
+"""The position sensor (stickskid_ctrl.positioning.sensor): noise, quantisation, dropouts, seeding, sample grid."""
 
 import math
 
 import numpy as np
 import pytest
 
-from stickskid_ctrl.sensor import PositionSensor
+from stickskid_ctrl.positioning.sensor import PositionSensor
 
 N = 40_000
 

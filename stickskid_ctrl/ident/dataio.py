@@ -34,7 +34,7 @@ file, the line and/or column, and the rule.
 Examples
 --------
 >>> import numpy as np, tempfile, pathlib
->>> from stickskid_ctrl.dataio import ResponseRecord, read_record, write_record
+>>> from stickskid_ctrl.ident.dataio import ResponseRecord, read_record, write_record
 >>> t = np.arange(5) * 1e-7
 >>> rec = ResponseRecord(t=t, U=np.array([0., 1, 1, 1, 1]), signals={"dz": 1e-9 * np.arange(5.0)},
 ...                      sample_rate=1e7, condition={"kind": "free"})
@@ -56,7 +56,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .params import MODES, Parameters
+from ..model.params import MODES, Parameters
 
 __all__ = ["CONDITIONS", "SIGNALS", "UNITS", "RecordFormatError", "ResponseRecord", "read_record", "write_record"]
 

@@ -1,4 +1,4 @@
-"""Closed-loop positioning on the hybrid plant (stickskid_ctrl.closed_loop, stickskid_ctrl.controller)."""
+"""Closed-loop positioning on the hybrid plant (stickskid_ctrl.positioning.closed_loop, stickskid_ctrl.positioning.controller)."""
 
 import dataclasses
 import math
@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from stickskid_ctrl import Parameters
-from stickskid_ctrl.closed_loop import assert_reaches, perturbed, reachability, run_closed_loop
-from stickskid_ctrl.controller import PositioningController, design_fine_loop
-from stickskid_ctrl.observer import analytic_step_gain
+from stickskid_ctrl.analysis.reach import reachability
+from stickskid_ctrl.analysis.steps import analytic_step_gain
+from stickskid_ctrl.positioning.closed_loop import assert_reaches, perturbed, run_closed_loop
+from stickskid_ctrl.positioning.controller import PositioningController, design_fine_loop
 
 P = Parameters.dynamic()
 MODES = ("linear", "angular")
@@ -141,7 +142,7 @@ def test_lost_samples_and_long_latency_do_not_derail_it(ctl):
 
 
 def test_nan_readings_in_hold_leave_the_voltage_alone(ctl):
-    from stickskid_ctrl.drive import PiecewiseLinear
+    from stickskid_ctrl.sim.drive import PiecewiseLinear
 
     s = ctl.start((0.0, 0.0))
     ax = s.axes["linear"]

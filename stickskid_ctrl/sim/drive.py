@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validate import check_real as _check_real
+from .._validate import check_real as _check_real
 
 __all__ = ["Sawtooth", "PiecewiseLinear", "as_drive"]
 

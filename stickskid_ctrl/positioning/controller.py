@@ -24,7 +24,7 @@ voltage alone (fine) and finally holds:
   voltage, clamped to ``u_range``) on the observer's estimate, designed on
   the linear stick model by :func:`design_fine_loop`; the voltage moves as
   a ramp between control instants, slower than the stick limit
-  (:func:`stickskid_ctrl.linear.stick_limit_slope`). Entered from U = 0
+  (:func:`stickskid_ctrl.analysis.linear.stick_limit_slope`). Entered from U = 0
   with the PI's memory set to the present error: bumpless. When the voltage
   sits at a bound while the error pushes past it, the residual is outside
   the fine window: the voltage ramps back to 0 and coarse mode resumes.
@@ -38,7 +38,7 @@ both together (the two modes are separate plants, MODEL.md §6).
 Examples
 --------
 >>> from stickskid_ctrl import Parameters
->>> from stickskid_ctrl.controller import design_fine_loop
+>>> from stickskid_ctrl.positioning.controller import design_fine_loop
 >>> d = design_fine_loop(Parameters.dynamic(), "linear", bandwidth=300.0)
 >>> bool(d.phase_margin > 45 and d.gain_margin > 2), round(d.crossover)
 (True, 300)
@@ -52,25 +52,19 @@ from dataclasses import dataclass, field
 import control
 import numpy as np
 
-from ._validate import check_real
-from .linear import discrete_stick_model, stick_limit_slope
-from .params import MODES, Parameters, check_mode
+from .._validate import check_real
+from ..analysis.linear import discrete_stick_model, stick_limit_slope
+from ..analysis.reach import check_u_range, reachability
+from ..model.params import MODES, Parameters, check_mode
+from ..sim.drive import PiecewiseLinear, Sawtooth
+from .observer import AxisObserver
+from .sensor import PositionSensor
 
 __all__ = ["FineLoopDesign", "design_fine_loop", "PositioningController"]
 
 
 def _real(name, value, unit, rule, ok):
     return check_real(name, value, rule, ok, unit=unit)
-
-
-def _u_range(u_range):
-    try:
-        lo, hi = (float(v) for v in u_range)
-    except (TypeError, ValueError):
-        raise TypeError(f"`u_range` must be a pair (U_min, U_max) in volts, got {u_range!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi) and lo <= 0.0 < hi):
-        raise ValueError(f"`u_range` = {u_range!r} V breaks the rule: must satisfy U_min <= 0 < U_max, finite")
-    return lo, hi
 
 
 # ------------------------------------------------------------ fine design
@@ -179,7 +173,7 @@ def design_fine_loop(params, mode, *, bandwidth=300.0, phase_margin=60.0, dt=100
                      u_range=(-150.0, 150.0), slew_margin=0.25):
     """Design the fine-mode PI on the linear stick model; report its margins.
 
-    The plant is :func:`stickskid_ctrl.linear.discrete_stick_model` at the
+    The plant is :func:`stickskid_ctrl.analysis.linear.discrete_stick_model` at the
     control period (U -> position), with ``ceil(latency / dt)`` samples of
     delay. The PI C(z) = kp + ki dt z/(z-1) is chosen so that |L| = 1 at
     `bandwidth` with the phase margin `phase_margin`; when a PI cannot give
@@ -231,7 +225,7 @@ def design_fine_loop(params, mode, *, bandwidth=300.0, phase_margin=60.0, dt=100
     phase_margin = _real("phase_margin", phase_margin, "deg", "in (0, 90)", lambda v: 0 < v < 90)
     latency = _real("latency", latency, "s", "non-negative", lambda v: v >= 0)
     slew_margin = _real("slew_margin", slew_margin, "", "in (0, 1]", lambda v: 0 < v <= 1)
-    u_range = _u_range(u_range)
+    u_range = check_u_range(u_range)
 
     Gd = discrete_stick_model(params, mode, dt)
     P = Gd[0, 0]
@@ -298,9 +292,9 @@ class PositioningController:
 
     Built on a *model* of the plant (``params``): the fine loops are designed
     on its linear stick model, the step size and skid threshold are measured
-    on its hybrid simulation (:func:`stickskid_ctrl.closed_loop.reachability`);
+    on its hybrid simulation (:func:`stickskid_ctrl.analysis.reach.reachability`);
     the observers start from them and learn the real ones on line.
-    :func:`stickskid_ctrl.closed_loop.run_closed_loop` runs it on a plant.
+    :func:`stickskid_ctrl.positioning.closed_loop.run_closed_loop` runs it on a plant.
 
     Parameters
     ----------
@@ -308,7 +302,7 @@ class PositioningController:
         The controller's model of the plant.
     sensor : PositionSensor, optional
         The sensor the observers are tuned for (default
-        :class:`~stickskid_ctrl.sensor.PositionSensor`).
+        :class:`~stickskid_ctrl.positioning.sensor.PositionSensor`).
     tol_x, tol_theta : float
         Tolerances on the final position (m, rad). Defaults 1 nm and 0.1 urad.
     u_range : (float, float)
@@ -336,7 +330,7 @@ class PositioningController:
         ``verify_std`` times their tolerances (default 0.2), so that a
         remaining error is seen, and corrected, before the end.
     observer_options : dict, optional
-        Keyword arguments for :class:`~stickskid_ctrl.observer.AxisObserver`.
+        Keyword arguments for :class:`~stickskid_ctrl.positioning.observer.AxisObserver`.
 
     Raises
     ------
@@ -351,9 +345,6 @@ class PositioningController:
                  amplitude=150.0, frequency=9800.0, threshold_margin=0.75, bandwidth=300.0,
                  control_period=100e-6, travel_x=1e-3, travel_theta=math.pi, hold_time=2e-3,
                  verify_std=0.2, observer_options=None):
-        from .closed_loop import reachability
-        from .drive import Sawtooth
-        from .sensor import PositionSensor
 
         if not isinstance(params, Parameters):
             raise TypeError(f"`params` must be a stickskid_ctrl.Parameters, got {type(params).__name__}")
@@ -361,7 +352,7 @@ class PositioningController:
         self.sensor = PositionSensor() if sensor is None else sensor
         if not isinstance(self.sensor, PositionSensor):
             raise TypeError(f"`sensor` must be a PositionSensor, got {type(self.sensor).__name__}")
-        self.u_range = _u_range(u_range)
+        self.u_range = check_u_range(u_range)
         self.amplitude = _real("amplitude", amplitude, "V", "in (0, 1000]", lambda v: 0 < v <= 1000)
         self.frequency = _real("frequency", frequency, "Hz", "positive", lambda v: v > 0)
         self.threshold_margin = _real("threshold_margin", threshold_margin, "", "non-negative", lambda v: v >= 0)
@@ -399,8 +390,7 @@ class PositioningController:
                     f"{1.2 * floor_std / self.verify_std:.3g}")
 
     def new_observer(self, mode):
-        """A fresh :class:`~stickskid_ctrl.observer.AxisObserver` of `mode`, primed with the model's step."""
-        from .observer import AxisObserver
+        """A fresh :class:`~stickskid_ctrl.positioning.observer.AxisObserver` of `mode`, primed with the model's step."""
 
         opts = dict(kappa=self.kappa[mode], threshold=self.reach[mode].threshold)
         opts.update(self.observer_options)
@@ -524,7 +514,7 @@ class _Axis:
 class Session:
     """One run of a :class:`PositioningController` towards a target: decisions and observers.
 
-    :func:`stickskid_ctrl.closed_loop.run_closed_loop` calls :meth:`plan` at
+    :func:`stickskid_ctrl.positioning.closed_loop.run_closed_loop` calls :meth:`plan` at
     the end of every span of simulated time, after delivering the readings
     that have arrived (:meth:`deliver`); :meth:`plan` returns the next span
     and the drive of each mode over it, or None when the move is over.
@@ -556,7 +546,6 @@ class Session:
 
     def plan(self, t):
         """The next span: (t_next, {mode: drive}), or None when every mode has held long enough."""
-        from .drive import PiecewiseLinear, Sawtooth
 
         ctl = self.ctl
         self.t = t

@@ -38,7 +38,7 @@ times the amplitude (half the peak-to-peak) of each noise-free signal.
 Examples
 --------
 >>> from stickskid_ctrl import Parameters
->>> from stickskid_ctrl.experiment import Excitation, Experiment, simulate_experiment
+>>> from stickskid_ctrl.ident.experiment import Excitation, Experiment, simulate_experiment
 >>> exp = Experiment(excitation=Excitation("step", amplitude=10.0), sample_rate=10e6, duration=20e-6)
 >>> rec = simulate_experiment(Parameters.dynamic(), exp, seed=1)
 >>> rec.signal_names, rec.t.size
@@ -56,12 +56,12 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.signal
 
-from ._validate import check_real
+from .._validate import check_real
+from ..analysis.linear import equilibrium_state
+from ..model.params import MODES, Parameters
+from ..sim.drive import PiecewiseLinear
+from ..sim.simulate import simulate
 from .dataio import CONDITIONS, SIGNALS, ResponseRecord, allowed_signals, check_condition
-from .drive import PiecewiseLinear
-from .linear import equilibrium_state
-from .params import MODES, Parameters
-from .simulate import simulate
 
 __all__ = [
     "EXCITATIONS",
@@ -187,7 +187,7 @@ class Experiment:
         1/(zeta w) of the axial resonance of the dynamic set (64 us), enough
         to see its light damping.
     signals : tuple of str
-        Measured signals (:data:`stickskid_ctrl.dataio.SIGNALS`): ``dx_C``,
+        Measured signals (:data:`stickskid_ctrl.ident.dataio.SIGNALS`): ``dx_C``,
         ``phi``, ``dz`` = ri sin(phi) (6); in stick also ``x`` (linear mode)
         or ``theta`` (angular mode). Default ``("dx_C", "dz")``.
     noise : float

@@ -1,4 +1,4 @@
-"""The stick phase as a python-control system (stickskid_ctrl.linear, issue 3)."""
+"""The stick phase as a python-control system (stickskid_ctrl.analysis.linear, issue 3)."""
 
 import dataclasses
 import math
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from stickskid_ctrl import Parameters
-from stickskid_ctrl.linear import (
+from stickskid_ctrl.analysis.linear import (
     discrete_stick_model,
     linearize_stick,
     operating_point,
@@ -17,7 +17,7 @@ from stickskid_ctrl.linear import (
     stick_state_names,
     stick_system,
 )
-from stickskid_ctrl.plant import STICK, rhs
+from stickskid_ctrl.model.plant import STICK, rhs
 
 SETS = {"paper": Parameters.paper(), "dynamic": Parameters.dynamic()}
 MODES = ("linear", "angular")

@@ -12,14 +12,14 @@ import scipy.signal
 
 from stickskid_ctrl import Parameters
 from stickskid_ctrl.cli import main
-from stickskid_ctrl.dataio import read_record, write_record
-from stickskid_ctrl.experiment import Excitation, Experiment, simulate_experiment, with_layer_frequencies
-from stickskid_ctrl.identify import identify_piezo, linear_model, simulate_model, steiglitz_mcbride
+from stickskid_ctrl.ident.dataio import read_record, write_record
+from stickskid_ctrl.ident.experiment import Excitation, Experiment, simulate_experiment, with_layer_frequencies
+from stickskid_ctrl.ident.identify import identify_piezo, linear_model, simulate_model, steiglitz_mcbride
 
 TRUTH = Parameters.dynamic()
 OTHER = with_layer_frequencies(TRUTH, 750e3, 0.01, 320e3, 0.008)
 LAYER = ("a1", "b1", "a2", "b2")
-DATASETS = Path(__file__).resolve().parents[1] / "identification"
+DATASETS = Path(__file__).resolve().parents[2] / "identification"
 
 
 @pytest.fixture(scope="module")

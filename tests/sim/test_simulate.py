@@ -9,8 +9,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from stickskid_ctrl import Parameters, PiecewiseLinear, Sawtooth, concatenate, simulate
-from stickskid_ctrl.friction import bristle_rate, lugre_force, steady_state_force, stribeck
-from stickskid_ctrl.plant import SKID, STICK, rhs, stick_outputs
+from stickskid_ctrl.model.friction import bristle_rate, lugre_force, steady_state_force, stribeck
+from stickskid_ctrl.model.plant import SKID, STICK, rhs, stick_outputs
 
 SETS = {"paper": Parameters.paper(), "dynamic": Parameters.dynamic()}
 D = Sawtooth()
@@ -229,7 +229,7 @@ def _reference_solve_ivp(p, drive, mode, t_end):
     """An independent hybrid integration: scipy's DOP853 on plant.rhs with terminal events,
     the switching rules of MODEL.md §8 applied in Python. Returns (x or theta at t_end,
     event times, event kinds)."""
-    from stickskid_ctrl.plant import skid_onset_bristle
+    from stickskid_ctrl.model.plant import skid_onset_bristle
 
     muN = p.mu_s * p.N
     gain = p.position_gain(mode)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from stickskid_ctrl import Parameters
-from stickskid_ctrl.dataio import RecordFormatError, ResponseRecord, read_record, write_record
+from stickskid_ctrl.ident.dataio import RecordFormatError, ResponseRecord, read_record, write_record
 
 
 def _record(n=50, seed=0):

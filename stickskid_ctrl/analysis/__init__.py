@@ -1,0 +1,9 @@
+"""Analysis of the plant: the stick phase as python-control systems, stepping, reachability."""
+
+from .linear import *  # noqa: F401,F403
+from .linear import __all__ as _linear_all
+from .reach import Reachability, reachability
+from .steps import analytic_step_gain, analytic_threshold, hybrid_skid_slope
+
+__all__ = [*_linear_all, "hybrid_skid_slope", "analytic_step_gain", "analytic_threshold", "Reachability",
+           "reachability"]
