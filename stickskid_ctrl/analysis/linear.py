@@ -1,6 +1,6 @@
 """The stick phase as a python-control system: operating points, linear models, stick limit.
 
-While the hemisphere rolls without sliding (stick, MODEL.md §4, §6 with
+While the hemisphere rolls without sliding (stick, docs/model.md §4, §6 with
 tau = 0 and J the stick inertia) the microsystem is a smooth system driven
 by the voltage U. This module makes it a python-control citizen:
 
@@ -9,12 +9,12 @@ by the voltage U. This module makes it a python-control citizen:
   plant's own equations (:func:`stickskid_ctrl.model.plant.rhs`,
   :func:`stickskid_ctrl.model.plant.stick_outputs`,
   :func:`stickskid_ctrl.model.plant.output_position`);
-* :func:`operating_point` -- the analytic equilibrium of MODEL.md §11;
+* :func:`operating_point` -- the analytic equilibrium of docs/model.md §11;
 * :func:`linearize_stick` -- a ``control.StateSpace`` from the analytic
   Jacobian at that equilibrium; :func:`discrete_stick_model` its zero-order
   hold discretisation;
 * :func:`stick_limit_slope`, :func:`stick_limit_amplitude` -- the largest
-  drive that keeps the friction demand |T| below mu_s N (MODEL.md §8), from
+  drive that keeps the friction demand |T| below mu_s N (docs/model.md §8), from
   the linear U -> T response; :func:`hybrid_skid_slope` finds the same limit
   on the hybrid plant by bisection, for comparison.
 
@@ -118,7 +118,7 @@ def stick_system(params, mode, *, name=None):
     """The nonlinear stick phase as a ``control.NonlinearIOSystem``.
 
     The update function is the stick branch of the plant's state equations,
-    :func:`stickskid_ctrl.model.plant.rhs` with ``phase = STICK`` (MODEL.md §6 with
+    :func:`stickskid_ctrl.model.plant.rhs` with ``phase = STICK`` (docs/model.md §6 with
     tau = 0, (8') and (5)); the outputs are the alumina position of the first
     step, x = rs phi + dx_C (46) or theta = (rs/R) phi + arctan(dx_C/(R+rs+e))
     (25), from :func:`stickskid_ctrl.model.plant.output_position`, and the friction
@@ -191,7 +191,7 @@ def stick_system(params, mode, *, name=None):
 # ---------------------------------------------------------- operating point
 @dataclass(frozen=True, eq=False)
 class StickOperatingPoint:
-    """An equilibrium of the stick phase at a constant voltage (MODEL.md §11).
+    """An equilibrium of the stick phase at a constant voltage (docs/model.md §11).
 
     Attributes
     ----------
@@ -235,7 +235,7 @@ class StickOperatingPoint:
 
 
 def operating_point(params, mode, U0):
-    """The analytic stick equilibrium at the voltage `U0` (MODEL.md §11).
+    """The analytic stick equilibrium at the voltage `U0` (docs/model.md §11).
 
     At rest (phi_dot = dx_C_dot = 0, so phi'' = 0 and Gamma = sigma = 0),
     (8') leaves ri sin(phi0) = q33 d33 U0 and (5) leaves dx_C0 = q31 d31 U0.
@@ -378,7 +378,7 @@ def linearize_stick(params, mode, U0=0.0, *, name=None):
     """The stick phase linearised about its equilibrium at `U0`, as ``control.StateSpace``.
 
     The matrices are the analytic Jacobian of the nonlinear stick equations
-    (MODEL.md §6, (8'), (5), outputs (46)/(25) and T = gain phi'') at
+    (docs/model.md §6, (8'), (5), outputs (46)/(25) and T = gain phi'') at
     :func:`operating_point`, with the cos(phi0) of (8') and of
     k = k0 / cos(phi0) and the stress term sigma = -J phi'' / (2 ri S cos phi0)
     that couples phi'' into the transversal effect: the plant's
@@ -511,7 +511,7 @@ def _ramp_force(params, mode, U0):
 
     The linear stick model from its equilibrium, driven by U - U0 = r t.
     T = gain phi'' depends on (phi, phi_dot, U) only, and the transversal
-    effect does not feed back into phi (MODEL.md §6), so the phi block alone
+    effect does not feed back into phi (docs/model.md §6), so the phi block alone
     gives it. Sampled exactly (zero-order hold of the constant slope) at 256
     points per period of the phi mode, over 20 periods or 5 decay times,
     whichever is shorter: a lightly damped second-order mode peaks in its
@@ -551,7 +551,7 @@ def stick_limit_slope(params, mode, U0=0.0):
     From the equilibrium at `U0`, a drive whose slope jumps by r (the start
     of a ramp, or of an abrupt slope) makes the linear stick model's
     friction demand T ring; its peak is r times the peak P of the ramp
-    response of U -> T. The hemisphere stays in stick (MODEL.md §8) while
+    response of U -> T. The hemisphere stays in stick (docs/model.md §8) while
     |r| P < mu_s N, so the limit is mu_s N / P. A slope lasting shorter
     than the time to that peak (about half a period of the phi mode) may
     exceed it without a skid.

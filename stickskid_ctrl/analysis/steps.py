@@ -22,7 +22,7 @@ def analytic_step_gain(params, mode):
     """Step per volt of sawtooth amplitude (m/V or rad/V): gain * q33 d33 / ri.
 
     The step is roughly rs times the swing of phi during the stick
-    (MODEL.md §10), with sin(phi) = q33 d33 U / ri on a slow ramp; in
+    (docs/model.md §10), with sin(phi) = q33 d33 U / ri on a slow ramp; in
     angular mode rs/R times it. The hybrid plant's steps are within a few
     tenths of a percent of it at full amplitude (measured by
     :func:`stickskid_ctrl.analysis.reach.reachability`).

@@ -1,10 +1,10 @@
 """Identification experiments on the microactuator, and their simulation.
 
-What a lab would run to measure the layer's a1, b1, a2, b2 (MODEL.md §3,
+What a lab would run to measure the layer's a1, b1, a2, b2 (docs/model.md §3,
 §11): drive the actuator with a broadband voltage and log its response with
 a displacement sensor (interferometer, vibrometer) at a sample rate.
 
-Conditions (MODEL.md §6, where the layer sees Gamma = -J phi'' - tau):
+Conditions (docs/model.md §6, where the layer sees Gamma = -J phi'' - tau):
 
 * ``"free"`` -- the actuator away from the spindle: no contact, no
   friction, the hemisphere turns about C, J = J_C and tau = 0. This is the
@@ -249,7 +249,7 @@ def plant_parameters(params, condition):
         For "stick", `params` and the mode. For "free", `params` with a
         massless contact (m = 1e-12 J_C / rs^2) and "linear": the stick phase
         then has J = J_C + m rs^2 = J_C (1 + 1e-12) and T = m rs phi'' ~ 0,
-        MODEL.md §6 with J = J_C and tau = 0.
+        docs/model.md §6 with J = J_C and tau = 0.
     """
     if not isinstance(params, Parameters):
         raise TypeError(f"`params` must be a stickskid_ctrl.Parameters, got {type(params).__name__}")
@@ -290,7 +290,7 @@ def with_layer_frequencies(params, f1, zeta1, f2, zeta2):
 
 
 def _measure(result, params, names):
-    """Noise-free measured signals from a plant run (MODEL.md (6), (25), (46))."""
+    """Noise-free measured signals from a plant run (docs/model.md (6), (25), (46))."""
     out = {}
     for name in names:
         if name == "dz":
@@ -304,7 +304,7 @@ def simulate_experiment(params, experiment=None, *, seed=0, rtol=1e-9):
     """Simulate an identification experiment and return its noisy record.
 
     The hybrid plant (:func:`~stickskid_ctrl.simulate`, its nonlinear
-    equations of MODEL.md §6 integrated by Runge-Kutta) is driven by the
+    equations of docs/model.md §6 integrated by Runge-Kutta) is driven by the
     excitation's samples joined linearly, from rest at the first sample's
     voltage (its equilibrium), and sampled at the sample rate; white
     Gaussian sensor noise is added, seeded.

@@ -11,7 +11,7 @@ J = J_C when free, the stick inertia on the spindle), with outputs
 * x or theta, the alumina position (46) or angle (25), linearised.
 
 In that model the axial mode has the apparent coefficient a2 + k0 J / ri
-(MODEL.md §6): the hemisphere's inertia is known from the geometry, so a2 is
+(docs/model.md §6): the hemisphere's inertia is known from the geometry, so a2 is
 the layer's own.
 
 The record is taken to start at rest at U[0] (the equilibrium of that

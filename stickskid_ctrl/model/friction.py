@@ -1,4 +1,4 @@
-"""LuGre friction, normalised by the normal load (MODEL.md §5, eqs. 11-13).
+"""LuGre friction, normalised by the normal load (docs/model.md §5, eqs. 11-13).
 
     T    = N (sigma0 a + sigma1 a_dot + sigma2 V)
     a_dot = V - sigma0 |V| a / g(V)
@@ -55,11 +55,11 @@ def steady_state_force(V, N, mu_c, mu_s, v_s, sigma2):
 def continuous_bristle(T, V, N, sigma0, sigma1, sigma2, mu_c, mu_s, v_s):
     """Bristle deflection a (m) for which the LuGre force at velocity V equals T.
 
-    MODEL.md §8 starts a skid with a = T/(sigma0 N), which keeps T continuous
+    docs/model.md §8 starts a skid with a = T/(sigma0 N), which keeps T continuous
     when V = 0. At a skid onset V = rs phi_dot is not zero, and T is linear in a:
     T/N = sigma0 a (1 - sigma1 |V| / g) + (sigma1 + sigma2) V, solved here. When
     sigma1 |V| >= g the force no longer grows with a and no such a exists; the
-    rule of MODEL.md §8 is returned then.
+    rule of docs/model.md §8 is returned then.
     """
     g = stribeck(V, mu_c, mu_s, v_s)
     den = sigma0 * (1.0 - sigma1 * abs(V) / g)

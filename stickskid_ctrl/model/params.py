@@ -1,7 +1,7 @@
 """Physical parameters of the stick-skid microsystem (one microactuator).
 
 Every quantity lives once, here, in SI units, under the paper's symbol
-(MODEL.md §2). Two documented sets are provided:
+(docs/model.md §2). Two documented sets are provided:
 
 * :meth:`Parameters.paper` -- the quasi-static layer (a1 = b1 = a2 = b2 = 0)
   that the paper simulated for its Fig. 14;
@@ -29,14 +29,14 @@ from pathlib import Path
 
 __all__ = ["Parameters", "MODES", "check_mode"]
 
-#: The two motion modes of the microsystem (MODEL.md §1).
+#: The two motion modes of the microsystem (docs/model.md §1).
 MODES = ("linear", "angular")
 
-_RHO_SAPPHIRE = 3980.0  # kg/m^3, MODEL.md §2 (sapphire)
+_RHO_SAPPHIRE = 3980.0  # kg/m^3, docs/model.md §2 (sapphire)
 _RS = 0.5e-3  # m, hemisphere radius (geometry, see the field doc)
 _R = 10.0e-3  # m, spindle radius: 20 mm diameter (paper, section II)
 _M = (2.0 / 3.0) * math.pi * _RS**3 * _RHO_SAPPHIRE  # kg, sapphire hemisphere
-_J_C = 0.4 * _M * _RS**2  # kg m^2, (2/5) m rs^2, MODEL.md §2 (g ~ rs)
+_J_C = 0.4 * _M * _RS**2  # kg m^2, (2/5) m rs^2, docs/model.md §2 (g ~ rs)
 _J_O = _J_C + _M * (_R + _RS) ** 2  # kg m^2, parallel axes, C at R + rs from O
 
 # Layer resonances of the dynamic set (see Parameters.dynamic): the data sheet's
@@ -62,7 +62,7 @@ def check_mode(mode):
 class Parameters:
     """Parameters of one microactuator and its contact, SI units.
 
-    Fields carry the paper's symbols (MODEL.md §2). The defaults are the
+    Fields carry the paper's symbols (docs/model.md §2). The defaults are the
     paper set (:meth:`paper`); each field's metadata holds its ``unit``,
     a ``doc`` string naming the source of its default, and its validity
     ``rule``. Construction validates every field and raises ValueError
@@ -71,14 +71,14 @@ class Parameters:
     Use :func:`dataclasses.replace` to change a field; the copy is validated.
     """
 
-    # --- PIC 151 layer (PI Ceramic standard data sheet, MODEL.md §2) ----------
+    # --- PIC 151 layer (PI Ceramic standard data sheet, docs/model.md §2) ----------
     d31: float = _f(-2.10e-10, "m/V", "transversal charge constant, PIC 151 data sheet")
     d33: float = _f(5.00e-10, "m/V", "axial charge constant, PIC 151 data sheet", "positive")
     s11: float = _f(15.0e-12, "m^2/N", "elastic compliance s11E, PIC 151 data sheet", "positive")
     s13: float = _f(
         -7.0e-12,
         "m^2/N",
-        "elastic compliance s13E: not on the standard sheet; the value MODEL.md §2 "
+        "elastic compliance s13E: not on the standard sheet; the value docs/model.md §2 "
         "quotes from published full matrices for PIC 151",
     )
     e: float = _f(0.5e-3, "m", "layer thickness, paper section II", "positive")
@@ -107,16 +107,16 @@ class Parameters:
         "positive",
     )
     m: float = _f(_M, "kg", "hemisphere mass (2/3) pi rs^3 rho, sapphire 3980 kg/m^3", "positive")
-    J_C: float = _f(_J_C, "kg m^2", "inertia about C, (2/5) m rs^2 (MODEL.md §2)", "positive")
+    J_C: float = _f(_J_C, "kg m^2", "inertia about C, (2/5) m rs^2 (docs/model.md §2)", "positive")
     J_O: float = _f(_J_O, "kg m^2", "inertia about the spindle axis, J_C + m (R + rs)^2", "positive")
     R: float = _f(_R, "m", "spindle radius, 20 mm diameter (paper section II)", "positive")
-    # --- contact and LuGre friction (MODEL.md §5) -----------------------------
+    # --- contact and LuGre friction (docs/model.md §5) -----------------------------
     N: float = _f(
         1.0,
         "N",
         "radial load: chosen for the quasi-static layer so that the stick ringing "
         "(about 0.03 N of demand at 150 V) stays 8x below mu_s N and the abrupt "
-        "slope (about 1.5 N) exceeds it 6x (MODEL.md §10)",
+        "slope (about 1.5 N) exceeds it 6x (docs/model.md §10)",
         "positive",
     )
     sigma0: float = _f(
@@ -130,7 +130,7 @@ class Parameters:
         1.0,
         "s/m",
         "normalised bristle damping: order 1 s/m for a milligram hemisphere "
-        "(MODEL.md §10), not Canudas de Wit's 316",
+        "(docs/model.md §10), not Canudas de Wit's 316",
         "non-negative",
     )
     sigma2: float = _f(0.4, "s/m", "normalised viscous damping, Canudas de Wit et al. 1995 Table I", "non-negative")
@@ -164,7 +164,7 @@ class Parameters:
 
         This is what reproduces Fig. 14 with the default :class:`~stickskid_ctrl.Sawtooth`.
         With no layer dynamics the only inertia in stick is the hemisphere's:
-        it rings undamped at about 12 MHz (MODEL.md §6). The load N is chosen
+        it rings undamped at about 12 MHz (docs/model.md §6). The load N is chosen
         so that this ringing stays well below static friction.
         """
         return cls()

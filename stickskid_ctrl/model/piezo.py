@@ -1,4 +1,4 @@
-"""The push-pull piezoelectric layer: working equations (5) and (8') of MODEL.md §3.
+"""The push-pull piezoelectric layer: working equations (5) and (8') of docs/model.md §3.
 
 Transversal effect (5):
 
@@ -28,13 +28,13 @@ __all__ = ["phi_ddot", "layer_stress", "transversal_drive", "static_phi", "stati
 
 
 def compliance_k0(params):
-    """k0 = q33 e s11 / (2 ri S) (1/N): k of MODEL.md §6 is k0 / cos(phi)."""
+    """k0 = q33 e s11 / (2 ri S) (1/N): k of docs/model.md §6 is k0 / cos(phi)."""
     return params.q33 * params.e * params.s11 / (2.0 * params.ri * params.S)
 
 
 @njit(cache=True, inline="always")
 def phi_ddot(U, c, s, phi_dot, tau, J, q33, d33, ri, a2, b2, k0):
-    """phi'' (rad/s^2) from (8') with Gamma = -J phi'' - tau (MODEL.md §6).
+    """phi'' (rad/s^2) from (8') with Gamma = -J phi'' - tau (docs/model.md §6).
 
     Parameters: U (V), c = cos(phi) and s = sin(phi), phi_dot (rad/s),
     tau = rs T in skid or 0 in stick (N m), J the phase's inertia (kg m^2),

@@ -1,4 +1,4 @@
-"""The hybrid plant: state equations of both phases and modes (MODEL.md §4, §6, §7, §8).
+"""The hybrid plant: state equations of both phases and modes (docs/model.md §4, §6, §7, §8).
 
 One state ordering, used everywhere (the simulator, the result, the
 linearisation)::
@@ -152,7 +152,7 @@ def position(offset, phi, dx, phase, p):
 
 @njit(cache=True)
 def skid_bristle(T, w, p):
-    """Bristle state for a skid starting with force T (N) at phi_dot w (MODEL.md §8)."""
+    """Bristle state for a skid starting with force T (N) at phi_dot w (docs/model.md §8)."""
     return continuous_bristle(T, p[_RS] * w, p[_N], p[_SIG0], p[_SIG1], p[_SIG2], p[_MUC], p[_MUS], p[_VS])
 
 
@@ -211,7 +211,7 @@ def stick_outputs(state, U, params, mode):
 
 
 def stick_demand(state, U, params, mode):
-    """Friction force (N) that rolling without sliding demands at this state (MODEL.md §8)."""
+    """Friction force (N) that rolling without sliding demands at this state (docs/model.md §8)."""
     return rhs(state, U, params, mode, STICK)[1]
 
 
@@ -244,9 +244,9 @@ class StickMatrices(NamedTuple):
 def stick_matrices(params, mode, phi0=0.0):
     """The stick phase linearised at the equilibrium angle `phi0` (rad).
 
-    The analytic Jacobian of MODEL.md §6 in stick (J the stick inertia,
+    The analytic Jacobian of docs/model.md §6 in stick (J the stick inertia,
     tau = 0, k = k0 / cos phi) at an equilibrium (phi' = dx_C' = 0,
-    sin(phi0) = q33 d33 U0 / ri, sigma = 0, MODEL.md §11). There the
+    sin(phi0) = q33 d33 U0 / ri, sigma = 0, docs/model.md §11). There the
     numerator of phi'' vanishes, so the derivative of its denominator drops
     out, and so do those of the phi' terms with respect to phi:
 

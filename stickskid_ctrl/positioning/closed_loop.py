@@ -1,14 +1,14 @@
 """Closed-loop positioning on the hybrid plant: reachability, the run, its result, a test helper.
 
 The plant is :func:`stickskid_ctrl.simulate`, never a linear model: each mode
-is its own hybrid plant (MODEL.md §6 treats the linear and angular modes as
+is its own hybrid plant (docs/model.md §6 treats the linear and angular modes as
 separately driven), continued span after span with ``initial=`` (exact), the
 drive of each span chosen by the controller (a whole number of sawtooth
 periods, or a voltage ramp in stick). Between the plant and the controller
 sits the sensor (:class:`~stickskid_ctrl.positioning.sensor.PositionSensor`), with its
 noise, quantisation, latency and lost samples.
 
-Reachability (MODEL.md §7, §11): in stick the alumina moves only the
+Reachability (docs/model.md §7, §11): in stick the alumina moves only the
 push-pull residual per volt, (rs q33 d33 / ri + q31 d31) U in linear mode,
 so the voltage range covers a short *stick travel*; a sawtooth step shrinks
 with its amplitude until, below a threshold, the hemisphere no longer skids.

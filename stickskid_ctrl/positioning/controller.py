@@ -33,7 +33,7 @@ voltage alone (fine) and finally holds:
 
 Both modes: the linear move first, then the angular one, one mode stepping
 at a time while the other holds its voltage in stick; fine and hold run on
-both together (the two modes are separate plants, MODEL.md §6).
+both together (the two modes are separate plants, docs/model.md §6).
 
 Examples
 --------
@@ -230,7 +230,7 @@ def design_fine_loop(params, mode, *, bandwidth=300.0, phase_margin=60.0, dt=100
     Gd = discrete_stick_model(params, mode, dt)
     P = Gd[0, 0]
     if np.any(np.abs(np.abs(P.poles()) - 1.0) < 1e-9):
-        # a quasi-static layer (MODEL.md §6): the hemisphere's stick ringing has no damping;
+        # a quasi-static layer (docs/model.md §6): the hemisphere's stick ringing has no damping;
         # sampled, it aliases to an arbitrary frequency inside the control band
         raise ValueError("the stick model has an undamped mode (a quasi-static layer, a2 = b2 = 0, such as "
                          "Parameters.paper()): sampled, it aliases into the fine loop; design on a layer with "
@@ -307,7 +307,7 @@ class PositioningController:
         Tolerances on the final position (m, rad). Defaults 1 nm and 0.1 urad.
     u_range : (float, float)
         Voltage range in stick (V), default +-150 V: the push-pull
-        electrodes are driven at +U and -U (MODEL.md §1), so reversing U
+        electrodes are driven at +U and -U (docs/model.md §1), so reversing U
         swaps them at the same field strength. Coarse drives use 0..amplitude.
     amplitude, frequency : float
         Full sawtooth amplitude (V) and frequency (Hz): 150 V, 9800 Hz.

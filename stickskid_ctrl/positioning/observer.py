@@ -10,10 +10,10 @@ drives): a per-period step model. The state is
                      or rad), the step per volt of amplitude (m/V, rad/V)
                      and the fine gain in stick (m/V, rad/V).
 
-At each skid (MODEL.md §9: the abrupt slope) ``x0 += direction * kappa * A``
+At each skid (docs/model.md §9: the abrupt slope) ``x0 += direction * kappa * A``
 for a drive amplitude A; the step is roughly rs times the swing of phi
-(MODEL.md §10), so kappa ~ gain * q33 d33 / ri. In stick the reading is
-``z = x0 + g U(t)`` (the quasi-static stick response, MODEL.md §7 with
+(docs/model.md §10), so kappa ~ gain * q33 d33 / ri. In stick the reading is
+``z = x0 + g U(t)`` (the quasi-static stick response, docs/model.md §7 with
 §11's equilibrium: x = (rs q33 d33 / ri + q31 d31) U, the push-pull
 residual). Readings during the abrupt slope and the lull (the skid and its
 ringing) are skipped. kappa and g are learnt on line; both depend on q33,

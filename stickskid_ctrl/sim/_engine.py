@@ -6,7 +6,7 @@ from :class:`scipy.integrate.RK45`, so the stepping is scipy's RK45 formula,
 compiled, with these additions:
 
 * breakpoints (the drive's kinks, the end time) are stepped onto exactly;
-* after each accepted step the switching rules of MODEL.md §8 are checked:
+* after each accepted step the switching rules of docs/model.md §8 are checked:
   stick -> skid when |T| reaches mu_s N, skid -> stick when V_I = rs phi_dot
   crosses zero and the stick demand is within mu_s N; the instant is located
   by the Illinois method on fresh RK steps of the fraction of the step (so the
@@ -415,7 +415,7 @@ def integrate(
                     K[0, i] = K[6, i]
                 T_cur = T_end
         if switched:
-            # the switching rules of MODEL.md §8
+            # the switching rules of docs/model.md §8
             kind = 0
             T_before = T_end
             if phase == STICK:

@@ -1,4 +1,4 @@
-"""Drive signals (MODEL.md §9, Fig. 13): the sawtooth with its lull, and others.
+"""Drive signals (docs/model.md §9, Fig. 13): the sawtooth with its lull, and others.
 
 A drive is anything that gives the voltage U (V) at a time t (s). The built-in
 drives are piecewise linear and also give their knots, which the compiled
@@ -29,7 +29,7 @@ __all__ = ["Sawtooth", "PiecewiseLinear", "as_drive"]
 
 @dataclass(frozen=True)
 class Sawtooth:
-    """The stick-skid drive of MODEL.md §9, one step per period.
+    """The stick-skid drive of docs/model.md §9, one step per period.
 
     Forward (``direction=+1``), each period of ``1/frequency`` seconds is: a slow
     ramp 0 -> amplitude (the stick phase rolls the hemisphere), an abrupt slope
@@ -51,7 +51,7 @@ class Sawtooth:
         t1, duration of the abrupt slope (s), > 0. Default 2.0 us: a whole
         number of the dynamic set's resonance periods (1 us and 2 us), which
         leaves almost no residual ringing, and short enough that the
-        quasi-static layer skids (MODEL.md §10).
+        quasi-static layer skids (docs/model.md §10).
     lull : float
         t2, the rest after the abrupt slope (s), >= 0. Default 2.0 us
         (1.96 % of the period, Correction 4).

@@ -78,7 +78,7 @@ class PlantState:
 
     @property
     def contact_position(self) -> float:
-        """x_C (m) or theta_C (rad) of the contact centre (MODEL.md §7, Correction 3)."""
+        """x_C (m) or theta_C (rad) of the contact centre (docs/model.md §7, Correction 3)."""
         return self.offset + (self.gain * self.y[0] if self.phase == STICK else 0.0)
 
 
@@ -180,7 +180,7 @@ class SimulationResult:
 
 
 def _default_atol(params, u_ref, rtol):
-    # Reference magnitudes of each state (MODEL.md §10 orders of magnitude),
+    # Reference magnitudes of each state (docs/model.md §10 orders of magnitude),
     # times rtol: phi, rates over a 1 us time scale, presliding deflection.
     phi_ref = params.q33 * params.d33 * u_ref / params.ri
     dx_ref = abs(params.q31 * params.d31) * u_ref
@@ -262,9 +262,9 @@ def simulate(
 ):
     """Simulate the hybrid stick-skid plant driven by `drive`.
 
-    The state equations of MODEL.md §6 are integrated with a compiled
+    The state equations of docs/model.md §6 are integrated with a compiled
     Dormand-Prince 5(4) method (scipy's RK45 tableau) that steps onto the
-    drive's kinks and locates every phase switch of MODEL.md §8.
+    drive's kinks and locates every phase switch of docs/model.md §8.
 
     Parameters
     ----------

@@ -99,7 +99,7 @@ def test_operating_point_is_what_find_operating_point_finds(name, mode, U0):
     assert res.result.success
     scale = np.array([7.5e-5, 1.0, 3e-8, 1.0])[: op.x0.size]  # rad, rad/s, m, m/s
     np.testing.assert_allclose(res.states / scale, op.x0 / scale, rtol=0, atol=1e-9)
-    # MODEL.md §11: at rest T = 0 and the outputs are (46)/(25) at the equilibrium
+    # docs/model.md §11: at rest T = 0 and the outputs are (46)/(25) at the equilibrium
     y = sys.outfcn(0.0, op.x0, [U0], {})
     np.testing.assert_allclose(y[0], op.y0[0], rtol=1e-12, atol=1e-22)
     assert abs(y[1]) < 1e-12 * p.mu_s * p.N
@@ -203,7 +203,7 @@ def test_dc_gain_is_the_slope_of_a_slow_ramp_on_the_hybrid_plant(name, mode):
 
     p = SETS[name]
     # 150 V in 1.5 ms (1e5 V/s): far below the stick limit (~1e7 V/s), so the plant stays in
-    # stick; the ringing the ramp's start leaves (undamped in the paper set, MODEL.md §6) is
+    # stick; the ringing the ramp's start leaves (undamped in the paper set, docs/model.md §6) is
     # ~1e-4 of x and averages out over the ~1e3-1e4 periods the fit spans
     t_ramp = 1.5e-3
     r = simulate(p, PiecewiseLinear([0.0, t_ramp], [0.0, 150.0]), mode, t_ramp, stick_solver="rk")
@@ -213,7 +213,7 @@ def test_dc_gain_is_the_slope_of_a_slow_ramp_on_the_hybrid_plant(name, mode):
         dc = control.dcgain(linearize_stick(p, mode, U0))[0, 0]
         # the issue asks 1 %; the fit is good to ~1e-6 here (the bound above is 1e-4)
         assert abs(slope / dc - 1) < 1e-3
-    # and the quasi-static push-pull gain of MODEL.md §10: rs q33 d33 / ri + q31 d31 (or its angle)
+    # and the quasi-static push-pull gain of docs/model.md §10: rs q33 d33 / ri + q31 d31 (or its angle)
     if mode == "linear":
         expected = p.rs * p.q33 * p.d33 / p.ri + p.q31 * p.d31
     else:

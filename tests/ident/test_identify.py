@@ -85,7 +85,7 @@ def test_propagation_matches_python_control_and_scipy(hold, clean_free):
                                        {"kind": "stick", "mode": "angular"}])
 def test_apparent_axial_frequency_carries_the_hemisphere_inertia(condition):
     p = TRUTH
-    # MODEL.md §6 with phi small: (ri a2 + k0 J) phi'' + ri b2 phi' + ri phi = q33 d33 U
+    # docs/model.md §6 with phi small: (ri a2 + k0 J) phi'' + ri b2 phi' + ri phi = q33 d33 U
     J = {"free": p.J_C, "linear": p.J_C + p.m * p.rs**2,
          "angular": (p.J_O * p.rs**2 + p.J_C * p.R * (p.R + p.rs)) / p.R**2}[condition.get("mode", "free")]
     k0 = p.q33 * p.e * p.s11 / (2 * p.ri * p.S)
@@ -102,7 +102,7 @@ def test_apparent_axial_frequency_carries_the_hemisphere_inertia(condition):
 
 
 def test_static_gains():
-    # at rest at 10 V: dz = q33 d33 U (MODEL.md §10, sigma = 0) and dx_C = q31 d31 U
+    # at rest at 10 V: dz = q33 d33 U (docs/model.md §10, sigma = 0) and dx_C = q31 d31 U
     y = simulate_model(TRUTH, {"kind": "free"}, ["dz", "dx_C", "phi"], np.full(3, 10.0), 5e6)
     assert y[-1, 0] == pytest.approx(TRUTH.q33 * TRUTH.d33 * 10.0, rel=1e-9)
     assert y[-1, 1] == pytest.approx(TRUTH.q31 * TRUTH.d31 * 10.0, rel=1e-9)

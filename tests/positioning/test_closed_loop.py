@@ -28,13 +28,13 @@ def ctl():
 def test_default_set_is_reachable_and_the_figures_are_physical(mode):
     r = reachability(P, mode)
     assert r.covered and r.ratio > 1.5
-    # the step is rs (or rs/R) times the swing of phi, q33 d33 A / ri (MODEL.md §10), to 1 %
+    # the step is rs (or rs/R) times the swing of phi, q33 d33 A / ri (docs/model.md §10), to 1 %
     assert r.full_step == pytest.approx(analytic_step_gain(P, mode) * 150.0, rel=0.01)
     A = r.smallest_step_drive.amplitude
     assert A == pytest.approx(1.1 * r.threshold, rel=1e-9)
     # near the threshold the skid starts late in the fall: the step is a few % short of proportional
     assert 0.9 * analytic_step_gain(P, mode) * A < r.smallest_step <= 1.01 * analytic_step_gain(P, mode) * A
-    # stick travel: the push-pull residual over 300 V (MODEL.md §7)
+    # stick travel: the push-pull residual over 300 V (docs/model.md §7)
     g = (P.rs * P.q33 * P.d33 / P.ri + P.q31 * P.d31) if mode == "linear" else \
         (P.rs / P.R * P.q33 * P.d33 / P.ri + P.q31 * P.d31 / (P.R + P.rs + P.e))
     assert r.stick_travel == pytest.approx(300.0 * g, rel=1e-9)

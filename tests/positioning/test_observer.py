@@ -38,7 +38,7 @@ def test_fine_model_is_the_zoh_model_plus_an_exact_ramp_term(mode):
 
 @pytest.mark.parametrize("mode", MODES)
 def test_fine_model_static_gain_is_the_push_pull_residual(mode):
-    # MODEL.md §7 and §11: x = (rs q33 d33 / ri + q31 d31) U, theta = (rs/R) q33 d33 U / ri + q31 d31 U / (R + rs + e)
+    # docs/model.md §7 and §11: x = (rs q33 d33 / ri + q31 d31) U, theta = (rs/R) q33 d33 U / ri + q31 d31 U / (R + rs + e)
     p = P
     if mode == "linear":
         g = p.rs * p.q33 * p.d33 / p.ri + p.q31 * p.d31

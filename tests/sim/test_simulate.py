@@ -19,7 +19,7 @@ D = Sawtooth()
 # ---------------------------------------------------------------- slow ramp
 @pytest.mark.parametrize("name", ["paper", "dynamic"])
 def test_slow_ramp_matches_quasi_static_formulas(name):
-    """MODEL.md §10: on a slow ramp in stick, sin(phi) = q33 d33 U / ri and dx_C = q31 d31 U."""
+    """docs/model.md §10: on a slow ramp in stick, sin(phi) = q33 d33 U / ri and dx_C = q31 d31 U."""
     p = SETS[name]
     ramp = PiecewiseLinear([0.0, 1e-3], [0.0, 150.0])  # 0.15 V/us, ten times slower than the sawtooth
     r = simulate(p, ramp, "linear", 1e-3, sample_time=1e-6)
@@ -122,7 +122,7 @@ def test_lugre_presliding_deflection_under_small_force():
     """A mass on a LuGre contact pushed by F < mu_s N comes to rest with a = F / (sigma0 N)."""
     p = Parameters.paper()
     m = 1e-6  # kg
-    sigma1 = 2 * math.sqrt(p.sigma0 * m / p.N)  # critical bristle damping (MODEL.md §10)
+    sigma1 = 2 * math.sqrt(p.sigma0 * m / p.N)  # critical bristle damping (docs/model.md §10)
     for F in (0.1 * p.mu_s * p.N, -0.5 * p.mu_s * p.N):
         def f(t, s, F=F):
             v, a = s
@@ -227,7 +227,7 @@ def test_linear_stick_solver_agrees_with_nonlinear_rk(name):
 
 def _reference_solve_ivp(p, drive, mode, t_end):
     """An independent hybrid integration: scipy's DOP853 on plant.rhs with terminal events,
-    the switching rules of MODEL.md §8 applied in Python. Returns (x or theta at t_end,
+    the switching rules of docs/model.md §8 applied in Python. Returns (x or theta at t_end,
     event times, event kinds)."""
     from stickskid_ctrl.model.plant import skid_onset_bristle
 
