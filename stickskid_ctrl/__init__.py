@@ -18,13 +18,16 @@ The package is layered; each layer imports only from the layers below it:
 ``positioning``
     sensor, observer, fine-loop design, supervisor, closed-loop runs.
 
-``plotting`` and ``cli`` sit on top. Every public name is importable from
-the package itself.
+``plotting`` and ``cli`` sit on top; ``campaign`` (many runs on every core
+or on a Dask cluster) is a leaf any layer may use. Every public name is
+importable from the package itself.
 """
 
 from . import _compat
 from .analysis import *  # noqa: F401,F403
 from .analysis import __all__ as _analysis_all
+from .campaign import __all__ as _campaign_all
+from .campaign import available_cores, run_campaign  # noqa: F401
 from .ident import *  # noqa: F401,F403
 from .ident import __all__ as _ident_all
 from .model import *  # noqa: F401,F403
@@ -34,7 +37,7 @@ from .positioning import __all__ as _positioning_all
 from .sim import *  # noqa: F401,F403
 from .sim import __all__ as _sim_all
 
-__all__ = [*_model_all, *_sim_all, *_analysis_all, *_ident_all, *_positioning_all]
+__all__ = [*_model_all, *_sim_all, *_analysis_all, *_ident_all, *_positioning_all, *_campaign_all]
 
 __version__ = "0.1.0"
 
