@@ -3,7 +3,7 @@
 from .linear import *  # noqa: F401,F403
 from .linear import __all__ as _linear_all
 from .reach import Reachability, reachability
-from .steps import analytic_step_gain, analytic_threshold, hybrid_skid_slope
+from .steps import StepMeasurement, analytic_step_gain, analytic_threshold, hybrid_skid_slope, measure_steps
 
 __all__ = [*_linear_all, "hybrid_skid_slope", "analytic_step_gain", "analytic_threshold", "Reachability",
-           "reachability"]
+           "reachability", "StepMeasurement", "measure_steps"]

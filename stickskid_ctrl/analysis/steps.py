@@ -1,21 +1,39 @@
 """The hybrid plant's stepping, from the model and from simulation.
 
 Analytic estimates of the step per volt and of the skid threshold amplitude
-of a sawtooth, and the skid onset slope located on the hybrid plant by
+of a sawtooth, the skid onset slope located on the hybrid plant by
 bisection (the independent counterpart of
-:func:`~stickskid_ctrl.analysis.linear.stick_limit_slope`).
+:func:`~stickskid_ctrl.analysis.linear.stick_limit_slope`), and the
+*reliable step* (:func:`measure_steps`): what a sawtooth makes the hybrid
+plant do, period after period, whatever instant of the period its skid ends.
+
+**A reliable step.** The step of a period is the displacement of the
+contact centre's *rest position* (the position the alumina would take at
+U = 0 in stick: the contact centre minus ``gain * phi``, docs/model.md §7,
+Correction 3) from the re-stick that ends the period's skid to the re-stick
+that ends the next one. In stick it does not move; only a skid moves it. So
+a skid that runs past the lull into the next ramp, or an abrupt slope that
+makes two skids, changes nothing in its definition: the step is read once
+the hemisphere sticks again, before the next abrupt slope. A drive steps
+reliably when, after the first ``skip`` periods from rest, every period
+skids, sticks again before the next abrupt slope, steps in the drive's
+direction, and the steps agree within ``spread`` of their mean.
 """
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+
 import numpy as np
 
-from ..model.params import check_mode
+from .._validate import check_real
+from ..model.params import Parameters, check_mode
 from ..sim.drive import PiecewiseLinear, Sawtooth
-from ..sim.simulate import simulate
+from ..sim.simulate import PlantState, simulate
 from .linear import _check_params, _check_real, _ramp_force, equilibrium_state, operating_point, stick_limit_slope
 
-__all__ = ["analytic_step_gain", "analytic_threshold", "hybrid_skid_slope"]
+__all__ = ["analytic_step_gain", "analytic_threshold", "hybrid_skid_slope", "StepMeasurement", "measure_steps"]
 
 
 def analytic_step_gain(params, mode):
@@ -141,3 +159,199 @@ def hybrid_skid_slope(params, mode, U0=0.0, *, rel_tol=0.01, guess=None, t_end=N
         else:
             lo = mid
     return 0.5 * (lo + hi)
+
+
+# ---------------------------------------------------------- reliable step
+@dataclass(frozen=True)
+class StepMeasurement:
+    """What a sawtooth makes the hybrid plant do, period by period, from rest.
+
+    Period k's *window* runs from the start of its abrupt slope to the start
+    of the next one; its skids are those that start in the window, and its
+    step is read where the window ends, once the skid is over (see the
+    module's notes).
+
+    Attributes
+    ----------
+    mode : str
+    drive : Sawtooth
+        The drive measured (its ``t0`` as given).
+    steps : ndarray
+        Steps (m or rad per period) of the periods after the first ``skip``:
+        the change of the rest position from the end of one window to the
+        end of the next. NaN for a period that did not stick again.
+    all_steps : ndarray
+        The same for every period, the first ``skip`` included.
+    mean, std : float
+        Mean and standard deviation of ``steps`` (m or rad); NaN if none.
+    skids : ndarray of int
+        Skids (stick -> skid events) starting in each period's window.
+    reversals : ndarray of int
+        Skid reversals (V_I crossing zero, the skid going on) in each window.
+    restick : ndarray
+        Per period, the time (s) from the end of the abrupt slope to the
+        last re-stick of the window: above ``drive.lull`` the skid outlasted
+        the lull. NaN where the window ends still sliding or never skidded.
+    reliable : bool
+    reason : str
+        Empty when reliable; otherwise what failed, in words, with figures.
+    """
+
+    mode: str
+    drive: Sawtooth
+    steps: np.ndarray
+    all_steps: np.ndarray
+    mean: float
+    std: float
+    skids: np.ndarray
+    reversals: np.ndarray
+    restick: np.ndarray
+    reliable: bool
+    reason: str
+
+    @property
+    def spread(self) -> float:
+        """(max - min) / |mean| of ``steps``: the relative spread (NaN without steps)."""
+        s = self.steps
+        if s.size == 0 or not np.all(np.isfinite(s)) or self.mean == 0:
+            return math.nan
+        return float((s.max() - s.min()) / abs(self.mean))
+
+    @property
+    def restick_time(self) -> float:
+        """Latest re-stick after the end of the abrupt slope over the measured periods (s); NaN if none."""
+        r = self.restick[-self.steps.size:] if self.steps.size else self.restick[:0]
+        return float(np.max(r)) if r.size and np.all(np.isfinite(r)) else math.nan
+
+
+def _windows(drive, periods):
+    """Start of each period's abrupt slope, and one more (s): forward at the ramp's top, reverse at the start."""
+    first = drive.ramp_time if drive.direction == 1 else 0.0
+    return drive.t0 + first + drive.period * np.arange(periods + 1)
+
+
+def _verdict(drive, unit_scale, all_steps, skids, reversals, sticks, skip, spread, failed):
+    """The reason a measurement is not a reliable step ('' when it is)."""
+    unit, scale = unit_scale
+    n = all_steps.size
+    meas = slice(skip, n)
+    if failed:
+        return f"the simulation failed: {failed}"
+    if not np.any(skids):
+        return f"no period skids: {drive.amplitude:g} V is below the skid threshold"
+    if not np.any(sticks[np.argmax(skids > 0):]):
+        return (f"never re-sticks: after the first abrupt slope the hemisphere keeps sliding for "
+                f"{n} periods ({int(reversals.sum())} reversals of the contact velocity, no return to stick)")
+    no_skid = [int(k) + 1 for k in range(skip, n) if skids[k] == 0]
+    if no_skid:
+        return f"periods {no_skid} of {n} do not skid (at {drive.amplitude:g} V: near the skid threshold)"
+    sliding = [int(k) + 1 for k in range(skip, n) if not sticks[k]]
+    if sliding:
+        return f"periods {sliding} of {n} are still sliding when the next abrupt slope begins"
+    s = all_steps[meas]
+    wrong = [int(k) + 1 + skip for k in np.nonzero(np.sign(s) != drive.direction)[0]]
+    if wrong:
+        return f"periods {wrong} of {n} step against the drive's direction ({drive.direction:+d})"
+    mean = float(np.mean(s))
+    sp = float((s.max() - s.min()) / abs(mean))
+    if sp > spread:
+        return (f"the steps spread {100 * sp:.1f} % of their mean ({s.min() * scale:.4g} to "
+                f"{s.max() * scale:.4g} {unit}), more than {100 * spread:g} %")
+    return ""
+
+
+def measure_steps(params, mode, drive, periods=6, *, skip=1, spread=0.1, initial=None):
+    """Run `periods` periods of `drive` from rest and say whether the plant steps reliably.
+
+    The hybrid plant (:func:`stickskid_ctrl.simulate`) is run window by
+    window (a window spans one abrupt slope to the next), continued exactly
+    with ``initial=``; at the end of each window the rest position (the
+    contact-centre position minus ``gain * phi``, which only a skid changes)
+    is read if the hemisphere sticks. The step of a period is its change
+    over the window (see the module's notes for the definition).
+
+    Parameters
+    ----------
+    params : Parameters
+    mode : {"linear", "angular"}
+    drive : Sawtooth
+        The drive, either direction; periods start at ``drive.t0``.
+    periods : int
+        Periods measured, >= skip + 2 (default 6).
+    skip : int
+        Periods from rest left out of ``steps`` and of the verdict
+        (default 1: the first abrupt slope from rest, without the previous
+        period's ringing, can skid differently).
+    spread : float
+        Largest (max - min) / |mean| of the steps of a reliable drive
+        (default 0.1).
+    initial : PlantState, optional
+        Start here instead of at rest at t = 0 (its time must not be after
+        ``drive.t0`` plus the first ramp).
+
+    Returns
+    -------
+    StepMeasurement
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a `params` that is not a Parameters, a `drive` that is not a
+        Sawtooth, an unknown `mode`, or `periods`, `skip`, `spread` out of
+        range.
+
+    Examples
+    --------
+    >>> from stickskid_ctrl import Parameters, Sawtooth
+    >>> m = measure_steps(Parameters.dynamic(), "linear", Sawtooth())
+    >>> m.reliable, f"{m.mean * 1e9:.1f} nm", m.skids.tolist()
+    (True, '37.6 nm', [1, 1, 1, 1, 1, 1])
+    >>> measure_steps(Parameters.dynamic(), "linear", Sawtooth(amplitude=5.0)).reason
+    'no period skids: 5 V is below the skid threshold'
+    """
+    if not isinstance(params, Parameters):
+        raise TypeError(f"`params` must be a stickskid_ctrl.Parameters, got {type(params).__name__}")
+    mode = check_mode(mode)
+    if not isinstance(drive, Sawtooth):
+        raise TypeError(f"`drive` must be a Sawtooth, got {type(drive).__name__}")
+    skip = int(check_real("skip", skip, "a whole number >= 0", lambda v: v >= 0 and v == int(v)))
+    periods = int(check_real("periods", periods, f"a whole number >= skip + 2 = {skip + 2}",
+                             lambda v: v >= skip + 2 and v == int(v)))
+    spread = check_real("spread", spread, "positive", lambda v: v > 0)
+    state = PlantState.rest(mode, params=params) if initial is None else initial
+    edges = _windows(drive, periods)
+    rest = np.empty(periods + 1)
+    skids = np.zeros(periods, dtype=int)
+    reversals = np.zeros(periods, dtype=int)
+    restick = np.full(periods, math.nan)
+    sticks = np.zeros(periods, dtype=bool)
+    failed = ""
+    for k, t_end in enumerate(edges):
+        if k == 0 and t_end <= state.t:
+            rest[0] = state.offset  # a reverse drive from t0: its first window starts at once
+            continue
+        r = simulate(params, drive, mode, float(t_end), initial=state, sample_time=drive.period)
+        if not r.success:
+            failed = r.message
+            rest[k:] = math.nan
+            break
+        state = r.final_state
+        rest[k] = state.offset if state.phase == 0 else math.nan
+        if k == 0:
+            continue
+        kind = r.switch_kind
+        skids[k - 1] = np.count_nonzero(kind == 1)
+        reversals[k - 1] = np.count_nonzero(kind == 3)
+        sticks[k - 1] = state.phase == 0
+        ends = r.switch_t[kind == 2]
+        if ends.size and sticks[k - 1] and skids[k - 1]:
+            restick[k - 1] = float(ends[-1] - (edges[k - 1] + drive.fall_time))
+    all_steps = np.diff(rest)
+    scale = ("nm", 1e9) if mode == "linear" else ("urad", 1e6)
+    reason = _verdict(drive, scale, all_steps, skids, reversals, sticks, skip, spread, failed)
+    steps = all_steps[skip:]
+    ok = steps[np.isfinite(steps)]
+    return StepMeasurement(mode=mode, drive=drive, steps=steps, all_steps=all_steps,
+                           mean=float(np.mean(ok)) if ok.size else math.nan,
+                           std=float(np.std(ok)) if ok.size else math.nan, skids=skids, reversals=reversals,
+                           restick=restick, reliable=not reason, reason=reason)

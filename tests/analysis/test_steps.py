@@ -1,0 +1,98 @@
+"""The reliable step (measure_steps) against independent readings of the hybrid plant."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from stickskid_ctrl import Parameters, Sawtooth, simulate
+from stickskid_ctrl.analysis.steps import analytic_step_gain, measure_steps
+from stickskid_ctrl.ident.experiment import with_layer_frequencies
+
+
+def wide_box_plant(f1, z1, f2, z2, **fields):
+    """A plant of the wide box: Parameters.dynamic() with these fields and layer resonances."""
+    return with_layer_frequencies(dataclasses.replace(Parameters.dynamic(), **fields), f1, z1, f2, z2)
+
+
+#: the skid outlasts the 2 us lull by about 8 us, both directions
+LATE = wide_box_plant(546970, 0.0808, 482261, 0.0808, sigma1=0.7, N=0.0117, q31=0.85)
+#: two skids per abrupt slope in linear mode (drawn from the wide box, another geometry)
+TWO_SKIDS = wide_box_plant(826634, 0.0164, 671254, 0.0218, e=0.0005632, ri=0.001137, q31=0.7877, rs=0.0004066,
+                           m=5.605e-07, J_C=3.708e-14, J_O=1.497e-10, R=0.01593, N=0.0109, sigma1=0.5402)
+#: a light load on a lightly damped axial layer: once skidding the hemisphere never sticks again
+SLIDER = wide_box_plant(645792, 0.0852, 361383, 0.0159, e=0.0006515, ri=0.0008318, q31=0.8608, rs=0.0007383,
+                        m=3.355e-06, J_C=7.316e-13, J_O=1.069e-09, R=0.01711, N=0.0243, sigma1=33.33)
+
+
+def mid_ramp_steps(params, mode, drive, n):
+    """Independent reading: position at the middle of each ramp (in stick), differenced over periods."""
+    P = drive.period
+    mid = drive.ramp_time / 2 if drive.direction == 1 else drive.fall_time + drive.lull + drive.ramp_time / 2
+    t = np.round((np.arange(n + 1) * P + mid) / 1e-8) * 1e-8
+    r = simulate(params, drive, mode, t[-1] + 1e-8, sample_time=1e-8)
+    i = np.searchsorted(r.t, t - 1e-12)
+    assert np.all(r.phase[i] == 0), "a mid-ramp reading in skid"
+    return np.diff(r.position[i]), r
+
+
+@pytest.mark.parametrize("mode", ["linear", "angular"])
+def test_default_set_steps_as_the_period_displacement_and_the_analytic_gain(mode):
+    p = Parameters.dynamic()
+    m = measure_steps(p, mode, Sawtooth())
+    assert m.reliable and m.reason == ""
+    assert np.all(m.skids == 1)
+    # the dynamic set sticks again 0.5 us into the 2 us lull: the period boundary is in stick,
+    # so simulate's own period displacement is the same step, up to the layer's residual ringing
+    # in the boundary reading (zeta 0.005: about 1e-4 of a step)
+    r = simulate(p, Sawtooth(), mode, 6 * Sawtooth().period)
+    np.testing.assert_allclose(m.all_steps, r.period_displacement, rtol=3e-4)
+    assert np.all(m.restick < Sawtooth().lull)
+    # the analytic step per volt (rs times the stick swing of phi) holds to a few tenths of a percent
+    assert abs(m.mean / (analytic_step_gain(p, mode) * 150.0) - 1) < 5e-3
+
+
+@pytest.mark.parametrize("direction", [1, -1])
+def test_a_skid_outlasting_the_lull_is_still_a_reliable_step(direction):
+    d = Sawtooth(direction=direction)
+    m = measure_steps(LATE, "linear", d)
+    assert m.reliable, m.reason
+    assert m.restick_time > 3 * d.lull  # sticks again some 10 us after the abrupt slope: past the lull
+    ref, _ = mid_ramp_steps(LATE, "linear", d, 6)
+    if direction == 1:
+        # forward, the skid runs across the period boundary: a run ending there ends sliding
+        end = simulate(LATE, d, "linear", 2 * d.period)
+        assert end.final_state.phase == 1
+    # the the rest position between re-sticks is the step seen mid-ramp; the difference is the
+    # residual ringing of the layer at mid-ramp (zeta 0.08: below 1e-4 of a step)
+    np.testing.assert_allclose(m.all_steps[1:], ref[1:], rtol=1e-4)
+    assert np.sign(m.mean) == direction
+
+
+def test_two_skids_per_abrupt_slope_make_one_step():
+    m = measure_steps(TWO_SKIDS, "linear", Sawtooth())
+    assert m.reliable, m.reason
+    assert np.all(m.skids[1:] == 2)
+    ref, _ = mid_ramp_steps(TWO_SKIDS, "linear", Sawtooth(), 6)
+    np.testing.assert_allclose(m.all_steps[1:], ref[1:], rtol=1e-3)
+
+
+def test_a_hemisphere_that_never_sticks_again_is_not_steppable_and_says_so():
+    m = measure_steps(SLIDER, "linear", Sawtooth())
+    assert not m.reliable
+    assert m.reason.startswith("never re-sticks")
+    assert np.all(np.isnan(m.steps))
+    # independently: a long run shows one stick -> skid and then only reversals, no skid -> stick
+    r = simulate(SLIDER, Sawtooth(), "linear", 10 * Sawtooth().period, sample_time=Sawtooth().period)
+    assert np.count_nonzero(r.switch_kind == 1) == 1 and not np.any(r.switch_kind == 2)
+    assert np.count_nonzero(r.switch_kind == 3) > 10
+    assert str(int(m.reversals.sum())) in m.reason
+
+
+def test_below_the_threshold_nothing_skids_and_bad_arguments_are_refused():
+    m = measure_steps(Parameters.dynamic(), "angular", Sawtooth(amplitude=5.0))
+    assert not m.reliable and "below the skid threshold" in m.reason
+    with pytest.raises(ValueError, match="periods"):
+        measure_steps(Parameters.dynamic(), "linear", Sawtooth(), periods=2, skip=1)
+    with pytest.raises(TypeError, match="Sawtooth"):
+        measure_steps(Parameters.dynamic(), "linear", lambda t: 0.0)
