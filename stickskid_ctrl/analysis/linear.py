@@ -51,7 +51,7 @@ import numpy as np
 import scipy.linalg
 
 from .._validate import check_real
-from ..model.params import Parameters, check_mode
+from ..model.params import check_mode, check_params
 from ..model.plant import NSTATE, STATE_NAMES, STICK, output_position, rhs, stick_matrices, stick_outputs
 from ..sim.simulate import PlantState
 
@@ -70,16 +70,6 @@ __all__ = [
 
 
 # ------------------------------------------------------------------ validation
-def _check_params(params):
-    if not isinstance(params, Parameters):
-        raise TypeError(f"`params` must be a stickskid_ctrl.Parameters, got {type(params).__name__}")
-    return params
-
-
-def _check_real(name, value, unit, rule="finite", ok=math.isfinite):
-    return check_real(name, value, rule, ok, unit)
-
-
 def _order(params):
     """Order of the transversal effect (5): 2 (a1 > 0), 1 (a1 = 0 < b1) or 0 (static)."""
     return 2 if params.a1 > 0 else (1 if params.b1 > 0 else 0)
@@ -99,7 +89,7 @@ def stick_state_names(params):
     >>> stick_state_names(Parameters.paper())
     ('phi', 'phi_dot')
     """
-    return STATE_NAMES[: 2 + _order(_check_params(params))]
+    return STATE_NAMES[: 2 + _order(check_params(params))]
 
 
 def stick_output_names(mode):
@@ -156,7 +146,7 @@ def stick_system(params, mode, *, name=None):
     >>> f"{xeq[0]:.4e} rad"                      # sin(phi0) = q33 d33 U0 / ri
     '7.5000e-05 rad'
     """
-    params = _check_params(params)
+    params = check_params(params)
     mode = check_mode(mode)
     states = stick_state_names(params)
     n = len(states)
@@ -268,9 +258,9 @@ def operating_point(params, mode, U0):
     >>> f"x0 = {op.y0[0] * 1e9:.2f} nm"          # rs phi0 + dx_C0
     'x0 = 6.00 nm'
     """
-    params = _check_params(params)
+    params = check_params(params)
     mode = check_mode(mode)
-    U0 = _check_real("U0", U0, "V")
+    U0 = check_real("U0", U0, unit="V")
     p = params
     sin_phi = p.q33 * p.d33 * U0 / p.ri
     if not abs(sin_phi) < 1.0:
@@ -340,7 +330,7 @@ def equilibrium_state(params, mode, U0, t=0.0):
     """
 
     op = operating_point(params, mode, U0)
-    t = _check_real("t", t, "s")
+    t = check_real("t", t, unit="s")
     y = np.zeros(NSTATE)
     y[: op.x0.size] = op.x0
     y[2] = op.dx_C0  # also when dx_C is algebraic, so the state vector is consistent
@@ -416,7 +406,7 @@ def linearize_stick(params, mode, U0=0.0, *, name=None):
     >>> f"{wn[0] / (2 * 3.141592653589793) / 1e6:.2f} MHz, zeta = {abs(zeta[0]):.1f}"   # undamped
     '12.17 MHz, zeta = 0.0'
     """
-    params = _check_params(params)
+    params = check_params(params)
     mode = check_mode(mode)
     op = operating_point(params, mode, U0)
     A, B, C, D = _stick_jacobian(params, mode, op)
@@ -488,7 +478,7 @@ def discrete_stick_model(params, mode, dt, U0=0.0, *, name=None):
     >>> Gd.dt, bool(np.all(np.abs(Gd.poles()) < 1))
     (1e-06, True)
     """
-    dt = _check_real("dt", dt, "s", "positive and finite", lambda v: v > 0)
+    dt = check_real("dt", dt, "positive", unit="s")
     mode = check_mode(mode)
     G = linearize_stick(params, mode, U0)
     Ad, Bd = _zoh(G.A, G.B, dt)
@@ -583,7 +573,7 @@ def stick_limit_slope(params, mode, U0=0.0):
     >>> bool(d.amplitude / d.ramp_time < r_max < d.amplitude / d.fall_time)  # ramp sticks, fall skids
     True
     """
-    params = _check_params(params)
+    params = check_params(params)
     _, T = _ramp_force(params, check_mode(mode), U0)
     return params.mu_s * params.N / float(np.max(np.abs(T)))
 
@@ -623,7 +613,7 @@ def stick_limit_amplitude(params, mode, frequency, U0=0.0):
     >>> f"{stick_limit_amplitude(Parameters.dynamic(), 'linear', 10e3):.3g} V"
     '4.86e+03 V'
     """
-    params = _check_params(params)
+    params = check_params(params)
     f = np.asarray(frequency, dtype=float)
     if f.size == 0 or not np.all(np.isfinite(f)) or not np.all(f > 0):
         raise ValueError(f"`frequency` = {frequency!r} Hz breaks the rule: must be positive and finite")

@@ -15,7 +15,7 @@ import control
 import numpy as np
 
 from .._validate import check_real
-from ..model.params import Parameters, check_mode
+from ..model.params import check_mode, check_params
 from ..sim.drive import Sawtooth
 from ..sim.simulate import simulate
 from .linear import linearize_stick
@@ -87,8 +87,7 @@ def _steps(params, mode, drive, n):
     r = simulate(params, drive, mode, drive.t0 + n * drive.period, sample_time=drive.period / 2)
     if not r.success or r.period_displacement.size != n:
         return None, None
-    edges = drive.t0 + np.arange(n + 1) * drive.period
-    skids = np.histogram(r.switch_t[r.switch_kind == 1], bins=edges)[0]
+    skids = r.skids_per_period()
     if r.final_state.phase != 0:
         skids[-1] = 0  # still sliding at the end: not a clean step
     return r.period_displacement, skids
@@ -195,14 +194,13 @@ def reachability(params, mode, *, u_range=(-150.0, 150.0), drive=None, margin=0.
     >>> reachability(p, "linear", u_range=(0.0, 10.0)).covered   # 0.4 nm of travel
     False
     """
-    if not isinstance(params, Parameters):
-        raise TypeError(f"`params` must be a stickskid_ctrl.Parameters, got {type(params).__name__}")
+    check_params(params)
     mode = check_mode(mode)
     u_range = check_u_range(u_range)
     drive = Sawtooth() if drive is None else drive
     if not isinstance(drive, Sawtooth):
         raise TypeError(f"`drive` must be a Sawtooth, got {type(drive).__name__}")
-    margin = check_real("margin", margin, "in [0, 1)", lambda v: 0 <= v < 1)
-    resolution = check_real("resolution", resolution, "positive", lambda v: v > 0, unit="V")
+    margin = check_real("margin", margin, "in [0, 1)")
+    resolution = check_real("resolution", resolution, "positive", unit="V")
     drive = dataclasses.replace(drive, direction=1, t0=0.0)
     return _reach(params, mode, u_range, drive, float(margin), float(resolution))

@@ -28,10 +28,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._validate import check_real
-from ..model.params import Parameters, check_mode
+from ..model.params import check_mode, check_params
 from ..sim.drive import PiecewiseLinear, Sawtooth
 from ..sim.simulate import PlantState, simulate
-from .linear import _check_params, _check_real, _ramp_force, equilibrium_state, operating_point, stick_limit_slope
+from .linear import _ramp_force, equilibrium_state, operating_point, stick_limit_slope
 
 __all__ = ["analytic_step_gain", "analytic_threshold", "hybrid_skid_slope", "StepMeasurement", "measure_steps"]
 
@@ -120,16 +120,16 @@ def hybrid_skid_slope(params, mode, U0=0.0, *, rel_tol=0.01, guess=None, t_end=N
     >>> bool(abs(r / stick_limit_slope(p, "linear") - 1) < 0.05)
     True
     """
-    params = _check_params(params)
+    params = check_params(params)
     mode = check_mode(mode)
-    rel_tol = _check_real("rel_tol", rel_tol, "", "in (0, 0.5]", lambda v: 0 < v <= 0.5)
+    rel_tol = check_real("rel_tol", rel_tol, "in (0, 0.5]")
     op = operating_point(params, mode, U0)
     if guess is None:
         guess = stick_limit_slope(params, mode, U0)
-    guess = _check_real("guess", guess, "V/s", "positive and finite", lambda v: v > 0)
+    guess = check_real("guess", guess, "positive", unit="V/s")
     if t_end is None:
         t_end = _ramp_force(params, mode, U0)[0][-1]
-    t_end = _check_real("t_end", t_end, "s", "positive and finite", lambda v: v > 0)
+    t_end = check_real("t_end", t_end, "positive", unit="s")
     start = equilibrium_state(params, mode, U0)
 
     def skids(r):
@@ -309,15 +309,14 @@ def measure_steps(params, mode, drive, periods=6, *, skip=1, spread=0.1, initial
     >>> measure_steps(Parameters.dynamic(), "linear", Sawtooth(amplitude=5.0)).reason
     'no period skids: 5 V is below the skid threshold'
     """
-    if not isinstance(params, Parameters):
-        raise TypeError(f"`params` must be a stickskid_ctrl.Parameters, got {type(params).__name__}")
+    check_params(params)
     mode = check_mode(mode)
     if not isinstance(drive, Sawtooth):
         raise TypeError(f"`drive` must be a Sawtooth, got {type(drive).__name__}")
     skip = int(check_real("skip", skip, "a whole number >= 0", lambda v: v >= 0 and v == int(v)))
     periods = int(check_real("periods", periods, f"a whole number >= skip + 2 = {skip + 2}",
                              lambda v: v >= skip + 2 and v == int(v)))
-    spread = check_real("spread", spread, "positive", lambda v: v > 0)
+    spread = check_real("spread", spread, "positive")
     state = PlantState.rest(mode, params=params) if initial is None else initial
     edges = _windows(drive, periods)
     rest = np.empty(periods + 1)

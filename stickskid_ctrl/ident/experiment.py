@@ -58,7 +58,7 @@ import scipy.signal
 
 from .._validate import check_real
 from ..analysis.linear import equilibrium_state
-from ..model.params import MODES, Parameters
+from ..model.params import MODES, check_params, layer_coefficients
 from ..sim.drive import PiecewiseLinear
 from ..sim.simulate import simulate
 from .dataio import CONDITIONS, SIGNALS, ResponseRecord, allowed_signals, check_condition
@@ -79,8 +79,6 @@ EXCITATIONS = ("step", "chirp", "prbs", "multisine")
 # fraction of J_C, far below the solver's tolerances (rtol >= 1e-12).
 _FREE_MASS_FRACTION = 1e-12
 
-
-_real = check_real
 
 
 @dataclass(frozen=True)
@@ -112,10 +110,10 @@ class Excitation:
     def __post_init__(self):
         if self.kind not in EXCITATIONS:
             raise ValueError(f"`kind` = {self.kind!r} breaks the rule: must be one of {EXCITATIONS}")
-        _real("amplitude", self.amplitude, "positive (V)", lambda v: v > 0)
-        _real("offset", self.offset, "finite (V)", lambda v: True)
-        _real("f_min", self.f_min, "positive (Hz)", lambda v: v > 0)
-        _real("f_max", self.f_max, f"above f_min = {self.f_min!r} Hz", lambda v: v > self.f_min)
+        check_real("amplitude", self.amplitude, "positive", unit="V")
+        check_real("offset", self.offset, unit="V")
+        check_real("f_min", self.f_min, "positive", unit="Hz")
+        check_real("f_max", self.f_max, f"above f_min = {self.f_min!r} Hz", unit="Hz", ok=lambda v: v > self.f_min)
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise ValueError(f"`seed` = {self.seed!r} breaks the rule: must be a non-negative integer")
 
@@ -210,10 +208,10 @@ class Experiment:
             raise ValueError(f"`mode` = {self.mode!r} breaks the rule: must be one of {MODES}")
         if not isinstance(self.excitation, Excitation):
             raise TypeError(f"`excitation` must be an Excitation, got {type(self.excitation).__name__}")
-        _real("sample_rate", self.sample_rate, "positive (Hz)", lambda v: v > 0)
-        _real("duration", self.duration, f"at least two samples, >= 1/sample_rate = {1 / self.sample_rate!r} s",
-              lambda v: v * self.sample_rate >= 1)
-        _real("noise", self.noise, "non-negative (fraction of the signal amplitude)", lambda v: v >= 0)
+        check_real("sample_rate", self.sample_rate, "positive", unit="Hz")
+        check_real("duration", self.duration, f"at least two samples, >= 1/sample_rate = {1 / self.sample_rate!r} s",
+                   unit="s", ok=lambda v: v * self.sample_rate >= 1)
+        check_real("noise", self.noise, "non-negative (fraction of the signal amplitude)", ok=lambda v: v >= 0)
         sig = tuple(self.signals) if not isinstance(self.signals, str) else (self.signals,)
         ok = allowed_signals(self.condition_dict)
         if not sig or any(s not in ok for s in sig) or len(set(sig)) != len(sig):
@@ -251,8 +249,7 @@ def plant_parameters(params, condition):
         then has J = J_C + m rs^2 = J_C (1 + 1e-12) and T = m rs phi'' ~ 0,
         docs/model.md §6 with J = J_C and tau = 0.
     """
-    if not isinstance(params, Parameters):
-        raise TypeError(f"`params` must be a stickskid_ctrl.Parameters, got {type(params).__name__}")
+    check_params(params)
     condition = check_condition(condition)
     if condition["kind"] == "stick":
         return params, condition["mode"]
@@ -281,12 +278,12 @@ def with_layer_frequencies(params, f1, zeta1, f2, zeta2):
     >>> p == Parameters.dynamic()
     True
     """
-    f1 = _real("f1", f1, "positive (Hz)", lambda v: v > 0)
-    f2 = _real("f2", f2, "positive (Hz)", lambda v: v > 0)
-    zeta1 = _real("zeta1", zeta1, "non-negative", lambda v: v >= 0)
-    zeta2 = _real("zeta2", zeta2, "non-negative", lambda v: v >= 0)
-    w1, w2 = 2 * math.pi * f1, 2 * math.pi * f2
-    return dataclasses.replace(params, a1=1.0 / w1**2, b1=2 * zeta1 / w1, a2=1.0 / w2**2, b2=2 * zeta2 / w2)
+    f1 = check_real("f1", f1, "positive", unit="Hz")
+    f2 = check_real("f2", f2, "positive", unit="Hz")
+    zeta1 = check_real("zeta1", zeta1, "non-negative")
+    zeta2 = check_real("zeta2", zeta2, "non-negative")
+    (a1, b1), (a2, b2) = layer_coefficients(f1, zeta1), layer_coefficients(f2, zeta2)
+    return dataclasses.replace(params, a1=a1, b1=b1, a2=a2, b2=b2)
 
 
 def _measure(result, params, names):

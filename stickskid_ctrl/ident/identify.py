@@ -60,7 +60,7 @@ import scipy.optimize
 import scipy.signal
 import scipy.stats
 
-from ..model.params import Parameters
+from ..model.params import Parameters, check_params
 from ..model.plant import output_position, stick_matrices
 from .dataio import SIGNALS, ResponseRecord, check_condition
 from .experiment import plant_parameters
@@ -587,8 +587,7 @@ def identify_piezo(data, params=None, *, fit=None, gains=False, holdout=0.3, val
     _check_record(data, "data")
     if params is None:
         params = Parameters.dynamic()
-    if not isinstance(params, Parameters):
-        raise TypeError(f"`params` must be a stickskid_ctrl.Parameters, got {type(params).__name__}")
+    check_params(params)
     if validation is not None:
         _check_record(validation, "validation")
         if validation.condition != data.condition or validation.signal_names != data.signal_names:

@@ -27,7 +27,7 @@ import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-__all__ = ["Parameters", "MODES", "check_mode"]
+__all__ = ["Parameters", "MODES", "check_mode", "check_params", "layer_coefficients", "layer_resonance"]
 
 #: The two motion modes of the microsystem (docs/model.md §1).
 MODES = ("linear", "angular")
@@ -56,6 +56,41 @@ def check_mode(mode):
     if mode not in MODES:
         raise ValueError(f"`mode` must be one of {MODES}, got {mode!r}")
     return mode
+
+
+def check_params(params, name="params"):
+    """Return `params` if it is a :class:`Parameters`, else raise TypeError naming the argument `name`."""
+    if not isinstance(params, Parameters):
+        raise TypeError(f"`{name}` must be a stickskid_ctrl.Parameters, got {type(params).__name__}")
+    return params
+
+
+def layer_coefficients(f, zeta):
+    """(a, b) of a layer effect a y'' + b y' + y = F with natural frequency `f` (Hz) and damping ratio `zeta`.
+
+    ``a = 1/w^2`` (s^2) and ``b = 2 zeta / w`` (s), w = 2 pi f: the second-order
+    form of (5) and (8'). :func:`layer_resonance` is the inverse.
+
+    Examples
+    --------
+    >>> a, b = layer_coefficients(1e6, 0.005)
+    >>> layer_resonance(a, b) == (1e6, 0.005)
+    True
+    """
+    w = 2 * math.pi * f
+    return 1.0 / w**2, 2 * zeta / w
+
+
+def layer_resonance(a, b):
+    """Natural frequency (Hz) and damping ratio of a y'' + b y' + y = F; the inverse of :func:`layer_coefficients`.
+
+    An effect with no inertia (a = 0) has frequency ``inf`` and damping ratio
+    ``inf`` (first order, b > 0) or 0 (static).
+    """
+    if a > 0:
+        w = 1.0 / math.sqrt(a)
+        return w / (2 * math.pi), b * w / 2
+    return math.inf, (math.inf if b > 0 else 0.0)
 
 
 @dataclass(frozen=True)
@@ -186,14 +221,8 @@ class Parameters:
         ramp's ringing about a quarter of it, so the hemisphere skids once per
         abrupt slope down to about 13 V of amplitude.
         """
-        w1, w2 = 2 * math.pi * _F1, 2 * math.pi * _F2
-        return cls(
-            a1=1.0 / w1**2,
-            b1=2 * _ZETA / w1,
-            a2=1.0 / w2**2,
-            b2=2 * _ZETA / w2,
-            N=0.02,
-        )
+        (a1, b1), (a2, b2) = layer_coefficients(_F1, _ZETA), layer_coefficients(_F2, _ZETA)
+        return cls(a1=a1, b1=b1, a2=a2, b2=b2, N=0.02)
 
     # ------------------------------------------------------------- derived
     @property
@@ -223,14 +252,7 @@ class Parameters:
         Returns ``((f1, zeta1), (f2, zeta2))``; a frequency is ``inf`` for an
         effect with no inertia (a = 0).
         """
-        out = []
-        for a, b in ((self.a1, self.b1), (self.a2, self.b2)):
-            if a > 0:
-                w = 1.0 / math.sqrt(a)
-                out.append((w / (2 * math.pi), b * w / 2))
-            else:
-                out.append((math.inf, math.inf if b > 0 else 0.0))
-        return tuple(out)
+        return layer_resonance(self.a1, self.b1), layer_resonance(self.a2, self.b2)
 
     # ---------------------------------------------------------------- JSON
     def to_dict(self) -> dict:

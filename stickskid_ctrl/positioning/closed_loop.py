@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..analysis.reach import reachability
-from ..model.params import MODES, Parameters
+from ..model.params import MODES, Parameters, check_params
 from ..sim.drive import Sawtooth
 from ..sim.simulate import PlantState, simulate
 from .controller import _STATE_CODE, STATES, PositioningController
@@ -242,8 +242,7 @@ def run_closed_loop(params, controller, target=(0.0, 0.0), *, sensor=None, t_max
         For a `params` or `controller` of the wrong type.
     """
 
-    if not isinstance(params, Parameters):
-        raise TypeError(f"`params` must be a stickskid_ctrl.Parameters, got {type(params).__name__}")
+    check_params(params)
     if not isinstance(controller, PositioningController):
         raise TypeError(f"`controller` must be a PositioningController, got {type(controller).__name__}")
     sensor = controller.sensor if sensor is None else sensor
@@ -300,10 +299,7 @@ def run_closed_loop(params, controller, target=(0.0, 0.0), *, sensor=None, t_max
             if isinstance(drives[m], Sawtooth):
                 # a period made its step if the hemisphere skidded in it (a light or undamped
                 # contact may skid more than once in a period: still one step)
-                d = drives[m]
-                edges = d.t0 + d.period * np.arange(round((t_next - t) / d.period) + 1)
-                skids = np.histogram(r.switch_t[r.switch_kind == 1], bins=edges)[0]
-                steps_made[m] += int(np.count_nonzero(skids))
+                steps_made[m] += int(np.count_nonzero(r.skids_per_period()))
             R = rec[m]
             R["t"].append(tk)
             R["pos"].append(pos)

@@ -55,16 +55,12 @@ import numpy as np
 from .._validate import check_real
 from ..analysis.linear import discrete_stick_model, stick_limit_slope
 from ..analysis.reach import check_u_range, reachability
-from ..model.params import MODES, Parameters, check_mode
+from ..model.params import MODES, check_mode, check_params
 from ..sim.drive import PiecewiseLinear, Sawtooth
 from .observer import AxisObserver
 from .sensor import PositionSensor
 
 __all__ = ["FineLoopDesign", "design_fine_loop", "PositioningController"]
-
-
-def _real(name, value, unit, rule, ok):
-    return check_real(name, value, rule, ok, unit=unit)
 
 
 # ------------------------------------------------------------ fine design
@@ -216,15 +212,14 @@ def design_fine_loop(params, mode, *, bandwidth=300.0, phase_margin=60.0, dt=100
     >>> d.kp >= 0 and d.ki > 0, f"{d.slew_limit:.2e} V/s"
     (True, '6.98e+05 V/s')
     """
-    if not isinstance(params, Parameters):
-        raise TypeError(f"`params` must be a stickskid_ctrl.Parameters, got {type(params).__name__}")
+    check_params(params)
     mode = check_mode(mode)
-    dt = _real("dt", dt, "s", "positive", lambda v: v > 0)
-    bandwidth = _real("bandwidth", bandwidth, "Hz", f"in (0, {0.1 / dt:g}] (a fifth of Nyquist)",
-                      lambda v: 0 < v <= 0.1 / dt)
-    phase_margin = _real("phase_margin", phase_margin, "deg", "in (0, 90)", lambda v: 0 < v < 90)
-    latency = _real("latency", latency, "s", "non-negative", lambda v: v >= 0)
-    slew_margin = _real("slew_margin", slew_margin, "", "in (0, 1]", lambda v: 0 < v <= 1)
+    dt = check_real("dt", dt, "positive", unit="s")
+    bandwidth = check_real("bandwidth", bandwidth, f"in (0, {0.1 / dt:g}] (a fifth of Nyquist)", unit="Hz",
+                           ok=lambda v: 0 < v <= 0.1 / dt)
+    phase_margin = check_real("phase_margin", phase_margin, "in (0, 90)", unit="deg")
+    latency = check_real("latency", latency, "non-negative", unit="s")
+    slew_margin = check_real("slew_margin", slew_margin, "in (0, 1]")
     u_range = check_u_range(u_range)
 
     Gd = discrete_stick_model(params, mode, dt)
@@ -346,27 +341,26 @@ class PositioningController:
                  control_period=100e-6, travel_x=1e-3, travel_theta=math.pi, hold_time=2e-3,
                  verify_std=0.2, observer_options=None):
 
-        if not isinstance(params, Parameters):
-            raise TypeError(f"`params` must be a stickskid_ctrl.Parameters, got {type(params).__name__}")
+        check_params(params)
         self.params = params
         self.sensor = PositionSensor() if sensor is None else sensor
         if not isinstance(self.sensor, PositionSensor):
             raise TypeError(f"`sensor` must be a PositionSensor, got {type(self.sensor).__name__}")
         self.u_range = check_u_range(u_range)
-        self.amplitude = _real("amplitude", amplitude, "V", "in (0, 1000]", lambda v: 0 < v <= 1000)
-        self.frequency = _real("frequency", frequency, "Hz", "positive", lambda v: v > 0)
-        self.threshold_margin = _real("threshold_margin", threshold_margin, "", "non-negative", lambda v: v >= 0)
-        self.control_period = _real("control_period", control_period, "s", "positive", lambda v: v > 0)
+        self.amplitude = check_real("amplitude", amplitude, "in (0, 1000]", unit="V")
+        self.frequency = check_real("frequency", frequency, "positive", unit="Hz")
+        self.threshold_margin = check_real("threshold_margin", threshold_margin, "non-negative")
+        self.control_period = check_real("control_period", control_period, "positive", unit="s")
         ratio = self.control_period / self.sensor.period
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(f"`control_period` = {control_period!r} s breaks the rule: must be a whole number "
                              f"of sensor periods ({self.sensor.period!r} s)")
-        self.travel = {"linear": _real("travel_x", travel_x, "m", "positive", lambda v: v > 0),
-                       "angular": _real("travel_theta", travel_theta, "rad", "positive", lambda v: v > 0)}
-        self.tol = {"linear": _real("tol_x", tol_x, "m", "positive", lambda v: v > 0),
-                    "angular": _real("tol_theta", tol_theta, "rad", "positive", lambda v: v > 0)}
-        self.hold_time = _real("hold_time", hold_time, "s", "non-negative", lambda v: v >= 0)
-        self.verify_std = _real("verify_std", verify_std, "", "in (0, 1]", lambda v: 0 < v <= 1)
+        self.travel = {"linear": check_real("travel_x", travel_x, "positive", unit="m"),
+                       "angular": check_real("travel_theta", travel_theta, "positive", unit="rad")}
+        self.tol = {"linear": check_real("tol_x", tol_x, "positive", unit="m"),
+                    "angular": check_real("tol_theta", tol_theta, "positive", unit="rad")}
+        self.hold_time = check_real("hold_time", hold_time, "non-negative", unit="s")
+        self.verify_std = check_real("verify_std", verify_std, "in (0, 1]")
         self.drive = Sawtooth(self.amplitude, self.frequency)
         self.observer_options = dict(observer_options or {})
         self.reach, self.fine, self.kappa, self.floor = {}, {}, {}, {}

@@ -70,7 +70,7 @@ from filterpy.kalman import KalmanFilter
 from .._validate import check_real
 from ..analysis.linear import linearize_stick, stick_state_names
 from ..analysis.steps import analytic_step_gain, analytic_threshold
-from ..model.params import Parameters, check_mode
+from ..model.params import check_mode, check_params
 from ..sim.drive import Sawtooth
 
 __all__ = ["FineModel", "fine_model", "AxisObserver"]
@@ -153,10 +153,9 @@ def fine_model(params, mode, dt):
     >>> m.state_names, f"{m.dc_gain * 1e9:.4f} nm/V"
     (('phi', 'phi_dot', 'dx_C', 'dx_C_dot'), '0.0400 nm/V')
     """
-    if not isinstance(params, Parameters):
-        raise TypeError(f"`params` must be a stickskid_ctrl.Parameters, got {type(params).__name__}")
+    check_params(params)
     mode = check_mode(mode)
-    dt = check_real("dt", dt, "positive and finite", lambda v: v > 0, unit="s")
+    dt = check_real("dt", dt, "positive", unit="s")
     G = linearize_stick(params, mode)
     n = G.nstates
     M = np.zeros((n + 2, n + 2))

@@ -40,12 +40,6 @@ from ..model.params import check_mode
 __all__ = ["PositionSensor", "SensorStream"]
 
 
-def _positive(name, value, unit, allow_zero=False):
-    if allow_zero:
-        return check_real(name, value, "non-negative and finite", lambda v: v >= 0, unit=unit)
-    return check_real(name, value, "positive and finite", lambda v: v > 0, unit=unit)
-
-
 @dataclass(frozen=True)
 class PositionSensor:
     """A two-channel position sensor (x and theta) with white noise, LSB, latency and dropouts.
@@ -82,15 +76,13 @@ class PositionSensor:
     seed: int = 0
 
     def __post_init__(self):
-        _positive("rate", self.rate, "Hz")
-        _positive("noise_x", self.noise_x, "m", allow_zero=True)
-        _positive("noise_theta", self.noise_theta, "rad", allow_zero=True)
-        _positive("lsb_x", self.lsb_x, "m", allow_zero=True)
-        _positive("lsb_theta", self.lsb_theta, "rad", allow_zero=True)
-        _positive("latency", self.latency, "s", allow_zero=True)
-        d = _positive("dropout", self.dropout, "", allow_zero=True)
-        if not d < 1:
-            raise ValueError(f"`dropout` = {self.dropout!r} breaks the rule: must be in [0, 1)")
+        check_real("rate", self.rate, "positive", unit="Hz")
+        check_real("noise_x", self.noise_x, "non-negative", unit="m")
+        check_real("noise_theta", self.noise_theta, "non-negative", unit="rad")
+        check_real("lsb_x", self.lsb_x, "non-negative", unit="m")
+        check_real("lsb_theta", self.lsb_theta, "non-negative", unit="rad")
+        check_real("latency", self.latency, "non-negative", unit="s")
+        check_real("dropout", self.dropout, "in [0, 1)")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
             raise TypeError(f"`seed` must be an integer, got {self.seed!r}")
 

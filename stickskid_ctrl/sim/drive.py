@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validate import check_real as _check_real
+from .._validate import check_real
 
 __all__ = ["Sawtooth", "PiecewiseLinear", "as_drive"]
 
@@ -71,11 +71,11 @@ class Sawtooth:
     t0: float = 0.0
 
     def __post_init__(self):
-        _check_real("amplitude", self.amplitude, "positive (V)", lambda v: v > 0)
-        _check_real("frequency", self.frequency, "positive (Hz)", lambda v: v > 0)
-        _check_real("fall_time", self.fall_time, "positive (s)", lambda v: v > 0)
-        _check_real("lull", self.lull, "non-negative (s)", lambda v: v >= 0)
-        _check_real("t0", self.t0, "finite (s)", lambda v: True)
+        check_real("amplitude", self.amplitude, "positive", unit="V")
+        check_real("frequency", self.frequency, "positive", unit="Hz")
+        check_real("fall_time", self.fall_time, "positive", unit="s")
+        check_real("lull", self.lull, "non-negative", unit="s")
+        check_real("t0", self.t0, unit="s")
         if self.direction not in (1, -1) or isinstance(self.direction, bool):
             raise ValueError(f"`direction` = {self.direction!r} breaks the rule: must be +1 or -1")
         if not self.fall_time + self.lull < 1.0 / self.frequency:

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from ..model.params import Parameters, check_mode
+from ..model.params import Parameters, check_mode, check_params
 from ..model.plant import NSTATE, STATE_NAMES, STICK, pack, stick_matrices
 from . import _engine
 from .drive import as_drive
@@ -164,13 +164,23 @@ class SimulationResult:
         """Samples of the state, shape (n, 5), columns ordered as ``STATE_NAMES``."""
         return np.column_stack([getattr(self, n) for n in STATE_NAMES])
 
-    def switches_per_period(self) -> np.ndarray:
-        """Stick <-> skid switches in each whole period of ``period_t``."""
+    def _events_per_period(self, kinds):
         if self.period_t.size == 0:
             return np.zeros(0, dtype=int)
         edges = np.append(self.period_t, self.period_t[-1] + self.drive.period)
-        real = self.switch_t[(self.switch_kind == 1) | (self.switch_kind == 2)]
-        return np.histogram(real, bins=edges)[0]
+        return np.histogram(self.switch_t[np.isin(self.switch_kind, kinds)], bins=edges)[0]
+
+    def switches_per_period(self) -> np.ndarray:
+        """Stick <-> skid switches (kinds 1 and 2) in each whole period of ``period_t``."""
+        return self._events_per_period((1, 2))
+
+    def skids_per_period(self) -> np.ndarray:
+        """Skids (stick -> skid switches, kind 1) that start in each whole period of ``period_t``.
+
+        A period steps when it holds at least one; a light or undamped contact
+        may skid more than once in a period (still one step).
+        """
+        return self._events_per_period((1,))
 
     def plot(self, fig=None):
         """Draw the Fig. 14 panels (U, phi, position, T with +-mu_s N); return the figure."""
@@ -321,8 +331,7 @@ def simulate(
     TypeError
         For a `params` that is not Parameters or a `drive` that is not one.
     """
-    if not isinstance(params, Parameters):
-        raise TypeError(f"`params` must be a stickskid_ctrl.Parameters, got {type(params).__name__}")
+    check_params(params)
     drive = as_drive(drive)
     mode = check_mode(mode)
     if isinstance(initial, SimulationResult):
