@@ -259,12 +259,81 @@ def _run_track(args):
     return 0 if (r.success and r.reached) else 1
 
 
+# ------------------------------------------------------------------- map
+def _grid(text, flag):
+    """'0:150:31' (start:stop:count, ends included) or '1000,5000,9800' -> list of floats."""
+    import numpy as np
+
+    try:
+        if ":" in text:
+            start, stop, count = text.split(":")
+            if int(count) < 1:
+                raise ValueError
+            return np.linspace(float(start), float(stop), int(count)).tolist()
+        return [float(v) for v in text.split(",")]
+    except ValueError:
+        raise CLIError(f"{flag} expects START:STOP:COUNT or V1,V2,..., got {text!r}") from None
+
+
+def _add_map(sub):
+    s = sub.add_parser("map", help="step map over amplitude, frequency, load and direction; write CSV, JSON, PNG")
+    s.add_argument("--mode", default="linear", help="linear (default) or angular")
+    s.add_argument("--amplitude", default="0:150:31", help="amplitudes in V: START:STOP:COUNT or a list "
+                                                           "(default 0:150:31)")
+    s.add_argument("--frequency", default="9800", help="frequencies in Hz, comma separated (default 9800)")
+    s.add_argument("--load", default=None, help="radial loads N in newtons, comma separated (default: the set's)")
+    s.add_argument("--direction", default="both", help="forward, backward or both (default)")
+    s.add_argument("--periods", type=int, default=6, help="periods from rest per point (default 6, first skipped)")
+    s.add_argument("--params", default="dynamic", help="'dynamic' (default), 'paper' or a Parameters JSON file")
+    s.add_argument("--set", action="append", metavar="NAME=VALUE", help="change one parameter (SI units)")
+    s.add_argument("--workers", type=int, default=None, help="worker processes (default: every core)")
+    s.add_argument("--scheduler", default=None, help="a Dask scheduler address, to run on a cluster")
+    s.add_argument("--out", default="stickskid-out", help="output folder (default stickskid-out)")
+
+
+def _run_map(args):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .analysis.step_map import step_map
+
+    dirs = {"forward": (1,), "backward": (-1,), "both": (1, -1)}.get(args.direction)
+    if dirs is None:
+        raise CLIError(f"--direction must be forward, backward or both, got {args.direction!r}")
+    p = _params_from(args)
+    loads = None if args.load is None else _grid(args.load, "--load")
+    m = step_map(p, args.mode, _grid(args.amplitude, "--amplitude"), _grid(args.frequency, "--frequency"), loads,
+                 dirs, periods=args.periods, workers=args.workers, scheduler=args.scheduler)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    csv = out / f"step_map_{args.mode}.csv"
+    m.to_csv(csv)
+    fig = m.plot()
+    png = out / f"step_map_{args.mode}.png"
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    unit, scale = ("nm", 1e9) if args.mode == "linear" else ("urad", 1e6)
+    print(f"{args.mode} step map, parameters '{args.params}': {m.amplitude.size} amplitudes x "
+          f"{m.frequency.size} frequencies x {m.load.size} loads x {m.direction.size} directions")
+    for i, j, k in m.curves():
+        top = m.mean[i, j, k, -1] * scale
+        th = m.threshold[i, j, k]
+        print(f"  {m.frequency[i]:g} Hz, N = {m.load[j]:g} N, direction {m.direction[k]:+d}: threshold "
+              + (f"{th:.2f} V" if th == th else "none (no reliable step)")
+              + f"; step at {m.amplitude[-1]:g} V {top:.3f} {unit}")
+    print(f"wrote {csv}, {csv.with_suffix('.json').name} and {png}")
+    return 0
+
+
 COMMANDS = {
     "demo": (_add_demo, _run_demo),
     "simulate": (_add_simulate, _run_simulate),
     "linearise": (_add_linearise, _run_linearise),
     "identify": (_add_identify, _run_identify),
     "track": (_add_track, _run_track),
+    "map": (_add_map, _run_map),
 }
 
 
