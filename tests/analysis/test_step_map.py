@@ -25,8 +25,8 @@ def test_threshold_matches_reachability_bisection(dyn_map):
 
 
 def test_threshold_bracket_is_a_bracket(dyn_map):
-    # a plain simulate of six periods from rest: at the bracket's foot some period does not skid,
-    # at its top every period skids
+    # a plain simulate of six periods from rest: at the bracket's foot some period after the first
+    # does not skid, at its top every one does (the dynamic set's steps are even wherever it skids)
     for k, direction in enumerate(dyn_map.direction):
         lo, hi = dyn_map.threshold_bracket[1, 0, k]
         assert hi - lo <= dyn_map.resolution
@@ -34,7 +34,7 @@ def test_threshold_bracket_is_a_bracket(dyn_map):
             d = Sawtooth(amplitude=A, direction=int(direction))
             r = simulate(P, d, "linear", 6 * d.period)
             skids = np.histogram(r.switch_t[r.switch_kind == 1], bins=np.arange(7) * d.period)[0]
-            assert bool(np.all(skids >= 1)) == all_skid
+            assert bool(np.all(skids[1:] >= 1)) == all_skid
 
 
 def test_steps_far_above_threshold_are_rs_times_the_phi_swing(dyn_map):
@@ -79,7 +79,7 @@ def test_loads_move_the_threshold_and_a_load_too_heavy_has_none():
     th = m.threshold[0, :, 0]
     assert th[0] < th[1] and np.isnan(th[2])        # 1 N: mu_s N is 50x the dynamic set's; nothing steps at 60 V
     assert abs(th[0] / th[1] - 0.5) < 0.25 / th[1]  # proportional to the load, to the resolution
-    assert "did not skid" in m.reason[0, 2, 0, 0]
+    assert "below the skid threshold" in m.reason[0, 2, 0, 0]
 
 
 def test_table_csv_and_pandas(tmp_path, dyn_map):
