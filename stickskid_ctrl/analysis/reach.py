@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import control
 import numpy as np
@@ -17,9 +17,8 @@ import numpy as np
 from .._validate import check_real
 from ..model.params import check_mode, check_params
 from ..sim.drive import Sawtooth
-from ..sim.simulate import simulate
 from .linear import linearize_stick
-from .steps import analytic_threshold
+from .steps import analytic_threshold, measure_steps
 
 __all__ = ["Reachability", "reachability", "check_u_range"]
 
@@ -50,8 +49,12 @@ class Reachability:
     stick_travel : float
         |fine_gain| (U_max - U_min) (m or rad).
     threshold : float
-        Smallest amplitude (V) found, to ``resolution``, at which every
-        period skids and steps, both directions.
+        Lowest amplitude (V), to ``resolution``, of the range that ends at
+        the full amplitude and over which the drive steps reliably
+        (:func:`stickskid_ctrl.analysis.steps.measure_steps`), both
+        directions, with a step that grows with the amplitude: the skid
+        threshold of a plain plant, higher where a lightly damped layer makes
+        the step vary otherwise. inf when even the full drive does not step.
     smallest_step : float
         Largest |mean step| of the two directions (m or rad) at the
         amplitude threshold * (1 + margin): the smallest reliable step.
@@ -59,10 +62,18 @@ class Reachability:
         The drive giving it (forward; reverse mirrors it).
     full_step : float
         Mean step at the full amplitude (m or rad per period), forward.
+    restick_time : float
+        Latest re-stick after the end of the abrupt slope at the full
+        amplitude, both directions (s): above the drive's lull the skid runs
+        into the next ramp. NaN when not steppable.
     covered : bool
         stick_travel >= smallest_step.
     message : str
         Both figures and the verdict, in words.
+    step_amplitudes, step_sizes : ndarray
+        The step curve measured from ``threshold`` to the full amplitude
+        (V ascending; m or rad, the mean magnitude of both directions); the
+        step grows with the amplitude along it. Empty when not steppable.
     """
 
     mode: str
@@ -73,8 +84,23 @@ class Reachability:
     smallest_step: float
     smallest_step_drive: Sawtooth
     full_step: float
+    restick_time: float
     covered: bool
     message: str
+    step_amplitudes: np.ndarray = field(repr=False, compare=False, default=None)
+    step_sizes: np.ndarray = field(repr=False, compare=False, default=None)
+
+    def step_at(self, amplitude):
+        """Step size (m or rad, magnitude) the model makes at `amplitude` (V), from the measured curve.
+
+        Linear interpolation between the measured amplitudes (``step_amplitudes``,
+        ``step_sizes``); NaN outside them.
+        """
+        return np.interp(amplitude, self.step_amplitudes, self.step_sizes, left=np.nan, right=np.nan)
+
+    def amplitude_for(self, size):
+        """Amplitude (V) whose step is `size` (m or rad) on the measured curve, clipped to its ends."""
+        return float(np.interp(size, self.step_sizes, self.step_amplitudes))
 
     @property
     def ratio(self) -> float:
@@ -82,87 +108,112 @@ class Reachability:
         return self.stick_travel / self.smallest_step if self.smallest_step > 0 else math.inf
 
 
-def _steps(params, mode, drive, n):
-    """Per-period steps and skids-per-period of n periods from rest, or None if the run failed."""
-    r = simulate(params, drive, mode, drive.t0 + n * drive.period, sample_time=drive.period / 2)
-    if not r.success or r.period_displacement.size != n:
-        return None, None
-    skids = r.skids_per_period()
-    if r.final_state.phase != 0:
-        skids[-1] = 0  # still sliding at the end: not a clean step
-    return r.period_displacement, skids
+def _reliable(params, mode, drive, A, periods=4):
+    """(forward, reverse) StepMeasurements at amplitude A and None, or None and the first unreliable one.
 
-
-def _reliable(params, mode, drive, A, n=4):
-    """Steps of both directions at amplitude A, or None unless every period skids and steps its way.
-
-    Each of n periods from rest must skid (at least once: on a light load the
-    first abrupt slope from rest can skid twice) and step in the drive's
-    direction by at least half the largest step of the run; just below the
-    threshold the hemisphere skids once or not at all and steps nothing.
+    Reliable as :func:`stickskid_ctrl.analysis.steps.measure_steps` says:
+    after the first period from rest every period skids, sticks again before
+    the next abrupt slope and steps its way, the steps within 10 % of each
+    other. Just below the threshold the hemisphere skids in some periods
+    only, or not at all.
     """
     out = []
     for direction in (1, -1):
         d = dataclasses.replace(drive, amplitude=float(A), direction=direction, t0=0.0)
-        steps, skids = _steps(params, mode, d, n)
-        if (steps is None or np.any(skids < 1) or np.any(np.sign(steps) != direction)
-                or np.min(np.abs(steps)) < 0.5 * np.max(np.abs(steps))):
-            return None
-        out.append(steps)
-    return out
+        m = measure_steps(params, mode, d, periods)
+        if not m.reliable:
+            return None, m
+        out.append(m)
+    return tuple(out), None
 
 
-@functools.lru_cache(maxsize=64)
+def _drive_text(d):
+    return (f"{d.amplitude:g} V, {d.frequency:g} Hz, fall {d.fall_time * 1e6:.3g} us, "
+            f"lull {d.lull * 1e6:.3g} us")
+
+
+def _size(pair):
+    """Step size of a (forward, reverse) pair: the mean of the two |mean steps|."""
+    return 0.5 * (abs(pair[0].mean) + abs(pair[1].mean))
+
+
+def _walk_down(params, mode, drive, full, resolution):
+    """The amplitudes, from the full one down, over which the drive steps reliably and the step shrinks.
+
+    Steps down by 15 % a time from the full amplitude while the drive steps
+    reliably both ways and the step keeps shrinking (so the supervisor can
+    invert the step curve); then bisects the edge to `resolution`. Returns
+    the curve (amplitudes ascending, step sizes) and the edge amplitude.
+    """
+    amps, sizes = [drive.amplitude], [_size(full)]
+    floor = 0.25 * min(analytic_threshold(params, mode, drive), drive.amplitude)
+    bad = None
+    while amps[-1] * 0.85 > max(floor, resolution):
+        A = amps[-1] * 0.85
+        pair = _reliable(params, mode, drive, A)[0]
+        if pair is None or _size(pair) >= sizes[-1]:
+            bad = A
+            break
+        amps.append(A)
+        sizes.append(_size(pair))
+    lo = resolution if bad is None else bad
+    hi = amps[-1]
+    while hi - lo > resolution:
+        mid = 0.5 * (lo + hi)
+        pair = _reliable(params, mode, drive, mid)[0]
+        if pair is None or _size(pair) >= sizes[-1]:
+            lo = mid
+        else:
+            hi = mid
+            amps.append(mid)
+            sizes.append(_size(pair))
+    return np.array(amps[::-1]), np.array(sizes[::-1]), hi
+
+
+@functools.lru_cache(maxsize=256)
 def _reach(params, mode, u_range, drive, margin, resolution):
     G = linearize_stick(params, mode)
     g = float(control.dcgain(G)[0, 0])
     travel = abs(g) * (u_range[1] - u_range[0])
     unit, scale = ("nm", 1e9) if mode == "linear" else ("urad", 1e6)
-    full = _reliable(params, mode, drive, drive.amplitude)
+    full, bad = _reliable(params, mode, drive, drive.amplitude, periods=6)
     if full is None:
-        msg = (f"{mode}: the full drive ({drive.amplitude:g} V, {drive.frequency:g} Hz) does not step reliably; "
-               "no reliable step at all")
-        return Reachability(mode, u_range, g, travel, math.inf, math.inf, drive, 0.0, False, msg)
-    full_step = float(np.mean(full[0][1:]))
-    # bracket the threshold around the analytic estimate, then bisect
-    guess = min(analytic_threshold(params, mode, drive), drive.amplitude)
-    hi = min(2.0 * guess, drive.amplitude)
-    while _reliable(params, mode, drive, hi) is None:
-        if hi >= drive.amplitude:
-            break
-        hi = min(2.0 * hi, drive.amplitude)
-    lo = 0.5 * guess
-    while lo > resolution and _reliable(params, mode, drive, lo) is not None:
-        hi, lo = lo, 0.5 * lo
-    while hi - lo > resolution:
-        mid = 0.5 * (lo + hi)
-        if _reliable(params, mode, drive, mid) is None:
-            lo = mid
-        else:
-            hi = mid
-    A = min(hi * (1.0 + margin), drive.amplitude)
-    steps = _reliable(params, mode, drive, A)
-    if steps is None:  # not monotone just above the threshold: take the bracket's top
-        A = hi
-        steps = _reliable(params, mode, drive, A)
-    smallest = max(abs(float(np.mean(s))) for s in steps)
+        way = "forward" if bad.drive.direction == 1 else "reverse"
+        msg = f"{mode}: not steppable with the drive ({_drive_text(drive)}): {way}, {bad.reason}"
+        return Reachability(mode, u_range, g, travel, math.inf, math.inf, drive, 0.0, math.nan, False, msg,
+                            np.zeros(0), np.zeros(0))
+    full_step = full[0].mean
+    restick = max(m.restick_time for m in full)
+    amps, sizes, edge = _walk_down(params, mode, drive, full, resolution)
+    A = min(edge * (1.0 + margin), drive.amplitude)
+    steps = _reliable(params, mode, drive, A, periods=6)[0]
+    if steps is None:  # not monotone just above the edge: take the edge itself
+        A = edge
+        steps = _reliable(params, mode, drive, A, periods=6)[0] or full
+    smallest = max(abs(m.mean) for m in steps)
     covered = travel >= smallest
     msg = (f"{mode}: stick travel {travel * scale:.3f} {unit} over [{u_range[0]:g}, {u_range[1]:g}] V "
            f"{'covers' if covered else 'does NOT cover'} the smallest reliable step {smallest * scale:.3f} {unit} "
-           f"(amplitude {A:.2f} V at {drive.frequency:g} Hz; skid threshold {hi:.2f} V)")
-    return Reachability(mode, u_range, g, travel, float(hi), smallest,
-                        dataclasses.replace(drive, amplitude=float(A), direction=1, t0=0.0), full_step, covered, msg)
+           f"(amplitude {A:.2f} V of the drive {_drive_text(drive)}; reliable down to {edge:.2f} V)")
+    return Reachability(mode, u_range, g, travel, float(edge), smallest,
+                        dataclasses.replace(drive, amplitude=float(A), direction=1, t0=0.0), full_step, restick,
+                        covered, msg, amps, sizes)
 
 
 def reachability(params, mode, *, u_range=(-150.0, 150.0), drive=None, margin=0.1, resolution=0.05):
     """Does the stick travel cover the smallest reliable step? Both figures, measured.
 
     The smallest reliable step is measured on the hybrid plant
-    (:func:`stickskid_ctrl.simulate`): the skid threshold amplitude is
-    bisected (from :func:`stickskid_ctrl.analysis.steps.analytic_threshold`) as
-    the smallest amplitude at which four periods from rest each skid and
-    step the right way, in both directions; the step is then
-    measured at ``threshold * (1 + margin)``. The stick travel is the static
+    (:func:`stickskid_ctrl.simulate`) with
+    :func:`stickskid_ctrl.analysis.steps.measure_steps` (each period skids,
+    sticks again before the next abrupt slope and steps its way, the steps
+    within 10 % of each other): from the full amplitude down by 15 % a
+    time, both directions over four periods from rest, while the drive steps
+    reliably and the step shrinks, then the edge bisected to `resolution`;
+    the step is measured at ``edge * (1 + margin)`` over six periods. A plant
+    that the full drive does not step reliably is refused with the reason
+    (never re-sticks, does not skid, ...), its figures and the drive. The
+    stick travel is the static
     gain of :func:`stickskid_ctrl.analysis.linear.linearize_stick` over `u_range`.
     Results are cached per (params, mode, u_range, drive, margin, resolution).
 

@@ -21,7 +21,7 @@ Examples
 >>> from stickskid_ctrl.positioning.closed_loop import reachability
 >>> r = reachability(Parameters.dynamic(), "linear")
 >>> r.covered, f"{r.stick_travel * 1e9:.1f} nm", f"{r.threshold:.1f} V"
-(True, '12.0 nm', '12.3 V')
+(True, '12.0 nm', '12.2 V')
 """
 
 from __future__ import annotations

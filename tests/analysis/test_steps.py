@@ -1,4 +1,4 @@
-"""The reliable step (measure_steps) against independent readings of the hybrid plant."""
+"""The reliable step (measure_steps) against independent readings of the hybrid plant; reachability on it."""
 
 import dataclasses
 
@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from stickskid_ctrl import Parameters, Sawtooth, simulate
+from stickskid_ctrl.analysis.reach import reachability
 from stickskid_ctrl.analysis.steps import analytic_step_gain, measure_steps
 from stickskid_ctrl.ident.experiment import with_layer_frequencies
 
@@ -96,3 +97,23 @@ def test_below_the_threshold_nothing_skids_and_bad_arguments_are_refused():
         measure_steps(Parameters.dynamic(), "linear", Sawtooth(), periods=2, skip=1)
     with pytest.raises(TypeError, match="Sawtooth"):
         measure_steps(Parameters.dynamic(), "linear", lambda t: 0.0)
+
+
+def test_a_plant_whose_skid_outlasts_the_lull_is_reachable():
+    r = reachability(LATE, "linear")
+    assert r.covered, r.message
+    assert r.restick_time > Sawtooth().lull
+    # the step curve grows with the amplitude and ends at the full step
+    assert np.all(np.diff(r.step_sizes) > 0) and np.all(np.diff(r.step_amplitudes) > 0)
+    assert abs(r.step_sizes[-1] / abs(r.full_step) - 1) < 0.01
+    # the smallest reliable step is what measure_steps reads at its drive, both ways
+    fwd = measure_steps(LATE, "linear", r.smallest_step_drive)
+    assert fwd.reliable and abs(fwd.mean) <= r.smallest_step * (1 + 1e-9)
+    assert r.stick_travel >= r.smallest_step
+
+
+def test_a_plant_that_never_sticks_again_is_refused_in_those_words():
+    r = reachability(SLIDER, "angular")
+    assert not r.covered and r.threshold == np.inf
+    assert "not steppable" in r.message and "never re-sticks" in r.message
+    assert "reversals" in r.message and "lull 2 us" in r.message
