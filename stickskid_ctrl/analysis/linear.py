@@ -14,7 +14,7 @@ by the voltage U. This module makes it a python-control citizen:
   Jacobian at that equilibrium; :func:`discrete_stick_model` its zero-order
   hold discretisation;
 * :func:`stick_limit_slope`, :func:`stick_limit_amplitude` -- the largest
-  drive that keeps the friction demand |T| below mu_s N (docs/model.md §8), from
+  drive that keeps the friction demand abs(T) below mu_s N (docs/model.md §8), from
   the linear U -> T response; :func:`hybrid_skid_slope` finds the same limit
   on the hybrid plant by bisection, for comparison.
 
@@ -244,7 +244,7 @@ def operating_point(params, mode, U0):
     Raises
     ------
     ValueError
-        For an unknown `mode`, a non-finite `U0`, or |q33 d33 U0 / ri| >= 1
+        For an unknown `mode`, a non-finite `U0`, or abs(q33 d33 U0 / ri) >= 1
         (no angle has that sine).
     TypeError
         When `params` is not a Parameters or `U0` not a real number.
@@ -536,13 +536,13 @@ def _ramp_force(params, mode, U0):
 
 
 def stick_limit_slope(params, mode, U0=0.0):
-    """Largest change of slope dU/dt (V/s) from rest that keeps |T| < mu_s N.
+    """Largest change of slope dU/dt (V/s) from rest that keeps abs(T) < mu_s N.
 
     From the equilibrium at `U0`, a drive whose slope jumps by r (the start
     of a ramp, or of an abrupt slope) makes the linear stick model's
     friction demand T ring; its peak is r times the peak P of the ramp
     response of U -> T. The hemisphere stays in stick (docs/model.md §8) while
-    |r| P < mu_s N, so the limit is mu_s N / P. A slope lasting shorter
+    abs(r) P < mu_s N, so the limit is mu_s N / P. A slope lasting shorter
     than the time to that peak (about half a period of the phi mode) may
     exceed it without a skid.
 
@@ -556,7 +556,7 @@ def stick_limit_slope(params, mode, U0=0.0):
     Returns
     -------
     float
-        The limit on |dU/dt| (V/s).
+        The limit on abs(dU/dt) (V/s).
 
     Raises
     ------
@@ -579,11 +579,11 @@ def stick_limit_slope(params, mode, U0=0.0):
 
 
 def stick_limit_amplitude(params, mode, frequency, U0=0.0):
-    """Largest amplitude (V) of a steady sine drive about `U0` that keeps |T| < mu_s N.
+    """Largest amplitude (V) of a steady sine drive about `U0` that keeps abs(T) < mu_s N.
 
     In steady state the friction demand of U = U0 + A sin(2 pi f t) is
-    A |G_UT(j 2 pi f)|, G_UT the linear U -> T transfer function, so the
-    limit is mu_s N / |G_UT(j 2 pi f)|. Starting the sine adds a transient
+    A abs(G_UT(j 2 pi f)), G_UT the linear U -> T transfer function, so the
+    limit is mu_s N / abs(G_UT(j 2 pi f)). Starting the sine adds a transient
     (see :func:`stick_limit_slope`) that this does not cover.
 
     Parameters

@@ -47,7 +47,7 @@ class Reachability:
         Position per volt in stick (m/V or rad/V), the static gain of the
         linear stick model: the push-pull residual.
     stick_travel : float
-        |fine_gain| (U_max - U_min) (m or rad).
+        abs(fine_gain) (U_max - U_min) (m or rad).
     threshold : float
         Lowest amplitude (V), to ``resolution``, of the range that ends at
         the full amplitude and over which the drive steps reliably
@@ -56,7 +56,7 @@ class Reachability:
         threshold of a plain plant, higher where a lightly damped layer makes
         the step vary otherwise. inf when even the full drive does not step.
     smallest_step : float
-        Largest |mean step| of the two directions (m or rad) at the
+        Largest abs(mean step) of the two directions (m or rad) at the
         amplitude threshold * (1 + margin): the smallest reliable step.
     smallest_step_drive : Sawtooth
         The drive giving it (forward; reverse mirrors it).

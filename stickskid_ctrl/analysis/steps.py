@@ -211,7 +211,7 @@ class StepMeasurement:
 
     @property
     def spread(self) -> float:
-        """(max - min) / |mean| of ``steps``: the relative spread (NaN without steps)."""
+        """(max - min) / abs(mean) of ``steps``: the relative spread (NaN without steps)."""
         s = self.steps
         if s.size == 0 or not np.all(np.isfinite(s)) or self.mean == 0:
             return math.nan
@@ -283,7 +283,7 @@ def measure_steps(params, mode, drive, periods=6, *, skip=1, spread=0.1, initial
         (default 1: the first abrupt slope from rest, without the previous
         period's ringing, can skid differently).
     spread : float
-        Largest (max - min) / |mean| of the steps of a reliable drive
+        Largest (max - min) / abs(mean) of the steps of a reliable drive
         (default 0.1).
     initial : PlantState, optional
         Start here instead of at rest at t = 0 (its time must not be after

@@ -31,7 +31,7 @@ The fit, :func:`identify_piezo`:
    weighted by its residual standard deviation (re-estimated once).
 3. Standard errors from the Jacobian at the optimum and the residual
    variance, cov = s^2 (J^T J)^-1; 95 % intervals exp(ln v +- 1.96 se);
-   NRMSE fit (100 (1 - |y - y_sim| / |y - mean y|)) per channel on the
+   NRMSE fit (100 (1 - norm(y - y_sim) / norm(y - mean y))) per channel on the
    estimation part and on held-out validation data; residual
    autocorrelation (Ljung-Box).
 

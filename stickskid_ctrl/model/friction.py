@@ -1,4 +1,4 @@
-"""LuGre friction, normalised by the normal load (docs/model.md §5, eqs. 11-13).
+"""LuGre friction, normalised by the normal load (docs/model.md §5, eqs. 11-13)::
 
     T    = N (sigma0 a + sigma1 a_dot + sigma2 V)
     a_dot = V - sigma0 |V| a / g(V)
@@ -57,8 +57,8 @@ def continuous_bristle(T, V, N, sigma0, sigma1, sigma2, mu_c, mu_s, v_s):
 
     docs/model.md §8 starts a skid with a = T/(sigma0 N), which keeps T continuous
     when V = 0. At a skid onset V = rs phi_dot is not zero, and T is linear in a:
-    T/N = sigma0 a (1 - sigma1 |V| / g) + (sigma1 + sigma2) V, solved here. When
-    sigma1 |V| >= g the force no longer grows with a and no such a exists; the
+    T/N = sigma0 a (1 - sigma1 abs(V) / g) + (sigma1 + sigma2) V, solved here. When
+    sigma1 abs(V) >= g the force no longer grows with a and no such a exists; the
     rule of docs/model.md §8 is returned then.
     """
     g = stribeck(V, mu_c, mu_s, v_s)

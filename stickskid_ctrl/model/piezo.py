@@ -60,7 +60,7 @@ def transversal_drive(U, sigma, q31, d31, e, s13):
 def static_phi(params, U):
     """Quasi-static stick angle (rad) with Gamma ~ 0: sin(phi) = q33 d33 U / ri.
 
-    Raises ValueError when |q33 d33 U / ri| >= 1 (no such angle).
+    Raises ValueError when abs(q33 d33 U / ri) >= 1 (no such angle).
     """
     sin_phi = params.q33 * params.d33 * np.asarray(U, dtype=float) / params.ri
     if np.any(np.abs(sin_phi) >= 1.0):

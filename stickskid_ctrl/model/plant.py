@@ -248,7 +248,7 @@ def stick_matrices(params, mode, phi0=0.0):
     tau = 0, k = k0 / cos phi) at an equilibrium (phi' = dx_C' = 0,
     sin(phi0) = q33 d33 U0 / ri, sigma = 0, docs/model.md §11). There the
     numerator of phi'' vanishes, so the derivative of its denominator drops
-    out, and so do those of the phi' terms with respect to phi:
+    out, and so do those of the phi' terms with respect to phi::
 
         phi''  = (q33 d33 U - ri b2 cos(phi0) phi' - ri cos(phi0) phi) / D,
                  D = ri a2 cos(phi0) + k0 J / cos(phi0)

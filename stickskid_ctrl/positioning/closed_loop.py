@@ -84,8 +84,8 @@ class ClosedLoopResult:
         First instant (s) after which both true errors stay within the
         tolerances to the end of the run (NaN if they are not within at the end).
     step_time : float
-        Time (s) the steps take at full amplitude and frequency: (|x*| /
-        full step + |theta*| / full step) / frequency, with the plant's steps.
+        Time (s) the steps take at full amplitude and frequency: (abs(x*) /
+        full step + abs(theta*) / full step) / frequency, with the plant's steps.
     settling_budget : float
         1.2 step_time + 5 ms: the issue's allowance.
     t_end : float

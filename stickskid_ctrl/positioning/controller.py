@@ -9,8 +9,8 @@ sawtooth steps (coarse), then holds the hemisphere in stick and moves the
 voltage alone (fine) and finally holds:
 
 * **coarse**: from the estimated distance D and the learnt step per volt
-  kappa, n = ceil(|D| / (kappa A_max)) periods at the amplitude
-  A = |D| / (n kappa), so that they land on the target (voltage-proportional
+  kappa, n = ceil(abs(D) / (kappa A_max)) periods at the amplitude
+  A = abs(D) / (n kappa), so that they land on the target (voltage-proportional
   control, Rakotondrabe): the amplitude falls with the remaining distance,
   the frequency stays at its maximum (the settling budget counts steps at
   full frequency). Long runs are sent as one chunk, the last three periods
@@ -101,7 +101,7 @@ class FineLoopDesign:
     dc_gain : float
         Static position per volt of the plant model (m/V or rad/V).
     slew_limit : float
-        Largest |dU/dt| (V/s) the fine mode uses: ``slew_margin`` times the
+        Largest abs(dU/dt) (V/s) the fine mode uses: ``slew_margin`` times the
         stick limit, halved so a ramp can reverse (the slope change is then
         twice the slope).
     u_range : tuple of float
@@ -171,7 +171,7 @@ def design_fine_loop(params, mode, *, bandwidth=300.0, phase_margin=60.0, dt=100
 
     The plant is :func:`stickskid_ctrl.analysis.linear.discrete_stick_model` at the
     control period (U -> position), with ``ceil(latency / dt)`` samples of
-    delay. The PI C(z) = kp + ki dt z/(z-1) is chosen so that |L| = 1 at
+    delay. The PI C(z) = kp + ki dt z/(z-1) is chosen so that abs(L) = 1 at
     `bandwidth` with the phase margin `phase_margin`; when a PI cannot give
     that much phase there (a static plant with delay leaves at most the
     integrator's), kp = 0 and the margin is what the integrator leaves.
@@ -316,7 +316,7 @@ class PositioningController:
     control_period : float
         Fine control period (s), a whole number of sensor periods; default 100 us.
     travel_x, travel_theta : float
-        Stated travel: targets with |x| > travel_x (m) or |theta| >
+        Stated travel: targets with abs(x) > travel_x (m) or abs(theta) >
         travel_theta (rad) are refused. Defaults 1 mm and pi rad.
     hold_time : float
         Time (s) both modes must stay in hold before the run ends; default 2 ms.
