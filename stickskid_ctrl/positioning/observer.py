@@ -1,7 +1,12 @@
 """Kalman observer of one degree of freedom (x or theta) from the position sensor.
 
-One :class:`AxisObserver` per mode runs two filterpy Kalman filters and
-hands the estimate from one to the other when the drive changes kind.
+One :class:`AxisObserver` per mode runs two Kalman filters and hands the
+estimate from one to the other when the drive changes kind. The filters are
+filterpy's equations (Joseph form); by default they run compiled, a whole
+delivered span of readings per call (``engine="compiled"``);
+``engine="filterpy"`` runs the same filters through
+``filterpy.kalman.KalmanFilter``, reading by reading: the readable reference
+(the two agree to rounding).
 
 **Coarse filter** (the hemisphere steps, a :class:`~stickskid_ctrl.Sawtooth`
 drives): a per-period step model. The state is
@@ -21,7 +26,8 @@ so their prior is correlated through its uncertainty.
 
 **Fine filter** (the hemisphere held in stick, U moved slowly, or held):
 the linear stick model of :func:`stickskid_ctrl.analysis.linear.linearize_stick`,
-sampled at the sensor period for a piecewise-linear U (exact for the ramps
+sampled at the sensor period for a piecewise-linear U
+(:func:`~stickskid_ctrl.positioning.stick_model.fine_model`) (exact for the ramps
 the controller sends, and equal to
 :func:`stickskid_ctrl.analysis.linear.discrete_stick_model` for a held U), plus a
 bias state: the contact-centre position (the alumina position at U = 0),
@@ -58,122 +64,23 @@ Examples
 
 from __future__ import annotations
 
-import bisect
 import math
-from dataclasses import dataclass
 
-import control
 import numpy as np
 import scipy.linalg
 from filterpy.kalman import KalmanFilter
 
-from .._validate import check_real
-from ..analysis.linear import linearize_stick, stick_state_names
 from ..analysis.steps import analytic_step_gain, analytic_threshold
-from ..model.params import check_mode, check_params
+from ..model.params import check_mode
 from ..sim.drive import Sawtooth
+from . import _kalman, _reference
+from .drive_log import DriveLog, n_periods, steps_before
+from .stick_model import FineModel, fine_model
 
 __all__ = ["FineModel", "fine_model", "AxisObserver"]
 
-
-# --------------------------------------------------------------- models
-def _expm_balanced(M):
-    # The stick matrices span some 30 decades (phi'' ~ 1e15 phi against
-    # dx_C' = dx_C_dot): balance before scaling-and-squaring, as linear.py does.
-    Mb, T = scipy.linalg.matrix_balance(M, permute=False)
-    d = np.diag(T)
-    return scipy.linalg.expm(Mb) * d[:, None] / d[None, :]
-
-
-@dataclass(frozen=True)
-class FineModel:
-    """The stick model sampled for a piecewise-linear voltage.
-
-    Over a sample interval of ``dt`` on which U(t) = U_k + r tau,
-
-        x_s[k+1] = Phi x_s[k] + Gamma0 U_k + Gamma1 r,
-        position = c @ x_s + d U    (relative to the contact centre),
-
-    exact for the linear stick model. ``Gamma0`` is the zero-order-hold
-    input matrix (:func:`stickskid_ctrl.analysis.linear.discrete_stick_model`).
-
-    Attributes
-    ----------
-    Phi : ndarray, shape (n, n)
-    Gamma0 : ndarray, shape (n,)
-        Per volt (state units / V).
-    Gamma1 : ndarray, shape (n,)
-        Per volt per second of slope (state units s / V).
-    c : ndarray, shape (n,)
-        Position row (m or rad per state unit).
-    d : float
-        Direct term (m/V or rad/V): non-zero for a static transversal effect.
-    dc_gain : float
-        Static position per volt (m/V or rad/V): the push-pull residual.
-    dt : float
-        Sample interval (s).
-    state_names : tuple of str
-    mode : str
-    """
-
-    Phi: np.ndarray
-    Gamma0: np.ndarray
-    Gamma1: np.ndarray
-    c: np.ndarray
-    d: float
-    dc_gain: float
-    dt: float
-    state_names: tuple
-    mode: str
-
-
-def fine_model(params, mode, dt):
-    """The linear stick model (about U = 0) sampled at `dt` for ramps of U.
-
-    Built from :func:`stickskid_ctrl.analysis.linear.linearize_stick`: the
-    exponential of the augmented matrix [[A, B, 0], [0, 0, 1], [0, 0, 0]] dt
-    of the state, the voltage and its slope gives Phi, Gamma0 and Gamma1 at
-    once.
-
-    Parameters
-    ----------
-    params : Parameters
-    mode : {"linear", "angular"}
-    dt : float
-        Sample interval (s), positive.
-
-    Returns
-    -------
-    FineModel
-
-    Examples
-    --------
-    >>> from stickskid_ctrl import Parameters
-    >>> m = fine_model(Parameters.dynamic(), "linear", 20e-6)
-    >>> m.state_names, f"{m.dc_gain * 1e9:.4f} nm/V"
-    (('phi', 'phi_dot', 'dx_C', 'dx_C_dot'), '0.0400 nm/V')
-    """
-    check_params(params)
-    mode = check_mode(mode)
-    dt = check_real("dt", dt, "positive", unit="s")
-    G = linearize_stick(params, mode)
-    n = G.nstates
-    M = np.zeros((n + 2, n + 2))
-    M[:n, :n] = G.A * dt
-    M[:n, n] = G.B[:, 0] * dt
-    M[n, n + 1] = dt
-    E = _expm_balanced(M)
-    return FineModel(
-        Phi=E[:n, :n].copy(),
-        Gamma0=E[:n, n].copy(),
-        Gamma1=E[:n, n + 1].copy(),
-        c=np.asarray(G.C[0], dtype=float).copy(),
-        d=float(G.D[0, 0]),
-        dc_gain=float(control.dcgain(G)[0, 0]),
-        dt=float(dt),
-        state_names=tuple(stick_state_names(params)),
-        mode=mode,
-    )
+ENGINES = ("compiled", "filterpy")
+_NO_READINGS = np.zeros(0, dtype=np.int64)
 
 
 # ------------------------------------------------------------- observer
@@ -225,11 +132,19 @@ class AxisObserver:
     initial_std : float, optional
         Prior standard deviation of the starting position (m or rad);
         default 10 um or 1 mrad.
+    engine : {"compiled", "filterpy"}
+        How the filters run: compiled kernels, one call per delivered span
+        of readings (default), or filterpy's ``KalmanFilter.predict`` and
+        ``update``, one call per sample (slower, the reference). The same
+        equations, in the same order: the estimates agree to rounding.
 
     Attributes
     ----------
     coarse_kf, fine_kf : filterpy.kalman.KalmanFilter
-        The two filters (``x``, ``P``, ``K`` ... as filterpy keeps them).
+        The two filters: ``x``, ``P``, ``F``, ``H``, ``R`` as filterpy keeps
+        them, whatever the engine (the compiled one updates ``x`` and ``P``
+        in place and leaves filterpy's other records, ``K``, ``x_prior`` ...,
+        as they were).
     model : FineModel
     kind : {"fine", "coarse"}
         Which filter holds the estimate now.
@@ -237,7 +152,12 @@ class AxisObserver:
 
     def __init__(self, params, mode, sensor, *, kappa=None, threshold=None, q33_uncertainty=0.1,
                  kappa_uncertainty=0.02, gain_uncertainty=0.1, drift=None, amplifier_noise=0.01,
-                 repeatability=2e-4, nonlinearity=0.05, kappa_walk=1e-5, first_step=0.02, initial_std=None):
+                 repeatability=2e-4, nonlinearity=0.05, kappa_walk=1e-5, first_step=0.02, initial_std=None,
+                 engine="compiled"):
+        if engine not in ENGINES:
+            raise ValueError(f"`engine` = {engine!r} breaks the rule: must be one of {ENGINES}")
+        self.engine = engine
+        self._filters = _kalman if engine == "compiled" else _reference
         self.params = params
         self.mode = check_mode(mode)
         self.sensor = sensor
@@ -286,13 +206,11 @@ class AxisObserver:
         self.fine_kf = fkf
         self._Qstick = self.amplifier_noise**2 * np.outer(self.model.Gamma0, self.model.Gamma0)
         self._set_scale(1.0)
-        self._Q_held = self._fine_Q(0.0)
 
         self.kind = "fine"
         self.t = 0.0  # time of the estimate held by the active filter
         self.k = 0  # sample index of the fine filter's time
-        self._drives = []  # (t0, t1, drive), in time order, contiguous
-        self._t1s = []
+        self._drives = DriveLog()
         self._steps_done = 0  # skids of the current coarse drive applied to the coarse filter
         self._coarse = None  # the coarse drive record the coarse filter is on
         self._coarse_i = -1
@@ -310,14 +228,6 @@ class AxisObserver:
         self.scale = float(s)
         self.fine_kf.H = np.concatenate(([1.0], s * self.model.c)).reshape(1, -1)
         self._d = s * self.model.d
-
-    def _fine_Q(self, dU):
-        n = self.model.Phi.shape[0]
-        Q = np.zeros((n + 1, n + 1))
-        sg = math.sqrt(max(self.coarse_kf.P[2, 2], 0.0))
-        Q[0, 0] = self.drift**2 * self.dt + (sg * dU) ** 2
-        Q[1:, 1:] = self._Qstick
-        return Q
 
     def fine_matrices(self):
         """(F, G, H, Qw, R) of the fine filter while U is held: the LTI model of :func:`control.dlqe`.
@@ -362,55 +272,13 @@ class AxisObserver:
 
     def step_std(self, amplitude) -> float:
         """Standard deviation (m or rad) of one step at `amplitude` (V) about kappa * A."""
-        A = abs(amplitude)
-        return self.kappa * A * (self.repeatability + self.nonlinearity * (self.threshold / A) ** 2)
+        return math.sqrt(_kalman.step_q(self.kappa, amplitude, False, self.repeatability, self.nonlinearity,
+                                        self.threshold, 0.0))
 
     # ------------------------------------------------------------ drive
     def add_drive(self, t0, t1, drive):
         """Record that `drive` (a Sawtooth: coarse; anything else: U in stick) runs on (t0, t1] (s)."""
-        if self._drives and abs(self._drives[-1][1] - t0) > 1e-12:
-            raise ValueError(f"drives must be contiguous: the last ends at {self._drives[-1][1]!r} s, not {t0!r} s")
-        if not t1 > t0:
-            raise ValueError(f"`t1` = {t1!r} s must be after `t0` = {t0!r} s")
-        self._drives.append((float(t0), float(t1), drive))
-        self._t1s.append(float(t1))
-
-    def _record(self, t):
-        """Index of the drive record containing t: t0 < t <= t1 (the first one for t <= its t0)."""
-        i = bisect.bisect_left(self._t1s, t - 1e-13)
-        return min(i, len(self._drives) - 1)
-
-    def _u_fine(self, t):
-        # U (V) seen by the fine filter: coarse records (and the time before the
-        # first record) count as 0 V, where every sawtooth period starts and ends
-        t0, t1, d = self._drives[self._record(t)]
-        if isinstance(d, Sawtooth) or t <= t0 - 1e-13:
-            return 0.0
-        return float(d(min(t, t1)))
-
-    @staticmethod
-    def _steps_before(d, t0, t):
-        """Skids of the Sawtooth d (started at t0) that precede time t, and whether t is blanked.
-
-        Forward, the skid is the abrupt fall at the end of the ramp; reverse,
-        the abrupt rise at the start of the period. Readings during the
-        abrupt slope and the lull after it are blanked.
-        """
-        P = d.period
-        j = max(math.ceil((t - t0) / P - 1e-9) - 1, 0)  # period holding t, tau in (0, P]
-        tau = t - t0 - j * P
-        if d.direction == 1:
-            if tau <= d.ramp_time + 1e-12:
-                return j, False
-            if tau >= P - 1e-12:
-                return j + 1, False
-            return j + 1, True
-        return j + 1, tau <= d.fall_time + d.lull + 1e-12
-
-    @staticmethod
-    def _n_periods(rec):
-        t0, t1, d = rec
-        return int(round((t1 - t0) / d.period))
+        self._drives.add(t0, t1, drive)
 
     # ------------------------------------------------------------ handovers
     def _to_coarse(self, rec):
@@ -431,37 +299,32 @@ class AxisObserver:
     def _next_coarse(self, rec):
         # consecutive coarse drives: finish the old one's steps, keep the covariances
         old = self._coarse
-        self._apply_steps(old[2], self._n_periods(old))
+        self._apply_steps(old[2], n_periods(old))
         self._coarse = rec
         self._coarse_i = self._drives.index(rec)
         self._steps_done = 0
 
     def _apply_steps(self, d, upto):
-        c = self.coarse_kf
-        while self._steps_done < upto:
-            F = np.eye(3)
-            F[0, 1] = d.amplitude * d.direction
-            Q = np.zeros((3, 3))
-            Q[0, 0] = self.step_std(d.amplitude) ** 2
-            if self._after_rest:
-                Q[0, 0] += (self.first_step * self.kappa * d.amplitude) ** 2
-                self._after_rest = False
-            Q[1, 1] = (self.kappa_walk * self.kappa) ** 2
-            c.predict(F=F, Q=Q)
-            self._steps_done += 1
-            self.n_steps += 1
+        done = self._steps_done
+        self._steps_done, self._after_rest = self._filters.coarse_steps(
+            self.coarse_kf, d.amplitude * d.direction, d.amplitude, done, int(upto), self._after_rest,
+            *self._step_noise)
+        self.n_steps += self._steps_done - done
+
+    @property
+    def _step_noise(self):
+        return self.repeatability, self.nonlinearity, self.threshold, self.first_step, self.kappa_walk
 
     def _to_fine(self, t):
         c = self.coarse_kf
         rec = self._coarse
-        self._apply_steps(rec[2], self._n_periods(rec))
+        self._apply_steps(rec[2], n_periods(rec))
         f = self.fine_kf
         f.x[:] = 0.0
         f.x[0, 0] = c.x[0, 0]
         f.P[:] = 0.0
         f.P[0, 0] = c.P[0, 0]
         self._set_scale(self.fine_gain / self.g_model)
-        self._Q_held = self._fine_Q(0.0)
         self.kind = "fine"
         self._coarse = None
         self.k = int(math.floor(t / self.dt + 1e-9))
@@ -483,7 +346,7 @@ class AxisObserver:
         z = np.asarray(z, dtype=float)
         i, n = 0, t.size
         while i < n:
-            r = self._record(t[i])
+            r = self._drives.at(t[i])
             rec = self._drives[r]
             j = i
             while j < n and t[j] <= rec[1] + 1e-13:
@@ -507,85 +370,56 @@ class AxisObserver:
         if not t.size:
             return
         U = np.asarray(d(t), dtype=float).reshape(-1)
-        nst = np.empty(t.size, dtype=np.int64)
-        use = np.empty(t.size, dtype=bool)
-        for i, ti in enumerate(t):
-            nst[i], blank = self._steps_before(d, t0, ti)
-            use[i] = not blank
-        self.n_skipped += int(np.count_nonzero(~use))
+        nst, blank = steps_before(d, t0, t)
+        use = ~blank
+        self.n_skipped += int(np.count_nonzero(blank))
         finite = np.isfinite(z)
         self.n_lost += int(np.count_nonzero(use & ~finite))
         use &= finite
         # readings sharing a stick segment see the same x0: one update with all of them
-        for n_seg in np.unique(nst[use]):
-            sel = use & (nst == n_seg)
-            self._apply_steps(d, int(n_seg))
-            m = int(np.count_nonzero(sel))
-            H = np.zeros((m, 3))
-            H[:, 0] = 1.0
-            H[:, 2] = U[sel]
-            c.update(z[sel].reshape(m, 1), R=np.eye(m) * self.R, H=H)
-            self.n_updates += m
-            # logged as the position at the segment's last reading, x0 + g U
-            self._log(float(t[sel][-1]), float(c.x[0, 0] + c.x[2, 0] * U[sel][-1]), c.P[0, 0])
-        self._apply_steps(d, self._steps_before(d, t0, t[-1])[0])
+        seg_n, seg_start = np.unique(nst[use], return_index=True)  # nst is non-decreasing
+        seg_start = np.append(seg_start, np.count_nonzero(use))
+        log_x, log_v = np.empty(seg_n.size), np.empty(seg_n.size)
+        done = self._steps_done
+        self._steps_done, self._after_rest = self._filters.coarse_span(
+            c, self.R, U[use], z[use], seg_n, seg_start, d.amplitude * d.direction, d.amplitude, done,
+            self._after_rest, *self._step_noise, log_x, log_v)
+        self.n_steps += self._steps_done - done
+        self.n_updates += int(seg_start[-1])
+        # logged as the position at each segment's last reading, x0 + g U
+        self._log_many(t[use][seg_start[1:] - 1], log_x, log_v)
+        self._apply_steps(d, steps_before(d, t0, t[-1])[0])
         self.t = float(t[-1])
-
-    def _u_grid(self, k0, k1):
-        """U (V) seen by the fine filter at the sample instants k0 * dt ... k1 * dt."""
-        ks = np.arange(k0, k1 + 1)
-        tt = ks * self.dt
-        u = np.zeros(ks.size)
-        r0 = self._record(tt[0])
-        r1 = self._record(tt[-1])
-        for r in range(r0, r1 + 1):
-            t0, t1, d = self._drives[r]
-            if isinstance(d, Sawtooth):
-                continue  # coarse drives start and end at 0 V
-            m = (tt > t0 - 1e-13) & (tt <= t1 + 1e-13)
-            if np.any(m):
-                u[m] = d(np.minimum(tt[m], t1))
-        return u
-
-    def _predict_steps(self, u):
-        """Predict the fine filter over len(u) - 1 samples with U ramping between the values u (V)."""
-        f = self.fine_kf
-        for i in range(u.size - 1):
-            du = float(u[i + 1] - u[i])
-            Q = self._Q_held if du == 0.0 else self._fine_Q(du)
-            f.predict(u=np.array([[u[i]], [du / self.dt]]), Q=Q)
-            self.k += 1
 
     def _predict_fine(self, t):
         """Advance the fine filter sample by sample to the last sample instant <= t."""
         k_end = int(math.floor(t / self.dt + 1e-9))
         if k_end > self.k:
-            self._predict_steps(self._u_grid(self.k, k_end))
+            self._fine_span(self._drives.voltage_grid(self.k, k_end, self.dt), self.k, _NO_READINGS, _NO_READINGS.astype(float), k_end)
         self.t = max(self.t, t)
 
+    def _fine_span(self, u, k0, ks, z, k_end):
+        """The fine filter over readings z at samples ks, then predictions to k_end; returns the log."""
+        log_x, log_v = np.empty(ks.size), np.empty(ks.size)
+        self.k, used, lost = self._filters.fine_span(
+            self.fine_kf, self._Qstick, self.drift**2 * self.dt, self.fine_gain_std, self.dt, self._d, u, k0,
+            self.k, ks, z, k_end, log_x, log_v)
+        self.n_updates += used
+        self.n_lost += lost
+        return log_x, log_v
+
     def _process_fine(self, t, z):
-        f = self.fine_kf
         if not t.size:
             return
         ks = np.rint(t / self.dt).astype(np.int64)
         k0 = min(self.k, int(ks[0]))
-        u = self._u_grid(k0, int(ks[-1]))
-        for ti, ki, zi in zip(t, ks, z):
-            if ki > self.k:
-                self._predict_steps(u[self.k - k0: ki - k0 + 1])
-            if math.isfinite(zi):
-                f.update(np.array([[zi - self._d * u[ki - k0]]]))
-                self.n_updates += 1
-            else:
-                self.n_lost += 1
-            self.t = float(ti)
-            H = f.H
-            self._log(self.t, (H @ f.x).item() + self._d * u[ki - k0], (H @ f.P @ H.T).item())
+        self._log_many(t, *self._fine_span(self._drives.voltage_grid(k0, int(ks[-1]), self.dt), k0, ks, z, -1))
+        self.t = float(t[-1])
 
-    def _log(self, t, x, var):
-        self.log_t.append(t)
-        self.log_x.append(x)
-        self.log_s.append(math.sqrt(max(var, 0.0)))
+    def _log_many(self, t, x, var):
+        self.log_t.extend(t.tolist())
+        self.log_x.extend(x.tolist())
+        self.log_s.extend(np.sqrt(np.maximum(var, 0.0)).tolist())
 
     # ------------------------------------------------------------ estimate
     def estimate(self, t=None, U=None):
@@ -612,10 +446,10 @@ class AxisObserver:
         else:
             f = self.fine_kf
             H = f.H
-            u_then = self._u_fine(self.t) if self._drives else 0.0
+            u_then = self._drives.voltage(self.t) if self._drives else 0.0
             x0 = (H @ f.x).item() + self._d * u_then - g * u_then
             var = (H @ f.P @ H.T).item()
-            r_now = self._record(self.t) if self._drives else 0
+            r_now = self._drives.at(self.t) if self._drives else 0
             done = 0
         if t is not None and self._drives:
             # skids commanded after the filter's time: the current coarse record's rest, then later ones
@@ -625,7 +459,7 @@ class AxisObserver:
                     break
                 if not isinstance(d, Sawtooth):
                     continue
-                n = self._steps_before(d, t0, min(t, t1))[0] - (done if r == r_now else 0)
+                n = steps_before(d, t0, min(t, t1))[0] - (done if r == r_now else 0)
                 if n > 0:
                     A = d.amplitude * d.direction
                     x0 += n * self.kappa * A

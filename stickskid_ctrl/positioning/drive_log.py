@@ -1,0 +1,124 @@
+"""The drives applied to one mode, in time order, as the observer needs them.
+
+:class:`DriveLog` keeps the contiguous records ``(t0, t1, drive)`` the
+supervisor sends: a :class:`~stickskid_ctrl.Sawtooth` is a coarse span (the
+hemisphere steps), any other drive a voltage in stick. It answers which
+record holds a time, the voltage the fine filter sees on the sensor's grid,
+and (:func:`steps_before`) how many skids of a sawtooth precede a time.
+"""
+
+from __future__ import annotations
+
+import bisect
+
+import numpy as np
+
+from ..sim.drive import Sawtooth
+
+__all__ = ["DriveLog", "steps_before", "n_periods"]
+
+
+def steps_before(d, t0, t):
+    """Skids of the Sawtooth `d` (started at `t0`, s) that precede the time(s) `t` (s), and whether t is blanked.
+
+    Forward, the skid is the abrupt fall at the end of the ramp; reverse,
+    the abrupt rise at the start of the period. Readings during the abrupt
+    slope and the lull after it are blanked.
+
+    Returns
+    -------
+    (int, bool) for a float `t`; (ndarray of int, ndarray of bool) for an array.
+
+    Examples
+    --------
+    >>> from stickskid_ctrl import Sawtooth
+    >>> d = Sawtooth(t0=0.0)
+    >>> steps_before(d, 0.0, 0.5 * d.period), steps_before(d, 0.0, 2.0 * d.period)
+    ((0, False), (2, False))
+    """
+    P = d.period
+    tt = np.asarray(t, dtype=float)
+    j = np.maximum(np.ceil((tt - t0) / P - 1e-9) - 1, 0)  # period holding t, tau in (0, P]
+    tau = tt - t0 - j * P
+    if d.direction == 1:
+        ramp = tau <= d.ramp_time + 1e-12
+        n, blank = np.where(ramp, j, j + 1), ~ramp & (tau < P - 1e-12)
+    else:
+        n, blank = j + 1, tau <= d.fall_time + d.lull + 1e-12
+    if tt.ndim == 0:
+        return int(n), bool(blank)
+    return n.astype(np.int64), blank
+
+
+def n_periods(rec):
+    """Whole sawtooth periods of the coarse record ``(t0, t1, drive)``."""
+    t0, t1, d = rec
+    return int(round((t1 - t0) / d.period))
+
+
+class DriveLog:
+    """Contiguous drive records ``(t0, t1, drive)`` of one mode, in time order (a list of them).
+
+    Examples
+    --------
+    >>> from stickskid_ctrl import PiecewiseLinear
+    >>> log = DriveLog()
+    >>> log.add(0.0, 1e-4, PiecewiseLinear([0.0, 1e-4], [0.0, 10.0]))
+    >>> log.voltage(5e-5), log.voltage_grid(0, 2, 5e-5).tolist()
+    (5.0, [0.0, 5.0, 10.0])
+    """
+
+    def __init__(self):
+        self.records = []
+        self._t1s = []
+
+    def __len__(self):
+        return len(self.records)
+
+    def __getitem__(self, i):
+        return self.records[i]
+
+    def index(self, rec):
+        """Position of the record `rec` in the log."""
+        return self.records.index(rec)
+
+    def add(self, t0, t1, drive):
+        """Record that `drive` (a Sawtooth: coarse; anything else: U in stick) runs on (t0, t1] (s)."""
+        if self.records and abs(self.records[-1][1] - t0) > 1e-12:
+            raise ValueError(f"drives must be contiguous: the last ends at {self.records[-1][1]!r} s, not {t0!r} s")
+        if not t1 > t0:
+            raise ValueError(f"`t1` = {t1!r} s must be after `t0` = {t0!r} s")
+        self.records.append((float(t0), float(t1), drive))
+        self._t1s.append(float(t1))
+
+    def at(self, t):
+        """Index of the record containing t: t0 < t <= t1 (the first one for t <= its t0)."""
+        i = bisect.bisect_left(self._t1s, t - 1e-13)
+        return min(i, len(self.records) - 1)
+
+    def voltage(self, t):
+        """U (V) seen by the fine filter at `t` (s).
+
+        Coarse records (and the time before the first record) count as 0 V,
+        where every sawtooth period starts and ends.
+        """
+        t0, t1, d = self.records[self.at(t)]
+        if isinstance(d, Sawtooth) or t <= t0 - 1e-13:
+            return 0.0
+        return float(d(min(t, t1)))
+
+    def voltage_grid(self, k0, k1, dt):
+        """U (V) seen by the fine filter at the sample instants k0 * dt ... k1 * dt (s)."""
+        ks = np.arange(k0, k1 + 1)
+        tt = ks * dt
+        u = np.zeros(ks.size)
+        for r in range(self.at(tt[0]), self.at(tt[-1]) + 1):
+            t0, t1, d = self.records[r]
+            if isinstance(d, Sawtooth):
+                continue  # coarse drives start and end at 0 V
+            m = (tt > t0 - 1e-13) & (tt <= t1 + 1e-13)
+            if np.any(m):
+                u[m] = d(np.minimum(tt[m], t1))
+        return u
+
+

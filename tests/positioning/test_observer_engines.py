@@ -1,0 +1,120 @@
+"""The compiled observer against its filterpy reference: the same Kalman filters, to rounding."""
+
+import math
+
+import numpy as np
+import pytest
+
+from stickskid_ctrl import Parameters, PiecewiseLinear, Sawtooth
+from stickskid_ctrl.positioning.closed_loop import perturbed
+from stickskid_ctrl.positioning.drive_log import steps_before
+from stickskid_ctrl.positioning.observer import AxisObserver
+from stickskid_ctrl.positioning.sensor import PositionSensor
+
+P = Parameters.dynamic()
+# rounding: the two engines sum the same products in other orders (BLAS against loops),
+# some 1e-16 relative per operation over a few thousand filter steps
+TOL = 1e-12
+
+
+def _schedule(mode, rng, dt):
+    """A move of every kind: fine ramps and holds, coarse chunks both ways back to back, fine again."""
+    unit = 1e-9 if mode == "linear" else 1e-7  # about one step per 100 V (m or rad)
+    drives, t = [], 0.0
+
+    def fine(n, u0, u1):
+        nonlocal t
+        t1 = t + n * dt
+        drives.append((t, t1, PiecewiseLinear([t, t1], [u0, u1])))
+        t = t1
+
+    def coarse(n, amplitude, direction):
+        nonlocal t
+        d = Sawtooth(amplitude, direction=direction, t0=t)
+        drives.append((t, t + n * d.period, d))
+        t += n * d.period
+
+    fine(30, 0.0, 0.0)
+    fine(10, 0.0, rng.uniform(5, 40))
+    fine(20, drives[-1][2](t), drives[-1][2](t))
+    fine(10, drives[-1][2](t), 0.0)
+    coarse(int(rng.integers(3, 9)), rng.uniform(60, 150), 1)
+    coarse(2, rng.uniform(40, 150), -1)
+    coarse(1, rng.uniform(40, 150), 1)
+    for _ in range(12):  # PI-like ticks of a few samples each
+        u = drives[-1][2](t) if isinstance(drives[-1][2], PiecewiseLinear) else 0.0
+        fine(5, u, float(np.clip(u + rng.normal(0, 5), -20, 60)))
+    fine(40, drives[-1][2](t), drives[-1][2](t))
+    return drives, t, unit
+
+
+def _truth(drives, ts, unit):
+    """A plausible true position at the reading times: steps of the coarse chunks plus g U in stick."""
+    x = np.zeros(ts.size)
+    rest = 0.0
+    for t0, t1, d in drives:
+        sel = (ts > t0) & (ts <= t1)
+        if isinstance(d, Sawtooth):
+            n, _ = steps_before(d, t0, ts[sel])
+            x[sel] = rest + n * d.direction * d.amplitude * 0.01 * unit + 0.004 * unit * d(ts[sel])
+            rest += round((t1 - t0) / d.period) * d.direction * d.amplitude * 0.01 * unit
+        else:
+            x[sel] = rest + 0.004 * unit * d(ts[sel])
+    return x
+
+
+def _same(a, b, std):
+    """|a - b| <= TOL in units of the estimate's own standard deviation (and of |a|)."""
+    return np.all(np.abs(a - b) <= TOL * (std + np.abs(a)))
+
+
+@pytest.mark.parametrize("mode", ["linear", "angular"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_compiled_filters_equal_filterpy_on_the_same_readings(mode, seed):
+    rng = np.random.default_rng([seed, mode == "linear"])
+    model = perturbed(P, rng, N=0.5, mu=0.4, q33=0.3)  # the observer's model, from a wide box
+    sensor = PositionSensor(seed=seed, dropout=0.1)
+    drives, t_end, unit = _schedule(mode, rng, sensor.period)
+    k = np.arange(1, int(t_end / sensor.period) + 1)
+    ts = k * sensor.period
+    z = sensor.open().read(mode, k, _truth(drives, ts, unit))
+    obs = {e: AxisObserver(model, mode, sensor, engine=e) for e in ("compiled", "filterpy")}
+    for o in obs.values():
+        for rec in drives:
+            o.add_drive(*rec)
+    a, b = obs["compiled"], obs["filterpy"]
+    i = 0
+    kinds = set()
+    while i < ts.size:
+        j = min(i + int(rng.integers(1, 40)), ts.size)  # deliveries of any size, across records
+        for o in obs.values():
+            o.process(ts[i:j], z[i:j])
+        i = j
+        kinds.add(a.kind)
+        for fa, fb in ((a.coarse_kf, b.coarse_kf), (a.fine_kf, b.fine_kf)):
+            s = np.sqrt(np.abs(np.diag(fb.P)))
+            assert _same(fa.x.ravel(), fb.x.ravel(), s)
+            assert _same(fa.P, fb.P, np.outer(s, s))
+        xa, sa = a.estimate(ts[j - 1] + 3 * sensor.period)
+        xb, sb = b.estimate(ts[j - 1] + 3 * sensor.period)
+        assert _same(xa, xb, sb) and _same(sa, sb, sb)
+    assert kinds == {"fine", "coarse"}  # both filters and both handovers were exercised
+    for name in ("n_steps", "n_updates", "n_skipped", "n_lost", "k", "kind"):
+        assert getattr(a, name) == getattr(b, name), name
+    assert a.n_lost > 0 and a.n_steps > 0
+    assert a.log_t == b.log_t
+    assert _same(np.array(a.log_x), np.array(b.log_x), np.array(b.log_s))
+    assert _same(np.array(a.log_s), np.array(b.log_s), np.array(b.log_s))
+
+
+def test_unknown_engine_is_named():
+    with pytest.raises(ValueError, match="`engine` = 'fast' breaks the rule"):
+        AxisObserver(P, "linear", PositionSensor(), engine="fast")
+
+
+def test_step_std_is_the_step_model_noise():
+    obs = AxisObserver(P, "linear", PositionSensor())
+    A = 80.0
+    expected = obs.kappa * A * (obs.repeatability + obs.nonlinearity * (obs.threshold / A) ** 2)
+    assert obs.step_std(A) == pytest.approx(abs(expected), rel=1e-15)
+    assert math.isfinite(obs.step_std(-A))
