@@ -21,6 +21,24 @@ core (the default) or on a Dask cluster (``--scheduler``).
 
     python benchmarks/closed_loop_campaign.py [--targets 100] [--seed 0] [--workers N]
         [--scheduler tcp://host:8786] [--out runs.csv [--resume]]
+
+``--box wide`` draws ``--plants`` random plants instead (seeded): the layer's
+transversal resonance f1 in 200 kHz-1.2 MHz, f2/f1 in 0.4-0.9, damping
+ratios in 0.01-0.1, sigma1 log-uniform in 0.3-300 s/m, N from 0.5x to 3x
+the dynamic set's, q31 in 0.5-1, and for half of them another geometry
+(hemisphere radius x0.6-1.6, spindle radius x0.5-2, electrode radius and
+layer thickness x0.7-1.5, mass and inertias from them). For each it decides
+from simulation alone whether the plant steps (the default sawtooth, both
+directions, both modes: the positions mid-ramp of periods 4-10 advance in
+the drive's direction by steps within 10 % of each other), designs the
+controller on the draw (its drive from :func:`design_drive`), runs it on the
+draw perturbed by N +-30 %, mu +-20 %, q33 +-10 % to a target in
++-10 um x +-1 mrad, and prints plants drawn, steppable, accepted, refused by
+reason, false refusals (steppable and refused for a reason other than a
+stick travel short of the smallest step), runs within tolerance, worst
+errors and settling against the budget.
+
+    python benchmarks/closed_loop_campaign.py --box wide [--plants 200] [--seed 0] [--out wide.csv]
 """
 
 import argparse
@@ -30,8 +48,9 @@ import time
 
 import numpy as np
 
-from stickskid_ctrl import Parameters
+from stickskid_ctrl import Parameters, Sawtooth, simulate
 from stickskid_ctrl.campaign import run_campaign
+from stickskid_ctrl.ident.experiment import with_layer_frequencies
 from stickskid_ctrl.positioning.closed_loop import perturbed, run_closed_loop
 from stickskid_ctrl.positioning.controller import PositioningController
 
@@ -88,6 +107,106 @@ def campaign(n, seed, verbose, **runner):
     return rows, refused
 
 
+# ------------------------------------------------------------------ wide box
+def wide_plant(rng):
+    """A plant drawn from the wide box (see the module's notes)."""
+    p = Parameters.dynamic()
+    if rng.uniform() < 0.5:
+        rs = p.rs * rng.uniform(0.6, 1.6)
+        R = p.R * rng.uniform(0.5, 2.0)
+        m = p.m * (rs / p.rs) ** 3  # same sapphire
+        J_C = 0.4 * m * rs**2
+        p = dataclasses.replace(p, rs=rs, R=R, m=m, J_C=J_C, J_O=J_C + m * (R + rs) ** 2,
+                                ri=p.ri * rng.uniform(0.7, 1.5), e=p.e * rng.uniform(0.7, 1.5))
+    f1 = rng.uniform(200e3, 1.2e6)
+    f2 = f1 * rng.uniform(0.4, 0.9)
+    z1, z2 = rng.uniform(0.01, 0.1, 2)
+    p = dataclasses.replace(p, sigma1=float(np.exp(rng.uniform(np.log(0.3), np.log(300.0)))),
+                            N=p.N * rng.uniform(0.5, 3.0), q31=rng.uniform(0.5, 1.0))
+    return with_layer_frequencies(p, f1, z1, f2, z2)
+
+
+def steps_uniformly(params):
+    """The independent verdict: periods 4-10 of the default drive, read mid-ramp, step within 10 %."""
+    for mode in ("linear", "angular"):
+        for direction in (1, -1):
+            d = Sawtooth(direction=direction)
+            mid = d.ramp_time / 2 if direction == 1 else d.fall_time + d.lull + d.ramp_time / 2
+            r = simulate(params, d, mode, 10 * d.period + mid + 1e-7, sample_time=d.period / 64)
+            if not r.success:
+                return False
+            t = np.arange(3, 11) * d.period + mid
+            i = np.minimum(np.searchsorted(r.t, t), r.t.size - 1)
+            s = np.diff(r.position[i]) * direction
+            if np.any(r.phase[i] != 0) or np.any(s <= 0) or (s.max() - s.min()) > 0.1 * s.max():
+                return False
+    return True
+
+
+def wide_run(item, rng):
+    """One wide-box plant (a campaign task): draw, verdict, controller on the draw, run on a perturbed copy."""
+    draw = wide_plant(rng)
+    target = (rng.uniform(-10e-6, 10e-6), rng.uniform(-1e-3, 1e-3))
+    row = {"plant": item, "steppable": steps_uniformly(draw), "accepted": False, "refused": "", "ok": None,
+           "error_x": None, "error_theta": None, "settling_ratio": None, "wall_time": None, "t_end": None,
+           "message": ""}
+    try:
+        ctl = PositioningController(draw)
+    except ValueError as exc:
+        return {**row, "refused": str(exc)}
+    row["accepted"] = True
+    plant = perturbed(draw, rng)
+    sensor = dataclasses.replace(ctl.sensor, seed=int(rng.integers(2**31)))
+    try:
+        r = run_closed_loop(plant, ctl, target=target, sensor=sensor)
+    except ValueError as exc:
+        return {**row, "message": f"perturbed plant refused: {exc}"}
+    ok = r.success and r.reached and r.settling_time <= r.settling_budget
+    return {**row, "ok": bool(ok), "error_x": float(r.final_error[0]), "error_theta": float(r.final_error[1]),
+            "settling_ratio": float(r.settling_time / r.settling_budget), "wall_time": float(r.wall_time),
+            "t_end": float(r.t_end), "message": r.message}
+
+
+def _reason_kind(text):
+    for key in ("never re-sticks", "does NOT cover", "below the skid threshold", "still sliding",
+                "against the drive", "spread", "impossible", "failed"):
+        if key in text:
+            return key
+    return "other"
+
+
+def wide_report(rows):
+    n = len(rows)
+    stepp = [r for r in rows if r["steppable"]]
+    acc = [r for r in rows if r["accepted"]]
+    print(f"plants drawn {n}; steppable (default drive, independent check) {len(stepp)}; accepted {len(acc)}")
+    kinds = {}
+    for r in rows:
+        if r["refused"]:
+            kinds.setdefault(_reason_kind(r["refused"]), []).append(r)
+    for k, rs in sorted(kinds.items()):
+        print(f"  refused, {k}: {len(rs)} (plants {[r['plant'] for r in rs]})")
+    false = [r for r in stepp if r["refused"] and _reason_kind(r["refused"]) != "does NOT cover"]
+    print(f"false refusals (steppable, refused for another reason than coverage): {len(false)}")
+    for r in false:
+        print(f"    plant {r['plant']}: {r['refused'][:300]}")
+    ran = [r for r in acc if r["ok"] is not None]
+    plant_refused = [r for r in acc if r["ok"] is None]
+    print(f"runs: {len(ran)}; perturbed plant refused by the loop: {len(plant_refused)}")
+    if ran:
+        ok = [r for r in ran if r["ok"]]
+        ex = np.array([abs(r["error_x"]) for r in ran])
+        et = np.array([abs(r["error_theta"]) for r in ran])
+        sr = np.array([r["settling_ratio"] for r in ran])
+        print(f"  within tolerance and budget: {len(ok)} / {len(ran)} ({100 * len(ok) / len(ran):.1f} %)")
+        print(f"  worst true final |error|: x {ex.max() * 1e9:.3f} nm, theta {et.max() * 1e6:.4f} urad")
+        print(f"  settling / budget: median {np.nanmedian(sr):.3f}, worst {np.nanmax(sr):.3f}")
+        for r in ran:
+            if not r["ok"]:
+                print(f"    plant {r['plant']} MISSED: x {r['error_x'] * 1e9:+.3f} nm, theta "
+                      f"{r['error_theta'] * 1e6:+.4f} urad, ratio {r['settling_ratio']:.3f}: {r['message']}")
+
+
 def report(rows, refused):
     allrows = []
     for kind, rs in rows.items():
@@ -119,8 +238,17 @@ def main():
     ap.add_argument("--scheduler", default=None, help="a Dask scheduler's address, tcp://host:8786, instead")
     ap.add_argument("--out", default=None, help="CSV file, one row per run as runs finish")
     ap.add_argument("--resume", action="store_true", help="keep the runs already in --out, run the others")
+    ap.add_argument("--box", choices=("narrow", "wide"), default="narrow",
+                    help="narrow: the dynamic set and its perturbations; wide: random plants of the wide box")
+    ap.add_argument("--plants", type=int, default=200, help="plants drawn with --box wide")
     args = ap.parse_args()
     start = time.perf_counter()
+    if args.box == "wide":
+        rows = run_campaign(wide_run, list(range(args.plants)), seed=args.seed, workers=args.workers,
+                            scheduler=args.scheduler, out=args.out, resume=args.resume)
+        wide_report(rows)
+        print(f"campaign wall time {time.perf_counter() - start:.0f} s")
+        return
     rows, refused = campaign(args.targets, args.seed, args.verbose, workers=args.workers,
                              scheduler=args.scheduler, out=args.out, resume=args.resume)
     report(rows, refused)

@@ -249,7 +249,7 @@ def run_closed_loop(params, controller, target=(0.0, 0.0), *, sensor=None, t_max
     if not isinstance(sensor, PositionSensor):
         raise TypeError(f"`sensor` must be a PositionSensor, got {type(sensor).__name__}")
     tx, tth = controller.check_target(target)
-    reach = {m: reachability(params, m, u_range=controller.u_range, drive=controller.drive) for m in MODES}
+    reach = {m: reachability(params, m, u_range=controller.u_range, drive=controller.drives[m]) for m in MODES}
     for m in MODES:
         if not reach[m].covered:
             raise ValueError(f"the plant is not reachable in {m} mode: {reach[m].message}")

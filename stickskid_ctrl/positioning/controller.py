@@ -46,6 +46,7 @@ Examples
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -53,6 +54,7 @@ import control
 import numpy as np
 
 from .._validate import check_real
+from ..analysis.drive_design import design_drive
 from ..analysis.linear import discrete_stick_model, stick_limit_slope
 from ..analysis.reach import check_u_range, reachability
 from ..model.params import MODES, check_mode, check_params
@@ -326,11 +328,28 @@ class PositioningController:
         remaining error is seen, and corrected, before the end.
     observer_options : dict, optional
         Keyword arguments for :class:`~stickskid_ctrl.positioning.observer.AxisObserver`.
+    drive : Sawtooth, optional
+        The coarse drive's shape (fall time, lull; its amplitude and
+        frequency are set from `amplitude` and `frequency`). Default: designed
+        per mode on the model by :func:`stickskid_ctrl.analysis.drive_design.design_drive`
+        (the plain :class:`~stickskid_ctrl.Sawtooth` for ``Parameters.dynamic()``).
+
+    Attributes
+    ----------
+    drives : dict
+        Per mode, the full forward drive the coarse steps scale.
+    drive_design : dict
+        Per mode, the :class:`~stickskid_ctrl.analysis.drive_design.DriveDesign`
+        (empty when a `drive` was given).
+    reach : dict
+        Per mode, the model's :class:`~stickskid_ctrl.analysis.reach.Reachability`
+        with that drive.
 
     Raises
     ------
     ValueError
-        When a mode of the model is not reachable (its stick travel does
+        When a mode of the model is not steppable by any drive within the
+        design's bounds, or not reachable (its stick travel does
         not cover its smallest reliable step), for an impossible tolerance
         (below three times the steady-state standard deviation the observer
         can reach), or bad settings.
@@ -339,7 +358,7 @@ class PositioningController:
     def __init__(self, params, *, sensor=None, tol_x=1e-9, tol_theta=0.1e-6, u_range=(-150.0, 150.0),
                  amplitude=150.0, frequency=9800.0, threshold_margin=0.75, bandwidth=300.0,
                  control_period=100e-6, travel_x=1e-3, travel_theta=math.pi, hold_time=2e-3,
-                 verify_std=0.2, observer_options=None):
+                 verify_std=0.2, observer_options=None, drive=None):
 
         check_params(params)
         self.params = params
@@ -361,11 +380,22 @@ class PositioningController:
                     "angular": check_real("tol_theta", tol_theta, "positive", unit="rad")}
         self.hold_time = check_real("hold_time", hold_time, "non-negative", unit="s")
         self.verify_std = check_real("verify_std", verify_std, "in (0, 1]")
-        self.drive = Sawtooth(self.amplitude, self.frequency)
+        if drive is not None and not isinstance(drive, Sawtooth):
+            raise TypeError(f"`drive` must be a Sawtooth or None, got {type(drive).__name__}")
         self.observer_options = dict(observer_options or {})
-        self.reach, self.fine, self.kappa, self.floor = {}, {}, {}, {}
+        self.reach, self.fine, self.kappa, self.floor, self.drives, self.drive_design = {}, {}, {}, {}, {}, {}
         for mode in MODES:
-            r = reachability(params, mode, u_range=self.u_range, drive=self.drive)
+            if drive is None:
+                dd = design_drive(params, mode, amplitude=self.amplitude, frequency=self.frequency,
+                                  u_range=self.u_range)
+                if dd.drive is None:
+                    raise ValueError(f"the model is not steppable in {mode} mode: {dd.reason}")
+                self.drive_design[mode] = dd
+                self.drives[mode] = dd.drive
+            else:
+                self.drives[mode] = dataclasses.replace(drive, amplitude=self.amplitude, frequency=self.frequency,
+                                                        direction=1, t0=0.0)
+            r = reachability(params, mode, u_range=self.u_range, drive=self.drives[mode])
             if not r.covered:
                 raise ValueError(f"the model is not reachable in {mode} mode: {r.message}")
             self.reach[mode] = r
@@ -573,7 +603,7 @@ class Session:
         drives = {}
         if coarse is not None:
             n, A, sgn = chunk
-            saw = Sawtooth(A, ctl.frequency, direction=sgn, t0=t)
+            saw = dataclasses.replace(ctl.drives[coarse.mode], amplitude=A, direction=sgn, t0=t)
             t_next = t + n * saw.period
             coarse.steps_commanded += n
             drives[coarse.mode] = saw
