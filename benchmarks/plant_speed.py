@@ -1,4 +1,4 @@
-"""Benchmark: drive periods simulated per wall-clock second (issue 2).
+"""Benchmark: drive periods simulated per wall-clock second.
 
 Simulates 1000 periods of the default Sawtooth (150 V, 9800 Hz) with
 Parameters.dynamic() in linear mode at the default accuracy (rtol = 1e-6,

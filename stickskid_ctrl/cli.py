@@ -147,7 +147,7 @@ def _run_simulate(args):
 
 # ------------------------------------------------------------- linearise
 def _add_linearise(sub):
-    s = sub.add_parser("linearise", help="stick phase linearised at U0: DC gain, poles, stick limits (issue 3)")
+    s = sub.add_parser("linearise", help="stick phase linearised at U0: DC gain, poles, stick limits")
     s.add_argument("--mode", default="both", help="linear, angular or both (default)")
     s.add_argument("--U0", type=float, default=0.0, help="operating voltage in V (default 0)")
     s.add_argument("--frequency", type=float, action="append", metavar="HZ",
@@ -184,7 +184,7 @@ def _run_linearise(args):
 
 # -------------------------------------------------------------- identify
 def _add_identify(sub):
-    s = sub.add_parser("identify", help="fit a1, b1, a2, b2 to a logged response (CSV + JSON sidecar, issue 4)")
+    s = sub.add_parser("identify", help="fit a1, b1, a2, b2 to a logged response (CSV + JSON sidecar)")
     s.add_argument("data", metavar="DATA.csv", help="the record; its sidecar DATA.json sits beside it")
     s.add_argument("--params", default="dynamic",
                    help="prior: 'paper', 'dynamic' (default) or a Parameters JSON file (geometry, material, contact)")

@@ -48,7 +48,7 @@ def perturbed(params, rng, *, N=0.3, mu=0.2, q33=0.1):
     """A copy of `params` with N, (mu_s, mu_c) and q33 scaled by uniform factors in 1 +- the given spans.
 
     mu_s and mu_c take the same factor (mu_s >= mu_c is kept). `rng` is a
-    numpy Generator. The issue's plant/model mismatch: N +-30 %, mu +-20 %,
+    numpy Generator. The plant/model mismatch the loop is specified for: N +-30 %, mu +-20 %,
     q33 +-10 %.
     """
     fN, fm, fq = (1 + s * rng.uniform(-1, 1) for s in (N, mu, q33))
@@ -87,7 +87,7 @@ class ClosedLoopResult:
         Time (s) the steps take at full amplitude and frequency: (abs(x*) /
         full step + abs(theta*) / full step) / frequency, with the plant's steps.
     settling_budget : float
-        1.2 step_time + 5 ms: the issue's allowance.
+        1.2 step_time + 5 ms: the time allowed to settle.
     t_end : float
         Simulated time (s).
     mode_history : dict

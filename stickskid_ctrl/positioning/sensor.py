@@ -50,7 +50,7 @@ class PositionSensor:
         Sample rate (Hz). Default 50 kHz.
     noise_x, noise_theta : float
         Standard deviation of the white noise (m, rad). Defaults 2 nm and
-        0.5 urad: the issue's sensor, worse than the targets' tolerance
+        0.5 urad: the specified sensor, worse than the targets' tolerance
         (1 nm, 0.1 urad), so that the observer must average.
     lsb_x, lsb_theta : float
         Quantisation step (m, rad), >= 0 (0: none). Defaults 0.25 nm and

@@ -1,4 +1,4 @@
-"""The stick phase as a python-control system (stickskid_ctrl.analysis.linear, issue 3)."""
+"""The stick phase as a python-control system (stickskid_ctrl.analysis.linear)."""
 
 import dataclasses
 import math
@@ -211,7 +211,7 @@ def test_dc_gain_is_the_slope_of_a_slow_ramp_on_the_hybrid_plant(name, mode):
     slope = np.polyfit(r.U, r.position, 1)[0]
     for U0 in (0.0, 75.0):
         dc = control.dcgain(linearize_stick(p, mode, U0))[0, 0]
-        # the issue asks 1 %; the fit is good to ~1e-6 here (the bound above is 1e-4)
+        # 1 % is asked of the linear model; the fit is good to ~1e-6 here (the bound above is 1e-4)
         assert abs(slope / dc - 1) < 1e-3
     # and the quasi-static push-pull gain of docs/model.md §10: rs q33 d33 / ri + q31 d31 (or its angle)
     if mode == "linear":

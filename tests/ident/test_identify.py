@@ -137,7 +137,7 @@ def test_recovers_the_dynamic_set(level, clean_free):
         res = identify_piezo(_noisy(clean_free, level, seed), Parameters.paper())
         assert res.success, res.message
         df1, dz1, df2, dz2 = _layer_errors(res, TRUTH)
-        assert max(df1, df2) < 0.01 and max(dz1, dz2) < 0.10  # the tolerances
+        assert max(df1, df2) < 0.01 and max(dz1, dz2) < 0.10  # the accuracy asked: f to 1 %, zeta to 10 %
         covered += [res.covers(TRUTH)[k] for k in LAYER]
     # a calibrated 95 % interval misses 3 of 10 seeds with probability 1 %:
     # at least 8 of 10 per coefficient (the 50-seed coverage is the benchmark's)

@@ -108,7 +108,7 @@ def test_fine_design_refuses_a_crossover_near_nyquist():
 @pytest.mark.parametrize("target", [(4.1e-6, -0.37e-3), (-35e-9, 2.2e-6)])
 def test_reaches_targets_within_tolerance_and_budget(ctl, target):
     r = run_closed_loop(P, ctl, target=target)
-    # the issue's accuracy: 1 nm and 0.1 urad, settled within 1.2 x the steps' time + 5 ms
+    # the accuracy asked: 1 nm and 0.1 urad, settled within 1.2 x the steps' time + 5 ms
     assert_reaches(r, tol_x=1e-9, tol_theta=0.1e-6, max_settling_time="budget")
     # the observer beat the sensor noise (2 nm, 0.5 urad) by averaging
     assert r.estimate_std[0] < 0.25 * 2e-9 and r.estimate_std[1] < 0.25 * 0.5e-6

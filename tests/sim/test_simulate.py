@@ -1,4 +1,4 @@
-"""Physics of the hybrid plant (issue 2): analytic limits, the paper's printed
+"""Physics of the hybrid plant: analytic limits, the paper's printed
 equations, the switching rules, LuGre, continuation and solver convergence."""
 
 import dataclasses
