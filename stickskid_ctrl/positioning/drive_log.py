@@ -109,16 +109,16 @@ class DriveLog:
 
     def voltage_grid(self, k0, k1, dt):
         """U (V) seen by the fine filter at the sample instants k0 * dt ... k1 * dt (s)."""
-        ks = np.arange(k0, k1 + 1)
-        tt = ks * dt
-        u = np.zeros(ks.size)
+        tt = np.arange(k0, k1 + 1) * dt
+        u = np.zeros(tt.size)
         for r in range(self.at(tt[0]), self.at(tt[-1]) + 1):
             t0, t1, d = self.records[r]
             if isinstance(d, Sawtooth):
                 continue  # coarse drives start and end at 0 V
-            m = (tt > t0 - 1e-13) & (tt <= t1 + 1e-13)
-            if np.any(m):
-                u[m] = d(np.minimum(tt[m], t1))
+            # the samples in (t0, t1], with the records' tolerance
+            i0, i1 = np.searchsorted(tt, (t0 - 1e-13, t1 + 1e-13), side="right")
+            if i1 > i0:
+                u[i0:i1] = d(np.minimum(tt[i0:i1], t1))
         return u
 
 

@@ -346,11 +346,8 @@ class AxisObserver:
         z = np.asarray(z, dtype=float)
         i, n = 0, t.size
         while i < n:
-            r = self._drives.at(t[i])
-            rec = self._drives[r]
-            j = i
-            while j < n and t[j] <= rec[1] + 1e-13:
-                j += 1
+            rec = self._drives[self._drives.at(t[i])]
+            j = max(int(np.searchsorted(t, rec[1] + 1e-13, side="right")), i + 1)  # the readings in rec
             if isinstance(rec[2], Sawtooth):
                 if self.kind == "fine":
                     self._predict_fine(rec[0])

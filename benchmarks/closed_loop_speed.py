@@ -1,0 +1,168 @@
+"""Closed-loop speed: wall time of single moves against the time they simulate, side by side with a base checkout.
+
+For each move (default (10 um, 1 mrad) and (1 um, 0.1 mrad) on
+``Parameters.dynamic()`` with the default controller) a child process of
+this code and one of the base checkout (``--base``, a checkout of the code
+to compare with) take turns, ``--rounds`` times each; every child runs
+each move once to compile and warm up, then ``--repeats`` times. Printed
+per move and code: the simulated time, min / median wall time, the
+real-time factor (min wall / simulated time; below 1 is faster than the
+device), the `simulate` calls, the final errors, and the ratios base / this
+code with the difference of the final errors.
+
+With ``--campaign N``: N moves of random targets (x in +-10 um, theta in
++-1 mrad) through :func:`stickskid_ctrl.campaign.run_campaign` on 1 and on
+2 local workers (this code only): wall times, their ratio, and whether the
+results are the same bit for bit.
+
+    python benchmarks/closed_loop_speed.py [--base /path/to/checkout] [--rounds 2] [--repeats 5]
+        [--campaign 16]
+"""
+
+import argparse
+import functools
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import stickskid_ctrl
+from stickskid_ctrl import Parameters
+from stickskid_ctrl.positioning.closed_loop import run_closed_loop
+from stickskid_ctrl.positioning.controller import PositioningController
+
+try:
+    from stickskid_ctrl.campaign import available_cores, run_campaign
+except ImportError:  # a base checkout older than the campaign runner: its child measures single moves only
+    run_campaign = None
+
+HERE = Path(__file__).resolve().parents[1]
+MOVES = [(10e-6, 1e-3), (1e-6, 1e-4)]
+
+
+def child(repeats):
+    """Measure every move in this process (the checkout on PYTHONPATH); print one JSON line."""
+    p = Parameters.dynamic()
+    ctl = _controller()
+    out = {"package": str(Path(stickskid_ctrl.__file__).parent), "moves": []}
+    for target in MOVES:
+        r = run_closed_loop(p, ctl, target=target)  # compile, warm caches
+        walls = []
+        for _ in range(repeats):
+            r = run_closed_loop(p, ctl, target=target)
+            walls.append(r.wall_time)
+        move = {"target": target, "walls": walls, "t_end": r.t_end, "n_simulate": r.n_simulate,
+                "final_error": list(r.final_error), "success": bool(r.success)}
+        try:  # the same move with the filterpy reference filters, where the code has them
+            ref = PositioningController(p, observer_options={"engine": "filterpy"})
+            move["final_error_filterpy"] = list(run_closed_loop(p, ref, target=target).final_error)
+        except TypeError:
+            pass
+        out["moves"].append(move)
+    print(json.dumps(out))
+
+
+def run_child(checkout, repeats):
+    env = dict(os.environ, PYTHONPATH=str(checkout))
+    res = subprocess.run([sys.executable, __file__, "--child", "--repeats", str(repeats)], env=env,
+                         capture_output=True, text=True, check=True)
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def merge(runs):
+    """The moves of several child runs, wall times pooled."""
+    moves = [dict(m) for m in runs[0]["moves"]]
+    for m in moves:
+        m["walls"] = []
+    for run in runs:
+        for m, n in zip(moves, run["moves"]):
+            m["walls"] += n["walls"]
+            assert n["final_error"] == m["final_error"], "a run of the same code ended elsewhere"
+    return moves
+
+
+def speed_table(base, rounds, repeats):
+    codes = {"this code": HERE, **({"base": Path(base).resolve()} if base else {})}
+    runs = {name: [] for name in codes}
+    for _ in range(rounds):  # take turns, so that the load of the machine falls on both
+        for name, path in codes.items():
+            runs[name].append(run_child(path, repeats))
+    merged = {name: merge(r) for name, r in runs.items()}
+    for name, r in runs.items():
+        print(f"{name}: {r[0]['package']}")
+    for i, target in enumerate(MOVES):
+        print(f"\nmove to ({target[0] * 1e6:g} um, {target[1] * 1e3:g} mrad), Parameters.dynamic():")
+        for name in codes:
+            m = merged[name][i]
+            w = m["walls"]
+            print(f"  {name:9s}: {m['t_end'] * 1e3:6.2f} ms simulated, wall min {min(w) * 1e3:7.1f} ms / median "
+                  f"{statistics.median(w) * 1e3:7.1f} ms, real-time factor {min(w) / m['t_end']:6.3f} "
+                  f"(median {statistics.median(w) / m['t_end']:.3f}), {m['n_simulate']} simulate calls, final error "
+                  f"{m['final_error'][0]:+.6e} m {m['final_error'][1]:+.6e} rad{'' if m['success'] else ' FAILED'}")
+            if "final_error_filterpy" in m:
+                de = [abs(x - y) for x, y in zip(m["final_error"], m["final_error_filterpy"])]
+                print(f"  {'':9s}  final errors with the filterpy reference observer differ by {de[0]:.2e} m, "
+                      f"{de[1]:.2e} rad")
+        if base:
+            b, t = merged["base"][i], merged["this code"][i]
+            de = [abs(x - y) for x, y in zip(b["final_error"], t["final_error"])]
+            print(f"  ratio base / this code: wall min {min(b['walls']) / min(t['walls']):.2f}x, median "
+                  f"{statistics.median(b['walls']) / statistics.median(t['walls']):.2f}x; final errors differ by "
+                  f"{de[0]:.2e} m, {de[1]:.2e} rad")
+
+
+def _move(item, rng):
+    """A campaign task: one move to the target `item`."""
+    r = run_closed_loop(Parameters.dynamic(), _controller(), target=item)
+    return {"error_x": r.final_error[0], "error_theta": r.final_error[1], "t_end": r.t_end,
+            "success": bool(r.success)}
+
+
+@functools.cache
+def _controller():
+    """The default controller on the dynamic set, designed once per process."""
+    return PositioningController(Parameters.dynamic())
+
+
+def campaign(n, seed):
+    rng = np.random.default_rng(seed)
+    targets = [(rng.uniform(-10e-6, 10e-6), rng.uniform(-1e-3, 1e-3)) for _ in range(n)]
+    _controller()
+    _move(targets[0], None)  # compile and warm up before the clock, and before forking
+    walls, rows = {}, {}
+    for workers in (1, 2):
+        start = time.perf_counter()
+        rows[workers] = run_campaign(_move, targets, seed=seed, workers=workers, progress=False)
+        walls[workers] = time.perf_counter() - start
+    same = [[v.hex() if isinstance(v, float) else v for v in r.values()] for r in rows[1]] == \
+           [[v.hex() if isinstance(v, float) else v for v in r.values()] for r in rows[2]]
+    print(f"\ncampaign of {n} moves ({available_cores()} cores): 1 worker {walls[1]:.2f} s, 2 workers "
+          f"{walls[2]:.2f} s, ratio {walls[1] / walls[2]:.2f}x; results {'identical' if same else 'DIFFERENT'} "
+          "bit for bit")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--base", default=None, help="a checkout of the code to compare with (its root)")
+    ap.add_argument("--rounds", type=int, default=2, help="turns of each code")
+    ap.add_argument("--repeats", type=int, default=5, help="runs of each move per turn")
+    ap.add_argument("--campaign", type=int, default=0, help="moves of the 1- against 2-worker campaign (0: none)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        child(args.repeats)
+        return
+    if args.rounds > 0:
+        speed_table(args.base, args.rounds, args.repeats)
+    if args.campaign:
+        campaign(args.campaign, args.seed)
+
+
+if __name__ == "__main__":
+    main()
