@@ -48,11 +48,12 @@ from dataclasses import dataclass
 
 import control
 import numpy as np
-import scipy.linalg
 
 from .._validate import check_real
 from ..model.params import check_mode, check_params
-from ..model.plant import NSTATE, STATE_NAMES, STICK, output_position, rhs, stick_matrices, stick_outputs
+from ..model.plant import (NSTATE, STATE_NAMES, STICK, output_position, position_partials, rhs, stick_matrices,
+                           stick_outputs)
+from ..sim.lti import ramp_hold
 from ..sim.simulate import PlantState
 
 __all__ = [
@@ -272,12 +273,9 @@ def operating_point(params, mode, U0):
     dx0 = p.q31 * p.d31 * U0
     names = stick_state_names(p)
     x0 = np.array([phi0, 0.0, dx0, 0.0])[: len(names)]
-    y0 = np.array([0.0, 0.0])
-    if mode == "linear":
-        pos = p.rs * phi0 + dx0  # (46)
-    else:
-        pos = p.rs / p.R * phi0 + math.atan(dx0 / (p.R + p.rs + p.e))  # (25)
-    y0[0] = pos
+    # the first-step output (46) / (25): contact centre at gain * phi0
+    state = np.array([phi0, 0.0, dx0, 0.0, 0.0])
+    y0 = np.array([output_position(p.position_gain(mode) * phi0, state, U0, p, mode), 0.0])
     x0.flags.writeable = False
     y0.flags.writeable = False
     return StickOperatingPoint(
@@ -345,20 +343,12 @@ def _stick_jacobian(params, mode, op):
     at phi0); here only the outputs are added: the position (46)/(25) and
     T = gain phi'' (39), Correction 2.
     """
-    p = params
-    m = stick_matrices(p, mode, op.phi0)
+    m = stick_matrices(params, mode, op.phi0)
     n = m.A.shape[0]
-    if mode == "linear":
-        # x = rs phi + dx_C (46)
-        pos_x = p.rs * np.eye(n)[0] + m.c_dx
-        pos_u = m.d_dx
-    else:
-        # theta = (rs/R) phi + arctan(dx_C / L) (25), d arctan(v/L)/dv = L / (L^2 + v^2)
-        L = p.R + p.rs + p.e
-        w = L / (L * L + op.dx_C0**2)
-        pos_x = p.rs / p.R * np.eye(n)[0] + w * m.c_dx
-        pos_u = w * m.d_dx
-    g = p.stick_force_gain(mode)
+    d_phi, d_dx = position_partials(params, mode, op.dx_C0)
+    pos_x = d_phi * np.eye(n)[0] + d_dx * m.c_dx
+    pos_u = d_dx * m.d_dx
+    g = params.stick_force_gain(mode)
     C = np.vstack([pos_x, g * m.c_phidd])
     D = np.array([[pos_u], [g * m.d_phidd]])
     return m.A, m.B.reshape(n, 1), C, D
@@ -422,24 +412,6 @@ def linearize_stick(params, mode, U0=0.0, *, name=None):
     )
 
 
-def _zoh(A, B, dt):
-    """Zero-order-hold (Ad, Bd) of (A, B) over `dt` by the augmented exponential.
-
-    The stick matrices span some 30 decades (phi'' ~ 1e15 phi against
-    dx_C' = dx_C_dot), so the exponential is taken of the balanced
-    augmented matrix; a diagonal similarity changes nothing in exact
-    arithmetic and keeps scaling-and-squaring accurate.
-    """
-    n, m = B.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n] = A * dt
-    M[:n, n:] = B * dt
-    Mb, T = scipy.linalg.matrix_balance(M, permute=False)
-    d = np.diag(T)
-    E = scipy.linalg.expm(Mb) * d[:, None] / d[None, :]
-    return E[:n, :n], E[:n, n:]
-
-
 def discrete_stick_model(params, mode, dt, U0=0.0, *, name=None):
     """The linear stick model sampled with a zero-order hold at the period `dt`.
 
@@ -480,19 +452,9 @@ def discrete_stick_model(params, mode, dt, U0=0.0, *, name=None):
     """
     dt = check_real("dt", dt, "positive", unit="s")
     mode = check_mode(mode)
-    G = linearize_stick(params, mode, U0)
-    Ad, Bd = _zoh(G.A, G.B, dt)
-    return control.ss(
-        Ad,
-        Bd,
-        G.C,
-        G.D,
-        dt,
-        inputs=G.input_labels,
-        outputs=G.output_labels,
-        states=G.state_labels,
-        name=name or f"stick_{mode}_zoh",
-    )
+    # python-control's zero-order hold (scipy's cont2discrete): as accurate as a
+    # balanced exponential on these matrices (see stickskid_ctrl.sim.lti.ramp_hold)
+    return control.sample_system(linearize_stick(params, mode, U0), dt, "zoh", name=name or f"stick_{mode}_zoh")
 
 
 # ----------------------------------------------------------------- stick limit
@@ -520,19 +482,15 @@ def _ramp_force(params, mode, U0):
         horizon = min(horizon, 5.0 / decay)
     h = 2 * math.pi / w / 256
     steps = math.ceil(horizon / h)
-    # augmented state z = (phi, phi_dot, U - U0), z' = [[A, b], [0, 0]] z + [0, 0, 1] r
-    Aa = np.zeros((3, 3))
-    Aa[:2, :2] = A
-    Aa[:2, 2] = b
-    Ad, Bd = _zoh(Aa, np.array([[0.0], [0.0], [1.0]]), h)
-    cT = np.append(G.C[iT, :2], G.D[iT, 0])
-    z = np.zeros(3)
-    Z = np.zeros((steps + 1, 3))
-    bd = Bd[:, 0]
+    # x = (phi, phi_dot) under U - U0 = r t with r = 1 V/s: exact ramp sampling
+    Phi, Gamma0, Gamma1 = ramp_hold(A, b, h)
+    x = np.zeros(2)
+    X = np.zeros((steps + 1, 2))
     for k in range(steps):
-        z = Ad @ z + bd
-        Z[k + 1] = z
-    return np.arange(steps + 1) * h, Z @ cT
+        x = Phi @ x + Gamma0 * (k * h) + Gamma1
+        X[k + 1] = x
+    t = np.arange(steps + 1) * h
+    return t, X @ G.C[iT, :2] + G.D[iT, 0] * t
 
 
 def stick_limit_slope(params, mode, U0=0.0):

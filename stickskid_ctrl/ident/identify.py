@@ -61,7 +61,8 @@ import scipy.signal
 import scipy.stats
 
 from ..model.params import Parameters, check_params
-from ..model.plant import output_position, stick_matrices
+from ..model.plant import position_partials, stick_matrices
+from ..sim.lti import modal_form, ramp_hold
 from .dataio import SIGNALS, ResponseRecord, check_condition
 from .experiment import plant_parameters
 
@@ -152,16 +153,8 @@ def linear_model(params, condition, signals):
 
 
 def _position_row(plant_p, mode):
-    # d(position)/d(phi) and d/d(dx_C) at rest, by central differences of the
-    # plant's own output (7) (x_C = gain phi when rolling from rest); both are
-    # linear or arctan of 1e-7 here, so the differences are exact to rounding.
-    gain = plant_p.position_gain(mode)
-
-    def pos(phi, dx):
-        return output_position(gain * phi, np.array([phi, 0.0, dx, 0.0, 0.0]), 0.0, plant_p, mode)
-
-    hp, hx = 1e-7, 1e-10
-    return (pos(hp, 0.0) - pos(-hp, 0.0)) / (2 * hp), (pos(0.0, hx) - pos(0.0, -hx)) / (2 * hx)
+    # d(position)/d(phi) and d/d(dx_C) at rest: the plant's linearised (46) / (25)
+    return position_partials(plant_p, mode)
 
 
 def _phi_inertia_offset(params, condition):
@@ -196,17 +189,13 @@ def simulate_model(params, condition, signals, U, sample_rate, *, input_hold="li
 
 
 def _propagate(A, B, C, u, ts, hold):
-    # Time in units of ts and balanced states keep the modal form well
+    # Time in units of ts and the balanced modal form keep it well
     # conditioned (A spans w^2 ~ 1e13 to 1 before scaling).
-    As, Bs = A * ts, B * ts
-    Ab, T = scipy.linalg.matrix_balance(As, permute=False)
-    d = np.diag(T)
-    Bb, Cb = Bs / d, C * d
-    lam, V = np.linalg.eig(Ab)
-    if np.linalg.cond(V) > 1e10 or np.any(np.abs(lam) < 1e-12):
-        return _propagate_loop(Ab, Bb, Cb, u, hold)
-    beta = np.linalg.solve(V, Bb.astype(complex))
-    c = Cb @ V
+    lam, V, Vinv, cond = modal_form(A * ts)
+    if cond > 1e10 or np.any(np.abs(lam) < 1e-12):
+        return _propagate_loop(A, B, C, u, ts, hold)
+    beta = Vinv @ (B * ts).astype(complex)
+    c = C @ V
     el = np.exp(lam)
     g1 = np.where(np.abs(lam) > 1e-6, np.expm1(lam) / np.where(lam == 0, 1, lam), 1 + lam / 2) * beta
     g2 = np.where(np.abs(lam) > 1e-4, (np.expm1(lam) - lam) / np.where(lam == 0, 1, lam) ** 2,
@@ -225,21 +214,14 @@ def _propagate(A, B, C, u, ts, hold):
     return np.einsum("ki,ji->kj", Z, c).real
 
 
-def _propagate_loop(Ab, Bb, Cb, u, hold):
-    # Fallback for a defective (repeated-mode) model: block exponential, plain loop.
-    n = Ab.shape[0]
-    M = np.zeros((n + 2, n + 2))
-    M[:n, :n] = Ab
-    M[:n, n] = Bb
-    M[n, n + 1] = 1.0
-    E = scipy.linalg.expm(M)
-    Phi, G1, G2 = E[:n, :n], E[:n, n], E[:n, n + 1]
-    if hold == "zero":
-        G2 = np.zeros(n)
-    x = -np.linalg.solve(Ab, Bb) * u[0]
-    y = np.empty((u.size, Cb.shape[0]))
+def _propagate_loop(A, B, C, u, ts, hold):
+    # Fallback for a defective (repeated-mode) model: exact sampling, plain loop.
+    Phi, G1, G2 = ramp_hold(A, B, ts)
+    G2 = np.zeros_like(G1) if hold == "zero" else G2 / ts  # per step of U between samples
+    x = -np.linalg.solve(A, B) * u[0]
+    y = np.empty((u.size, C.shape[0]))
     for k in range(u.size):
-        y[k] = Cb @ x
+        y[k] = C @ x
         if k + 1 < u.size:
             x = Phi @ x + (G1 - G2) * u[k] + G2 * u[k + 1]
     return y

@@ -54,6 +54,7 @@ __all__ = [
     "StickMatrices",
     "skid_onset_bristle",
     "output_position",
+    "position_partials",
 ]
 
 STATE_NAMES = ("phi", "phi_dot", "dx_C", "dx_C_dot", "a")
@@ -227,6 +228,30 @@ def output_position(contact_position, state, U, params, mode):
     dy = np.zeros((1, NSTATE))
     _, dx, _ = derivs(y, float(U), STICK, p, dy, 0)
     return float(position(contact_position - p[_PGAIN] * y[0], y[0], dx, STICK, p))
+
+
+def position_partials(params, mode, dx_C=0.0):
+    """The first-step outputs (46), (25) linearised: d(position)/d(phi) and d(position)/d(dx_C).
+
+    In stick, with the contact centre at x_C = rs phi (theta_C = (rs/R) phi),
+    the position :func:`position` computes is rs phi + dx_C (46) or
+    (rs/R) phi + arctan(dx_C / L) (25), L = R + rs + e; its partial
+    derivatives at the transversal displacement `dx_C` (m) are returned: rs
+    and 1 (linear), or rs/R and L / (L^2 + dx_C^2) (angular).
+
+    Examples
+    --------
+    >>> from stickskid_ctrl import Parameters
+    >>> p = Parameters.paper()
+    >>> position_partials(p, "linear") == (p.rs, 1.0)
+    True
+    """
+    mode = check_mode(mode)
+    gain = params.position_gain(mode)
+    if mode == "linear":
+        return gain, 1.0
+    L = params.R + params.rs + params.e
+    return gain, L / (L * L + dx_C * dx_C)
 
 
 class StickMatrices(NamedTuple):

@@ -35,6 +35,7 @@ import numpy as np
 
 from ..analysis.reach import reachability
 from ..model.params import MODES, Parameters, check_params
+from ..sim.clock import on_grid
 from ..sim.drive import Sawtooth
 from ..sim.simulate import PlantState, simulate
 from .controller import _STATE_CODE, STATES, PositioningController
@@ -289,8 +290,8 @@ def run_closed_loop(params, controller, target=(0.0, 0.0), *, sensor=None, t_max
                 break
             states[m] = r.final_state
             last_pos[m] = float(r.position[-1])
-            k = np.rint(r.t / dt_s).astype(np.int64)
-            sel = (k >= next_k[m]) & (r.t == k * dt_s)
+            k, exact = on_grid(r.t, dt_s)
+            sel = (k >= next_k[m]) & exact
             tk, pos = r.t[sel], r.position[sel]
             z = stream.read(m, k[sel], pos)
             if tk.size:

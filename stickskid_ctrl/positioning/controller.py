@@ -58,6 +58,7 @@ from ..analysis.drive_design import design_drive
 from ..analysis.linear import discrete_stick_model, stick_limit_slope
 from ..analysis.reach import check_u_range, reachability
 from ..model.params import MODES, check_mode, check_params
+from ..sim.clock import first_sample, last_sample
 from ..sim.drive import PiecewiseLinear, Sawtooth
 from .observer import AxisObserver
 from .sensor import PositionSensor
@@ -237,7 +238,7 @@ def design_fine_loop(params, mode, *, bandwidth=300.0, phase_margin=60.0, dt=100
         raise ValueError("the stick model has no static gain from U to the position: nothing to control")
     # scale to a unit static gain: python-control's margins are computed on O(1) coefficients
     Pn = control.ss(P.A, P.B, P.C / g, P.D / g, dt)
-    delay = int(math.ceil(latency / dt - 1e-9))
+    delay = first_sample(latency, dt)
     if delay:
         Pn = control.ss(control.tf([1.0], [1.0] + [0.0] * delay, dt)) * Pn
     wc = 2 * math.pi * bandwidth
@@ -565,7 +566,7 @@ class Session:
         # control instants on the sensor's grid, computed as the simulator's grid is
         dt = self.ctl.sensor.period
         m = int(round(self.ctl.control_period / dt))
-        k = (math.floor(t / (m * dt) + 1e-9) + 1) * m
+        k = (last_sample(t, m * dt) + 1) * m
         return k * dt
 
     def plan(self, t):

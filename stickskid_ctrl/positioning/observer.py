@@ -72,6 +72,7 @@ from filterpy.kalman import KalmanFilter
 
 from ..analysis.steps import analytic_step_gain, analytic_threshold
 from ..model.params import check_mode
+from ..sim.clock import last_sample, on_grid
 from ..sim.drive import Sawtooth
 from . import _kalman, _reference
 from .drive_log import DriveLog, n_periods, steps_before
@@ -327,7 +328,7 @@ class AxisObserver:
         self._set_scale(self.fine_gain / self.g_model)
         self.kind = "fine"
         self._coarse = None
-        self.k = int(math.floor(t / self.dt + 1e-9))
+        self.k = last_sample(t, self.dt)
         self.t = t
 
     # ------------------------------------------------------------ readings
@@ -390,7 +391,7 @@ class AxisObserver:
 
     def _predict_fine(self, t):
         """Advance the fine filter sample by sample to the last sample instant <= t."""
-        k_end = int(math.floor(t / self.dt + 1e-9))
+        k_end = last_sample(t, self.dt)
         if k_end > self.k:
             self._fine_span(self._drives.voltage_grid(self.k, k_end, self.dt), self.k, _NO_READINGS, _NO_READINGS.astype(float), k_end)
         self.t = max(self.t, t)
@@ -408,7 +409,7 @@ class AxisObserver:
     def _process_fine(self, t, z):
         if not t.size:
             return
-        ks = np.rint(t / self.dt).astype(np.int64)
+        ks, _ = on_grid(t, self.dt)
         k0 = min(self.k, int(ks[0]))
         self._log_many(t, *self._fine_span(self._drives.voltage_grid(k0, int(ks[-1]), self.dt), k0, ks, z, -1))
         self.t = float(t[-1])

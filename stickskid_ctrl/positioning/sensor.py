@@ -29,13 +29,13 @@ Examples
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .._validate import check_real
 from ..model.params import check_mode
+from ..sim.clock import last_sample
 
 __all__ = ["PositionSensor", "SensorStream"]
 
@@ -109,10 +109,7 @@ class PositionSensor:
 
     def sample_indices(self, t0, t1):
         """Indices k of the samples k / rate in the interval (t0, t1] (s)."""
-        P = self.period
-        k0 = math.floor(t0 / P + 1e-9) + 1
-        k1 = math.floor(t1 / P + 1e-9)
-        return np.arange(k0, k1 + 1)
+        return np.arange(last_sample(t0, self.period) + 1, last_sample(t1, self.period) + 1)
 
     def open(self) -> "SensorStream":
         """A fresh stream of readings, seeded by ``seed``."""

@@ -12,21 +12,13 @@ from dataclasses import dataclass
 
 import control
 import numpy as np
-import scipy.linalg
 
 from .._validate import check_real
 from ..analysis.linear import linearize_stick, stick_state_names
 from ..model.params import check_mode, check_params
+from ..sim.lti import ramp_hold
 
 __all__ = ["FineModel", "fine_model"]
-
-
-def _expm_balanced(M):
-    # The stick matrices span some 30 decades (phi'' ~ 1e15 phi against
-    # dx_C' = dx_C_dot): balance before scaling-and-squaring, as linear.py does.
-    Mb, T = scipy.linalg.matrix_balance(M, permute=False)
-    d = np.diag(T)
-    return scipy.linalg.expm(Mb) * d[:, None] / d[None, :]
 
 
 @dataclass(frozen=True)
@@ -74,10 +66,8 @@ class FineModel:
 def fine_model(params, mode, dt):
     """The linear stick model (about U = 0) sampled at `dt` for ramps of U.
 
-    Built from :func:`stickskid_ctrl.analysis.linear.linearize_stick`: the
-    exponential of the augmented matrix [[A, B, 0], [0, 0, 1], [0, 0, 0]] dt
-    of the state, the voltage and its slope gives Phi, Gamma0 and Gamma1 at
-    once.
+    Built from :func:`stickskid_ctrl.analysis.linear.linearize_stick`,
+    sampled by :func:`stickskid_ctrl.sim.lti.ramp_hold`.
 
     Parameters
     ----------
@@ -101,16 +91,11 @@ def fine_model(params, mode, dt):
     mode = check_mode(mode)
     dt = check_real("dt", dt, "positive", unit="s")
     G = linearize_stick(params, mode)
-    n = G.nstates
-    M = np.zeros((n + 2, n + 2))
-    M[:n, :n] = G.A * dt
-    M[:n, n] = G.B[:, 0] * dt
-    M[n, n + 1] = dt
-    E = _expm_balanced(M)
+    Phi, Gamma0, Gamma1 = ramp_hold(G.A, G.B[:, 0], dt)
     return FineModel(
-        Phi=E[:n, :n].copy(),
-        Gamma0=E[:n, n].copy(),
-        Gamma1=E[:n, n + 1].copy(),
+        Phi=Phi,
+        Gamma0=Gamma0,
+        Gamma1=Gamma1,
         c=np.asarray(G.C[0], dtype=float).copy(),
         d=float(G.D[0, 0]),
         dc_gain=float(control.dcgain(G)[0, 0]),

@@ -20,12 +20,13 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from ..model.params import Parameters, check_mode, check_params
 from ..model.plant import NSTATE, STATE_NAMES, STICK, pack, stick_matrices
 from . import _engine
+from .clock import first_sample, last_sample
 from .drive import as_drive
+from .lti import modal_form
 
 __all__ = ["simulate", "SimulationResult", "PlantState", "SWITCH_KINDS", "concatenate"]
 
@@ -236,13 +237,9 @@ def _stick_modal(params, mode, u_ref, stick_solver, U_fn):
 def _modal_form(params, mode):
     # Parameters is frozen and hashable: one eigen-decomposition per (params, mode).
     A, B, c, d, _, _, act = stick_matrices(params, mode)
-    Ab, Tb = scipy.linalg.matrix_balance(A, permute=False)
-    lam, Vb = np.linalg.eig(Ab)
-    cond = np.linalg.cond(Vb)
+    lam, V, Vinv, cond = modal_form(A)
     if not np.all(np.abs(lam) > 0) or not cond < 1e6:
         return None, cond
-    V = Tb @ Vb
-    Vinv = np.linalg.solve(Vb, np.diag(1.0 / np.diag(Tb)))
     gain = params.stick_force_gain(mode)
     beta = Vinv @ B
     qT = gain * (c @ V)
@@ -385,8 +382,8 @@ def simulate(
         sample_time = drive.fall_time / 8 if hasattr(drive, "fall_time") else (t_end - t0) / 2000
     if not (isinstance(sample_time, (int, float)) and sample_time > 0 and math.isfinite(sample_time)):
         raise ValueError(f"`sample_time` = {sample_time!r} s breaks the rule: must be positive and finite")
-    k0 = math.ceil(t0 / sample_time)
-    k1 = math.floor(t_end / sample_time)
+    k0 = first_sample(t0, sample_time)
+    k1 = last_sample(t_end, sample_time)
     grid = np.arange(k0, k1 + 1) * sample_time
     if period is not None:
         origin = float(getattr(drive, "t0", 0.0))
