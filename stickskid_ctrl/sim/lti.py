@@ -64,10 +64,11 @@ def ramp_hold(A, B, dt):
     from the zero-order hold of the augmented system (x, U)' = [[A, B],
     [0, 0]] (x, U) + (0, 1) r, by :func:`scipy.signal.cont2discrete`.
 
-    (Unbalanced: on the stick models of both parameter sets, linear mode,
-    at dt = 5 ns, 1 us and 20 us, scipy's exponential is as close to the
-    modal form's exact solution as the exponential of the balanced matrix,
-    1.6e-11 against 3.8e-11 relative at worst.)
+    (scipy's exponential is accurate enough unbalanced: on the stick models
+    of both parameter sets and modes at dt = 5 ns, 1 us and 20 us, Phi,
+    Gamma0 and Gamma1 are within 6.6e-12 of a 40-digit exponential, relative
+    to each column's largest entry; the exponential of the balanced matrix
+    is within 4.8e-11.)
 
     Parameters
     ----------

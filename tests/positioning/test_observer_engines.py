@@ -13,8 +13,9 @@ from stickskid_ctrl.positioning.sensor import PositionSensor
 
 P = Parameters.dynamic()
 # rounding: the two engines sum the same products in other orders (BLAS against loops),
-# some 1e-16 relative per operation over a few thousand filter steps
-TOL = 1e-12
+# some 1e-16 relative per operation over a few thousand filter steps (measured: up to 1.1e-12
+# over the six cases, depending on the last bits of the sampled model)
+TOL = 2e-12
 
 
 def _schedule(mode, rng, dt):
