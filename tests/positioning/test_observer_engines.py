@@ -13,9 +13,12 @@ from stickskid_ctrl.positioning.sensor import PositionSensor
 
 P = Parameters.dynamic()
 # rounding: the two engines sum the same products in other orders (BLAS against loops),
-# some 1e-16 relative per operation over a few thousand filter steps (measured: up to 1.1e-12
-# over the six cases, depending on the last bits of the sampled model)
-TOL = 2e-12
+# some 1e-16 relative per operation over a few thousand filter steps. A state is compared in
+# units of its standard deviation plus its largest magnitude so far in the run: the fast stick
+# states are small differences of large terms of F x, whose rounding is relative to those terms
+# (measured: 5e-13 at worst over the six cases in these units; 1.1e-12 relative to the
+# present value alone; the covariances agree to 2e-15)
+TOL = 1e-12
 
 
 def _schedule(mode, rng, dt):
@@ -64,9 +67,9 @@ def _truth(drives, ts, unit):
     return x
 
 
-def _same(a, b, std):
-    """|a - b| <= TOL in units of the estimate's own standard deviation (and of |a|)."""
-    return np.all(np.abs(a - b) <= TOL * (std + np.abs(a)))
+def _same(a, b, scale):
+    """|a - b| <= TOL in units of `scale` plus |b|."""
+    return np.all(np.abs(a - b) <= TOL * (scale + np.abs(b)))
 
 
 @pytest.mark.parametrize("mode", ["linear", "angular"])
@@ -86,15 +89,17 @@ def test_compiled_filters_equal_filterpy_on_the_same_readings(mode, seed):
     a, b = obs["compiled"], obs["filterpy"]
     i = 0
     kinds = set()
+    peak = {"coarse": 0.0, "fine": 0.0}
     while i < ts.size:
         j = min(i + int(rng.integers(1, 40)), ts.size)  # deliveries of any size, across records
         for o in obs.values():
             o.process(ts[i:j], z[i:j])
         i = j
         kinds.add(a.kind)
-        for fa, fb in ((a.coarse_kf, b.coarse_kf), (a.fine_kf, b.fine_kf)):
+        for name, fa, fb in (("coarse", a.coarse_kf, b.coarse_kf), ("fine", a.fine_kf, b.fine_kf)):
             s = np.sqrt(np.abs(np.diag(fb.P)))
-            assert _same(fa.x.ravel(), fb.x.ravel(), s)
+            peak[name] = np.maximum(peak[name], np.abs(fb.x.ravel()))
+            assert _same(fa.x.ravel(), fb.x.ravel(), s + peak[name])
             assert _same(fa.P, fb.P, np.outer(s, s))
         xa, sa = a.estimate(ts[j - 1] + 3 * sensor.period)
         xb, sb = b.estimate(ts[j - 1] + 3 * sensor.period)
