@@ -67,7 +67,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.linalg
 from filterpy.kalman import KalmanFilter
 
 from ..analysis.steps import analytic_step_gain, analytic_threshold
@@ -196,7 +195,8 @@ class AxisObserver:
         # fine filter: b and the stick states
         n = self.model.Phi.shape[0]
         fkf = KalmanFilter(dim_x=n + 1, dim_z=1, dim_u=2)
-        fkf.F = scipy.linalg.block_diag(1.0, self.model.Phi)
+        fkf.F = np.eye(n + 1)  # block diagonal: the bias b (a random walk), then the stick states
+        fkf.F[1:, 1:] = self.model.Phi
         fkf.B = np.zeros((n + 1, 2))
         fkf.B[1:, 0] = self.model.Gamma0
         fkf.B[1:, 1] = self.model.Gamma1

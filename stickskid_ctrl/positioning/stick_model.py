@@ -8,6 +8,7 @@ builds its fine filter on it.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import control
@@ -88,11 +89,16 @@ def fine_model(params, mode, dt):
     (('phi', 'phi_dot', 'dx_C', 'dx_C_dot'), '0.0400 nm/V')
     """
     check_params(params)
-    mode = check_mode(mode)
-    dt = check_real("dt", dt, "positive", unit="s")
+    return _fine_model(params, check_mode(mode), check_real("dt", dt, "positive", unit="s"))
+
+
+@functools.lru_cache(maxsize=64)
+def _fine_model(params, mode, dt):
+    # Parameters is frozen and hashable: one matrix exponential per (params, mode, dt), which a
+    # closed-loop run would otherwise pay for each observer it starts; the arrays are shared, read-only
     G = linearize_stick(params, mode)
     Phi, Gamma0, Gamma1 = ramp_hold(G.A, G.B[:, 0], dt)
-    return FineModel(
+    m = FineModel(
         Phi=Phi,
         Gamma0=Gamma0,
         Gamma1=Gamma1,
@@ -103,3 +109,6 @@ def fine_model(params, mode, dt):
         state_names=tuple(stick_state_names(params)),
         mode=mode,
     )
+    for a in (m.Phi, m.Gamma0, m.Gamma1, m.c):
+        a.setflags(write=False)
+    return m
