@@ -9,8 +9,10 @@ sawtooth steps (coarse), then holds the hemisphere in stick and moves the
 voltage alone (fine) and finally holds:
 
 * **coarse**: from the estimated distance D and the learnt step per volt
-  kappa, n = ceil(abs(D) / (kappa A_max)) periods at the amplitude
-  A = abs(D) / (n kappa), so that they land on the target (voltage-proportional
+  kappa, n = ceil(abs(D) / (kappa a(A_max))) periods at the amplitude A
+  with a(A) = abs(D) / (n kappa), so that they land on the target (a(A): the
+  model's step curve of :func:`stickskid_ctrl.analysis.reach.reachability`
+  over its step per volt, A itself for a plain plant) (voltage-proportional
   control, Rakotondrabe): the amplitude falls with the remaining distance,
   the frequency stays at its maximum (the settling budget counts steps at
   full frequency). Long runs are sent as one chunk, the last three periods
@@ -169,6 +171,7 @@ class PositioningController:
             raise TypeError(f"`drive` must be a Sawtooth or None, got {type(drive).__name__}")
         self.observer_options = dict(observer_options or {})
         self.reach, self.fine, self.kappa, self.floor, self.drives, self.drive_design = {}, {}, {}, {}, {}, {}
+        self.skid_time, self.late_skid = {}, {}
         for mode in MODES:
             if drive is None:
                 dd = design_drive(params, mode, amplitude=self.amplitude, frequency=self.frequency,
@@ -184,6 +187,9 @@ class PositioningController:
             if not r.covered:
                 raise ValueError(f"the model is not reachable in {mode} mode: {r.message}")
             self.reach[mode] = r
+            # readings up to twice the model's re-stick time after an abrupt slope are skid readings
+            self.skid_time[mode] = min(2.0 * r.restick_time, 0.5 * self.drives[mode].period)
+            self.late_skid[mode] = max(self.skid_time[mode] - self.drives[mode].lull, 0.0)
             self.kappa[mode] = r.full_step / self.amplitude
             self.floor[mode] = min(self.amplitude, r.threshold * (1.0 + self.threshold_margin))
             self.fine[mode] = design_fine_loop(params, mode, bandwidth=bandwidth, dt=self.control_period,
@@ -201,7 +207,9 @@ class PositioningController:
     def new_observer(self, mode):
         """A fresh :class:`~stickskid_ctrl.positioning.observer.AxisObserver` of `mode`, primed with the model's step."""
 
-        opts = dict(kappa=self.kappa[mode], threshold=self.reach[mode].threshold)
+        r = self.reach[mode]
+        opts = dict(kappa=self.kappa[mode], threshold=r.threshold, skid_time=self.skid_time[mode],
+                    step_curve=(r.step_amplitudes, r.step_sizes))
         opts.update(self.observer_options)
         return AxisObserver(self.params, mode, self.sensor, **opts)
 
@@ -240,6 +248,7 @@ class _Axis:
         self.sat = 0
         self.settle = 0
         self.hold_since = None
+        self.fine_from = -math.inf  # no fine voltage before this time (a skid may still run)
         self.steps_commanded = 0
         self.history = []  # (t, state)
 
@@ -268,12 +277,15 @@ class _Axis:
         if abs(D) <= enter:
             return None
         sgn = 1 if D > 0 else -1
-        s_max = kappa * ctl.amplitude
+        # steps on the model's step curve, scaled by the learnt kappa: kappa * a(A)
+        a_of = self.obs.effective_amplitude
+        s_max = kappa * a_of(ctl.amplitude)
         floor = ctl.floor[self.mode]
-        s_floor = kappa * floor
+        s_floor = kappa * a_of(floor)
         if abs(D) >= s_floor:
             n = math.ceil(abs(D) / s_max - 1e-9)
-            A = min(max(abs(D) / (n * kappa), floor), ctl.amplitude)
+            wanted = abs(D) / (n * kappa) * self.obs.kappa0  # the model's step size that lands
+            A = min(max(ctl.reach[self.mode].amplitude_for(wanted), floor), ctl.amplitude)
             # long runs in one chunk; the last three periods one by one, re-planned
             return (n - 3 if n > 4 else 1), A, sgn
         if abs(abs(D) - s_floor) <= enter:
@@ -355,71 +367,89 @@ class Session:
 
     def plan(self, t):
         """The next span: (t_next, {mode: drive}), or None when every mode has held long enough."""
-
-        ctl = self.ctl
         self.t = t
         axes = [self.axes[m] for m in MODES]
-        on_tick = abs(t / ctl.control_period - round(t / ctl.control_period)) < 1e-6
-        def take_coarse(a):
-            # the next coarse chunk of axis a, or None after sending a to fine mode
-            plan = a.next_chunk(t)
-            a.set_state(t, "fine" if plan is None else "coarse")
-            return plan
-
-        coarse = next((a for a in axes if a.state == "coarse"), None)
-        chunk = None
+        coarse, chunk = self._coarse_axis(t, axes)
         if coarse is not None:
-            chunk = take_coarse(coarse)
-            if chunk is None:
-                coarse = None
-        if coarse is None:
-            # hand out the coarse token: modes in order, one at a time
-            for a in axes:
-                if a.state == "wait":
-                    if a.obs.n_updates >= 3:
-                        chunk = take_coarse(a)
-                        coarse = a if chunk is not None else None
-                    break
-                if a.state == "exit" and a.U == 0.0:
-                    chunk = take_coarse(a)
-                    if chunk is not None:
-                        coarse = a
-                        break
-        drives = {}
-        if coarse is not None:
-            n, A, sgn = chunk
-            saw = dataclasses.replace(ctl.drives[coarse.mode], amplitude=A, direction=sgn, t0=t)
-            t_next = t + n * saw.period
-            coarse.steps_commanded += n
-            drives[coarse.mode] = saw
+            t_next, drives = self._coarse_span(t, coarse, chunk)
         else:
-            waiting = any(a.state == "wait" for a in axes)
-            if all(a.state == "hold" for a in axes):
-                for a in axes:
-                    a.hold_check(t)
-                held = all(a.state == "hold" for a in axes)
-                if held and t - max(a.hold_since for a in axes) >= ctl.hold_time - 1e-12 and all(
-                        a.obs.estimate(t, U=a.U)[1] <= ctl.verify_std * a.tol for a in axes):
-                    self.done = True
-                    return None
-            active = any(a.state in ("fine", "exit") for a in axes)
-            if active or waiting:
-                t_next = self._tick_after(t)
-            else:
-                # everything holds: long spans, checked at each
-                t_next = self._tick_after(t + max(ctl.hold_time / 4, ctl.control_period) - ctl.control_period)
-            dt = t_next - t
-            for a in axes:
-                if a.state == "fine" and on_tick and not waiting:
-                    u = a.fine_tick(t, dt)
-                elif a.state == "exit" and on_tick:
-                    u = a.exit_tick(dt)
-                else:
-                    u = a.U
-                drives[a.mode] = PiecewiseLinear([t, t_next], [a.U, u])
-                a.U = u
+            if self._finished(t, axes):
+                self.done = True
+                return None
+            t_next, drives = self._voltage_span(t, axes)
         for a in axes:
             if a.mode not in drives:
                 drives[a.mode] = PiecewiseLinear([t, t_next], [a.U, a.U])
             a.obs.add_drive(t, t_next, drives[a.mode])
+        return t_next, drives
+
+    def _take_coarse(self, t, a):
+        """The next coarse chunk of axis a, or None after sending a to fine mode."""
+        was_coarse = a.state == "coarse"
+        chunk = a.next_chunk(t)
+        a.set_state(t, "fine" if chunk is None else "coarse")
+        if chunk is None and was_coarse:
+            # the last skid may outlast the lull: no fine voltage until the hemisphere sticks again
+            a.fine_from = t + self.ctl.late_skid[a.mode]
+        return chunk
+
+    def _coarse_axis(self, t, axes):
+        """(axis, chunk) of the mode that steps next, or (None, None): modes in order, one at a time."""
+        coarse = next((a for a in axes if a.state == "coarse"), None)
+        if coarse is not None:
+            chunk = self._take_coarse(t, coarse)
+            if chunk is not None:
+                return coarse, chunk
+        # hand out the coarse token
+        for a in axes:
+            if a.state == "wait":
+                if a.obs.n_updates >= 3:
+                    chunk = self._take_coarse(t, a)
+                    if chunk is not None:
+                        return a, chunk
+                return None, None
+            if a.state == "exit" and a.U == 0.0:
+                chunk = self._take_coarse(t, a)
+                if chunk is not None:
+                    return a, chunk
+        return None, None
+
+    def _coarse_span(self, t, axis, chunk):
+        """n sawtooth periods of the stepping mode (the others hold their voltage)."""
+        n, A, sgn = chunk
+        saw = dataclasses.replace(self.ctl.drives[axis.mode], amplitude=A, direction=sgn, t0=t)
+        axis.steps_commanded += n
+        return t + n * saw.period, {axis.mode: saw}
+
+    def _finished(self, t, axes):
+        """Every mode has held its target for the hold time with a certain estimate."""
+        ctl = self.ctl
+        if not all(a.state == "hold" for a in axes):
+            return False
+        for a in axes:
+            a.hold_check(t)
+        return (all(a.state == "hold" for a in axes) and t - max(a.hold_since for a in axes) >= ctl.hold_time - 1e-12
+                and all(a.obs.estimate(t, U=a.U)[1] <= ctl.verify_std * a.tol for a in axes))
+
+    def _voltage_span(self, t, axes):
+        """One control period of fine / exit ramps (or a long span when everything holds)."""
+        ctl = self.ctl
+        on_tick = abs(t / ctl.control_period - round(t / ctl.control_period)) < 1e-6
+        waiting = any(a.state == "wait" for a in axes)
+        if waiting or any(a.state in ("fine", "exit") for a in axes):
+            t_next = self._tick_after(t)
+        else:
+            # everything holds: long spans, checked at each
+            t_next = self._tick_after(t + max(ctl.hold_time / 4, ctl.control_period) - ctl.control_period)
+        dt = t_next - t
+        drives = {}
+        for a in axes:
+            if a.state == "fine" and on_tick and not waiting and t >= a.fine_from - 1e-12:
+                u = a.fine_tick(t, dt)
+            elif a.state == "exit" and on_tick:
+                u = a.exit_tick(dt)
+            else:
+                u = a.U
+            drives[a.mode] = PiecewiseLinear([t, t_next], [a.U, u])
+            a.U = u
         return t_next, drives

@@ -18,12 +18,16 @@ from ..sim.drive import Sawtooth
 __all__ = ["DriveLog", "steps_before", "n_periods"]
 
 
-def steps_before(d, t0, t):
+def steps_before(d, t0, t, skid_time=0.0):
     """Skids of the Sawtooth `d` (started at `t0`, s) that precede the time(s) `t` (s), and whether t is blanked.
 
     Forward, the skid is the abrupt fall at the end of the ramp; reverse,
     the abrupt rise at the start of the period. Readings during the abrupt
-    slope and the lull after it are blanked.
+    slope and the lull after it are blanked, and up to `skid_time` (s) after
+    the end of the abrupt slope when that is longer than the lull: a skid
+    that runs into the next ramp (forward, the first ``skid_time - lull`` of
+    each period; the hemisphere stands there, so those readings are not
+    stick readings). The skid counts from its abrupt slope either way.
 
     Returns
     -------
@@ -40,11 +44,12 @@ def steps_before(d, t0, t):
     tt = np.asarray(t, dtype=float)
     j = np.maximum(np.ceil((tt - t0) / P - 1e-9) - 1, 0)  # period holding t, tau in (0, P]
     tau = tt - t0 - j * P
+    late = max(skid_time - d.lull, 0.0)  # how far a skid may run past the lull
     if d.direction == 1:
         ramp = tau <= d.ramp_time + 1e-12
-        n, blank = np.where(ramp, j, j + 1), ~ramp & (tau < P - 1e-12)
+        n, blank = np.where(ramp, j, j + 1), (~ramp & (tau < P - 1e-12)) | (tau <= late + 1e-12)
     else:
-        n, blank = j + 1, tau <= d.fall_time + d.lull + 1e-12
+        n, blank = j + 1, tau <= d.fall_time + d.lull + late + 1e-12
     if tt.ndim == 0:
         return int(n), bool(blank)
     return n.astype(np.int64), blank

@@ -69,6 +69,7 @@ import math
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
+from .._validate import check_real
 from ..analysis.steps import analytic_step_gain, analytic_threshold
 from ..model.params import check_mode
 from ..sim.clock import last_sample, on_grid
@@ -132,6 +133,17 @@ class AxisObserver:
     initial_std : float, optional
         Prior standard deviation of the starting position (m or rad);
         default 10 um or 1 mrad.
+    skid_time : float
+        How long (s) after the end of an abrupt slope the hemisphere may
+        still slide (default 0: within the lull). Readings up to then are
+        skid readings, skipped, even past the lull and into the next ramp or
+        the first fine samples after a coarse span.
+    step_curve : (array_like, array_like), optional
+        The model's step size (m or rad) against the amplitude (V), e.g.
+        ``Reachability.step_amplitudes`` and ``step_sizes``: a skid at A
+        moves x0 by ``kappa * a(A)`` with the *effective amplitude*
+        a(A) = step(A) / kappa_prior, so kappa scales the measured curve
+        instead of a proportional one. Default: a(A) = A.
     engine : {"compiled", "filterpy"}
         How the filters run: compiled kernels, one call per delivered span
         of readings (default), or filterpy's ``KalmanFilter.predict`` and
@@ -153,10 +165,13 @@ class AxisObserver:
     def __init__(self, params, mode, sensor, *, kappa=None, threshold=None, q33_uncertainty=0.1,
                  kappa_uncertainty=0.02, gain_uncertainty=0.1, drift=None, amplifier_noise=0.01,
                  repeatability=2e-4, nonlinearity=0.05, kappa_walk=1e-5, first_step=0.02, initial_std=None,
-                 engine="compiled"):
+                 engine="compiled", skid_time=0.0, step_curve=None):
         if engine not in ENGINES:
             raise ValueError(f"`engine` = {engine!r} breaks the rule: must be one of {ENGINES}")
         self.engine = engine
+        self.skid_time = check_real("skid_time", skid_time, "non-negative", unit="s")
+        self._skid_until = -math.inf  # fine readings up to this time follow a skid: skipped
+        self._curve = None if step_curve is None else tuple(np.asarray(v, dtype=float) for v in step_curve)
         self._filters = _kalman if engine == "compiled" else _reference
         self.params = params
         self.mode = check_mode(mode)
@@ -271,6 +286,13 @@ class AxisObserver:
     def fine_gain_std(self) -> float:
         return math.sqrt(max(self.coarse_kf.P[2, 2], 0.0))
 
+    def effective_amplitude(self, amplitude) -> float:
+        """a(A) (V): the step at `amplitude` (V) on the model's step curve over the prior kappa (A without one)."""
+        if self._curve is None:
+            return float(amplitude)
+        amps, sizes = self._curve
+        return float(np.interp(amplitude, amps, sizes)) / self.kappa0
+
     def step_std(self, amplitude) -> float:
         """Standard deviation (m or rad) of one step at `amplitude` (V) about kappa * A."""
         return math.sqrt(_kalman.step_q(self.kappa, amplitude, False, self.repeatability, self.nonlinearity,
@@ -308,7 +330,8 @@ class AxisObserver:
     def _apply_steps(self, d, upto):
         done = self._steps_done
         self._steps_done, self._after_rest = self._filters.coarse_steps(
-            self.coarse_kf, d.amplitude * d.direction, d.amplitude, done, int(upto), self._after_rest,
+            self.coarse_kf, self.effective_amplitude(d.amplitude) * d.direction,
+            self.effective_amplitude(d.amplitude), done, int(upto), self._after_rest,
             *self._step_noise)
         self.n_steps += self._steps_done - done
 
@@ -319,6 +342,9 @@ class AxisObserver:
     def _to_fine(self, t):
         c = self.coarse_kf
         rec = self._coarse
+        d = rec[2]
+        # the last skid of the coarse span may still run when the fine record starts
+        self._skid_until = rec[1] + max(self.skid_time - d.lull, 0.0) if d.direction == 1 else -math.inf
         self._apply_steps(rec[2], n_periods(rec))
         f = self.fine_kf
         f.x[:] = 0.0
@@ -368,7 +394,7 @@ class AxisObserver:
         if not t.size:
             return
         U = np.asarray(d(t), dtype=float).reshape(-1)
-        nst, blank = steps_before(d, t0, t)
+        nst, blank = steps_before(d, t0, t, self.skid_time)
         use = ~blank
         self.n_skipped += int(np.count_nonzero(blank))
         finite = np.isfinite(z)
@@ -380,7 +406,8 @@ class AxisObserver:
         log_x, log_v = np.empty(seg_n.size), np.empty(seg_n.size)
         done = self._steps_done
         self._steps_done, self._after_rest = self._filters.coarse_span(
-            c, self.R, U[use], z[use], seg_n, seg_start, d.amplitude * d.direction, d.amplitude, done,
+            c, self.R, U[use], z[use], seg_n, seg_start, self.effective_amplitude(d.amplitude) * d.direction,
+            self.effective_amplitude(d.amplitude), done,
             self._after_rest, *self._step_noise, log_x, log_v)
         self.n_steps += self._steps_done - done
         self.n_updates += int(seg_start[-1])
@@ -409,6 +436,11 @@ class AxisObserver:
     def _process_fine(self, t, z):
         if not t.size:
             return
+        skid = t <= self._skid_until + 1e-13
+        if np.any(skid):
+            z = np.where(skid, np.nan, z)  # predicted through, not integrated as stick readings
+            self.n_skipped += int(np.count_nonzero(skid))
+            self.n_lost -= int(np.count_nonzero(skid))  # skipped, not lost
         ks, _ = on_grid(t, self.dt)
         k0 = min(self.k, int(ks[0]))
         self._log_many(t, *self._fine_span(self._drives.voltage_grid(k0, int(ks[-1]), self.dt), k0, ks, z, -1))
@@ -459,8 +491,8 @@ class AxisObserver:
                     continue
                 n = steps_before(d, t0, min(t, t1))[0] - (done if r == r_now else 0)
                 if n > 0:
-                    A = d.amplitude * d.direction
+                    A = self.effective_amplitude(d.amplitude) * d.direction
                     x0 += n * self.kappa * A
-                    var += n * self.step_std(d.amplitude) ** 2 + (n * A) ** 2 * c.P[1, 1]
+                    var += n * self.step_std(abs(A)) ** 2 + (n * A) ** 2 * c.P[1, 1]
         x = x0 + g * (u_then if U is None else U)
         return x, math.sqrt(max(var, 0.0))
