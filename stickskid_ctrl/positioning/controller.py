@@ -284,8 +284,7 @@ class _Axis:
         s_floor = kappa * a_of(floor)
         if abs(D) >= s_floor:
             n = math.ceil(abs(D) / s_max - 1e-9)
-            wanted = abs(D) / (n * kappa) * self.obs.kappa0  # the model's step size that lands
-            A = min(max(ctl.reach[self.mode].amplitude_for(wanted), floor), ctl.amplitude)
+            A = min(max(self.obs.amplitude_for(abs(D) / (n * kappa)), floor), ctl.amplitude)
             # long runs in one chunk; the last three periods one by one, re-planned
             return (n - 3 if n > 4 else 1), A, sgn
         if abs(abs(D) - s_floor) <= enter:

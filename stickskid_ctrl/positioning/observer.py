@@ -293,6 +293,16 @@ class AxisObserver:
         amps, sizes = self._curve
         return float(np.interp(amplitude, amps, sizes)) / self.kappa0
 
+    def amplitude_for(self, effective) -> float:
+        """The amplitude (V) whose effective amplitude is `effective` (V): :meth:`effective_amplitude` inverted.
+
+        Clipped to the ends of the step curve; `effective` itself without one.
+        """
+        if self._curve is None:
+            return float(effective)
+        amps, sizes = self._curve
+        return float(np.interp(effective * self.kappa0, sizes, amps))
+
     def step_std(self, amplitude) -> float:
         """Standard deviation (m or rad) of one step at `amplitude` (V) about kappa * A."""
         return math.sqrt(_kalman.step_q(self.kappa, amplitude, False, self.repeatability, self.nonlinearity,

@@ -167,6 +167,12 @@ class _StubObserver:
     def estimate(self, t=None, U=None):
         return self.x + self.fine_gain * (U or 0.0), self.s
 
+    def effective_amplitude(self, A):
+        return A  # a plain plant: the step proportional to the amplitude
+
+    def amplitude_for(self, a):
+        return a
+
     def add_drive(self, *a):
         pass
 
