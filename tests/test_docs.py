@@ -1,0 +1,68 @@
+"""The repository's own documentation stays in step with the code: the model page has the
+sections the code cites, its table of corrections names tests that exist, README lists every
+command of the CLI, and every relative link of README and docs/ leads to a file."""
+
+import re
+from pathlib import Path
+
+import pytest
+
+from stickskid_ctrl.cli import COMMANDS
+
+ROOT = Path(__file__).resolve().parents[1]
+MODEL = ROOT / "docs" / "model.md"
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+
+
+def _model_sections():
+    return {int(n) for n in re.findall(r"^## (\d+)\. ", MODEL.read_text(), flags=re.M)}
+
+
+def test_model_page_keeps_sections_1_to_11():
+    assert _model_sections() == set(range(1, 12))
+
+
+def test_every_citation_of_the_model_page_names_a_section():
+    cited = {}
+    for folder in ("stickskid_ctrl", "tests", "notebooks", "benchmarks", "identification", "docs"):
+        for path in (ROOT / folder).rglob("*"):
+            if path.suffix not in (".py", ".ipynb", ".md") or ".ipynb_checkpoints" in path.parts:
+                continue
+            # "docs/model.md §4, §6" or "docs/model.md §7 and §11": every § after the page's name
+            for m in re.finditer(r"model\.md((?:[ ,]*(?:and )?§\d+)+)", path.read_text(encoding="utf-8")):
+                for n in re.findall(r"§(\d+)", m.group(1)):
+                    cited.setdefault(int(n), []).append(path.relative_to(ROOT).as_posix())
+    assert len(cited) >= 8, "the code cites the model page by section"
+    missing = {n: where for n, where in cited.items() if n not in _model_sections()}
+    assert not missing, f"citations of sections docs/model.md does not have: {missing}"
+
+
+def test_corrections_table_names_tests_that_exist():
+    table = MODEL.read_text().split("## Corrections and the tests that check them")[1].split("\n## ")[0]
+    for n in range(1, 5):
+        assert re.search(rf"^\| {n}, §\d+ \|", table, flags=re.M), f"Correction {n} is not in the table"
+    refs = re.findall(r"`(tests/[\w/]+\.py)::(test_\w+)`", table)
+    assert len(refs) >= 4
+    for path, name in refs:
+        source = ROOT / path
+        assert source.is_file(), path
+        assert re.search(rf"^def {name}\(", source.read_text(), flags=re.M), f"{path} has no {name}"
+
+
+def test_readme_lists_every_command():
+    readme = (ROOT / "README.md").read_text()
+    section = readme.split("## Command line")[1].split("\n## ")[0]
+    listed = set(re.findall(r"^    stickskid (\w+)", section, flags=re.M))
+    assert listed == set(COMMANDS)
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.relative_to(ROOT).as_posix())
+def test_relative_links_lead_to_files_in_the_repository(page):
+    text = re.sub(r"`[^`\n]*`", "", page.read_text())  # not the examples in inline code
+    targets = re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", text)
+    for target in targets:
+        if re.match(r"[a-z]+://", target):
+            continue
+        path = (page.parent / target).resolve()
+        assert path.is_file(), f"{page.name} links to {target}, which does not exist"
+        assert ROOT in path.parents, f"{page.name} links outside the repository: {target}"
