@@ -2,6 +2,8 @@
 
 import numpy as np
 
+from .model.plant import SKID
+
 __all__ = ["plot_result"]
 
 
@@ -27,7 +29,7 @@ def plot_result(result, fig=None):
         (pos, "x (nm)" if lin else "theta (urad)"),
         (result.T * 1e3, "T (mN)"),
     ]
-    skid = result.phase == 1
+    skid = result.phase == SKID
     for ax, (y, label) in zip(axes, panels):
         ax.plot(t_us, y, lw=0.8)
         ax.set_ylabel(label)

@@ -1,6 +1,14 @@
-"""Fast end-to-end checks that the package imports and a default run behaves."""
+"""Fast end-to-end checks that the package imports, a default run behaves and its encodings agree."""
 
-from stickskid_ctrl import Parameters, Sawtooth, simulate
+import importlib
+import sys
+
+import numpy as np
+import pytest
+
+import stickskid_ctrl.analysis.linear as new_linear
+from stickskid_ctrl import SKID, STICK, Parameters, Phase, Sawtooth, SwitchKind, simulate
+from stickskid_ctrl.sim.simulate import SWITCH_KINDS
 
 
 def test_paper_run_steps_forward():
@@ -12,16 +20,25 @@ def test_paper_run_steps_forward():
 
 
 def test_old_module_paths_still_import_and_warn_where_they_went():
-    import importlib
-    import sys
-
-    import pytest
-
-    import stickskid_ctrl.analysis.linear as new
-
     sys.modules.pop("stickskid_ctrl.linear", None)
     with pytest.warns(DeprecationWarning, match="stickskid_ctrl.analysis.linear"):
         old = importlib.import_module("stickskid_ctrl.linear")
-    assert old is new
+    assert old is new_linear
     with pytest.warns(DeprecationWarning, match="positioning.closed_loop"):
         from stickskid_ctrl.closed_loop import run_closed_loop  # noqa: F401
+
+
+@pytest.mark.parametrize("mode", ["linear", "angular"])
+def test_switch_kinds_lead_to_the_phase_they_name(mode):
+    # every event of a Fig. 14 run is a SwitchKind, and the phase sampled between
+    # it and the next event is the one its name says (a reversal keeps skidding)
+    d = Sawtooth()
+    r = simulate(Parameters.paper(), d, mode, 3 * d.period, sample_time=d.fall_time / 64)
+    assert r.success and r.switch_t.size >= 6
+    assert set(np.unique(r.switch_kind)) <= set(SwitchKind) == set(SWITCH_KINDS)
+    after = {SwitchKind.STICK_TO_SKID: SKID, SwitchKind.SKID_TO_STICK: STICK, SwitchKind.REVERSAL: SKID}
+    bounds = np.append(r.switch_t, r.t[-1] + 1.0)
+    for kind, t0, t1 in zip(r.switch_kind, bounds[:-1], bounds[1:]):
+        inside = (r.t > t0) & (r.t < t1)
+        assert np.all(r.phase[inside] == after[SwitchKind(kind)])
+    assert r.final_state.phase is Phase(r.phase[-1])

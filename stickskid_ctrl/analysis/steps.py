@@ -29,6 +29,7 @@ import numpy as np
 
 from .._validate import check_real
 from ..model.params import check_mode, check_params
+from ..model.plant import STICK, SwitchKind
 from ..sim.drive import PiecewiseLinear, Sawtooth
 from ..sim.simulate import PlantState, simulate
 from .linear import _ramp_force, equilibrium_state, operating_point, stick_limit_slope
@@ -135,7 +136,7 @@ def hybrid_skid_slope(params, mode, U0=0.0, *, rel_tol=0.01, guess=None, t_end=N
     def skids(r):
         drive = PiecewiseLinear([0.0, t_end], [op.U0, op.U0 + r * t_end])
         res = simulate(params, drive, mode, t_end, initial=start, max_events=2, stick_solver=stick_solver)
-        return bool(np.any(res.switch_kind == 1))
+        return bool(np.any(res.switch_kind == SwitchKind.STICK_TO_SKID))
 
     lo, hi = guess, guess
     for _ in range(20):
@@ -335,14 +336,14 @@ def measure_steps(params, mode, drive, periods=6, *, skip=1, spread=0.1, initial
             rest[k:] = math.nan
             break
         state = r.final_state
-        rest[k] = state.offset if state.phase == 0 else math.nan
+        rest[k] = state.offset if state.phase == STICK else math.nan
         if k == 0:
             continue
         kind = r.switch_kind
-        skids[k - 1] = np.count_nonzero(kind == 1)
-        reversals[k - 1] = np.count_nonzero(kind == 3)
-        sticks[k - 1] = state.phase == 0
-        ends = r.switch_t[kind == 2]
+        skids[k - 1] = np.count_nonzero(kind == SwitchKind.STICK_TO_SKID)
+        reversals[k - 1] = np.count_nonzero(kind == SwitchKind.REVERSAL)
+        sticks[k - 1] = state.phase == STICK
+        ends = r.switch_t[kind == SwitchKind.SKID_TO_STICK]
         if ends.size and sticks[k - 1] and skids[k - 1]:
             restick[k - 1] = float(ends[-1] - (edges[k - 1] + drive.fall_time))
     all_steps = np.diff(rest)

@@ -59,6 +59,7 @@ import scipy.signal
 from .._validate import check_real
 from ..analysis.linear import equilibrium_state
 from ..model.params import MODES, check_params, layer_coefficients
+from ..model.plant import STICK
 from ..sim.drive import PiecewiseLinear
 from ..sim.simulate import simulate
 from .dataio import CONDITIONS, SIGNALS, ResponseRecord, allowed_signals, check_condition
@@ -349,8 +350,8 @@ def simulate_experiment(params, experiment=None, *, seed=0, rtol=1e-9):
                  sample_time=ts, stick_solver="rk", rtol=rtol)
     if not r.success:
         raise ValueError(f"the plant simulation of the experiment failed: {r.message}")
-    if np.any(r.phase != 0) or r.n_switches:
-        t_skid = r.switch_t[0] if r.switch_t.size else r.t[np.argmax(r.phase != 0)]
+    if np.any(r.phase != STICK) or r.n_switches:
+        t_skid = r.switch_t[0] if r.switch_t.size else r.t[np.argmax(r.phase != STICK)]
         raise ValueError(
             f"the hemisphere skidded at t = {t_skid:.4g} s: a stick experiment needs the friction demand below "
             f"mu_s N = {params.mu_s * params.N:.3g} N; lower the excitation `amplitude` "

@@ -16,8 +16,9 @@ With a1 = 0 and b1 > 0 the transversal effect is of first order and
 dx_C_dot is the algebraic rate; with a1 = b1 = 0 dx_C is algebraic too:
 those states are then outputs, not integrated.
 
-Phases: ``STICK = 0`` (the hemisphere rolls without sliding), ``SKID = 1``
-(it slides, C stands still).
+Phases: :class:`Phase` ``STICK = 0`` (the hemisphere rolls without sliding),
+``SKID = 1`` (it slides, C stands still); the events between them are
+:class:`SwitchKind`. (The compiled kernels read the plain integers.)
 
 Examples
 --------
@@ -32,6 +33,7 @@ True
 
 import functools
 import math
+from enum import IntEnum
 from typing import NamedTuple
 
 import numpy as np
@@ -44,8 +46,10 @@ from .piezo import compliance_k0, layer_stress, phi_ddot, transversal_drive
 __all__ = [
     "STATE_NAMES",
     "STATE_UNITS",
+    "Phase",
     "STICK",
     "SKID",
+    "SwitchKind",
     "pack",
     "rhs",
     "stick_demand",
@@ -60,8 +64,26 @@ __all__ = [
 STATE_NAMES = ("phi", "phi_dot", "dx_C", "dx_C_dot", "a")
 STATE_UNITS = ("rad", "rad/s", "m", "m/s", "m")
 NSTATE = len(STATE_NAMES)
-STICK = 0
-SKID = 1
+
+
+class Phase(IntEnum):
+    """Phase of the contact (docs/model.md §8)."""
+
+    STICK = 0  #: the hemisphere rolls without sliding on the spindle
+    SKID = 1  #: it slides; the contact centre C stands still
+
+
+class SwitchKind(IntEnum):
+    """Kind of a phase event (:attr:`stickskid_ctrl.SimulationResult.switch_kind`, docs/model.md §8)."""
+
+    STICK_TO_SKID = 1  #: the friction demand reached mu_s N
+    SKID_TO_STICK = 2  #: the sliding velocity V_I reached zero with |T| below mu_s N: re-stick
+    REVERSAL = 3  #: V_I crossed zero with the demand still above mu_s N: the skid goes on, reversed
+
+
+STICK = Phase.STICK
+SKID = Phase.SKID
+_STICK = int(STICK)  # plain integers for the compiled kernels
 
 # Indices into the packed parameter vector (compile-time constants for numba).
 _D31, _D33, _S11, _S13, _E, _RI, _S, _Q31, _Q33, _A1, _B1, _A2, _B2 = range(13)
@@ -100,7 +122,7 @@ def derivs(y, U, phase, p, out, row):
     """
     phi = y[0]
     w = y[1]
-    if phase == 0:
+    if phase == _STICK:
         J = p[_JSTICK]
         tau = 0.0
         T = 0.0
@@ -112,7 +134,7 @@ def derivs(y, U, phase, p, out, row):
         tau = p[_RS] * T
     c = math.cos(phi)
     phidd = phi_ddot(U, c, math.sin(phi), w, tau, J, p[_Q33], p[_D33], p[_RI], p[_A2], p[_B2], p[_K0])
-    if phase == 0:
+    if phase == _STICK:
         T = p[_TGAIN] * phidd
     sigma = layer_stress(-J * phidd - tau, c, p[_RI], p[_S])  # Gamma = -J phi'' - tau
     F1 = transversal_drive(U, sigma, p[_Q31], p[_D31], p[_E], p[_S13])
@@ -145,7 +167,7 @@ def position(offset, phi, dx, phase, p):
     `offset` is the contact centre's position minus gain*phi in stick, or the
     frozen position in skid.
     """
-    c = offset + p[_PGAIN] * phi if phase == 0 else offset
+    c = offset + p[_PGAIN] * phi if phase == _STICK else offset
     if p[_ANG] == 1.0:
         return c + math.atan(dx / p[_ARM])
     return c + dx
@@ -208,7 +230,7 @@ def stick_outputs(state, U, params, mode):
     transversal effect has no inertia (a1 = 0) or no dynamics (a1 = b1 = 0).
     """
     dy = np.zeros((1, NSTATE))
-    return derivs(_state(state), float(U), STICK, _packed(params, mode), dy, 0)
+    return derivs(_state(state), float(U), _STICK, _packed(params, mode), dy, 0)
 
 
 def stick_demand(state, U, params, mode):
@@ -226,8 +248,8 @@ def output_position(contact_position, state, U, params, mode):
     y = _state(state)
     p = _packed(params, mode)
     dy = np.zeros((1, NSTATE))
-    _, dx, _ = derivs(y, float(U), STICK, p, dy, 0)
-    return float(position(contact_position - p[_PGAIN] * y[0], y[0], dx, STICK, p))
+    _, dx, _ = derivs(y, float(U), _STICK, p, dy, 0)
+    return float(position(contact_position - p[_PGAIN] * y[0], y[0], dx, _STICK, p))
 
 
 def position_partials(params, mode, dx_C=0.0):

@@ -38,7 +38,7 @@ from ..model.params import MODES, Parameters, check_params
 from ..sim.clock import on_grid
 from ..sim.drive import Sawtooth
 from ..sim.simulate import PlantState, simulate
-from .controller import _STATE_CODE, STATES, PositioningController
+from .controller import STATES, PositioningController
 from .sensor import PositionSensor
 
 __all__ = ["ClosedLoopResult", "run_closed_loop", "assert_reaches",
@@ -92,11 +92,11 @@ class ClosedLoopResult:
     t_end : float
         Simulated time (s).
     mode_history : dict
-        Per mode, the list of (t, supervisor state) changes (see
-        :data:`stickskid_ctrl.positioning.controller.STATES`).
+        Per mode, the list of (t, :class:`~stickskid_ctrl.positioning.controller.SupervisorState`)
+        changes.
     t, x, theta, z_x, z_theta, U_x, U_theta, state_x, state_theta : ndarray
         The trajectory at the sensor's samples: time (s), true positions,
-        readings (NaN = lost), voltages (V) and state codes.
+        readings (NaN = lost), voltages (V) and supervisor states (``int(SupervisorState)``).
     estimate_log : dict
         Per mode, (t, estimate, std) arrays logged as readings were processed.
     kappa, fine_gain : dict
@@ -306,7 +306,7 @@ def run_closed_loop(params, controller, target=(0.0, 0.0), *, sensor=None, t_max
             R["pos"].append(pos)
             R["z"].append(z)
             R["U"].append(r.U[sel])
-            R["s"].append(np.full(tk.size, _STATE_CODE[session.axes[m].state]))
+            R["s"].append(np.full(tk.size, int(session.axes[m].state)))
         if failed:
             message = failed
             break

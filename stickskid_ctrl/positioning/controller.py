@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from enum import IntEnum
 
 
 from .._validate import check_real
@@ -62,13 +63,25 @@ from .fine_loop import FineLoopDesign, design_fine_loop
 from .observer import AxisObserver
 from .sensor import PositionSensor
 
-__all__ = ["FineLoopDesign", "design_fine_loop", "PositioningController"]
+__all__ = ["SupervisorState", "FineLoopDesign", "design_fine_loop", "PositioningController"]
 
 
 # ------------------------------------------------------------- supervisor
-#: Supervisor states of one mode, in the order a move goes through them.
-STATES = ("wait", "coarse", "fine", "exit", "hold")
-_STATE_CODE = {s: i for i, s in enumerate(STATES)}
+class SupervisorState(IntEnum):
+    """Supervisor state of one mode, in the order a move goes through them."""
+
+    WAIT = 0  #: the other mode's coarse move goes first
+    COARSE = 1  #: stepping: chunks of sawtooth periods
+    FINE = 2  #: the PI on the stick travel
+    EXIT = 3  #: the fine voltage ramps back to 0 V before a coarse chunk
+    HOLD = 4  #: within tolerance; the PI keeps the voltage
+
+    def __str__(self):
+        return self.name.lower()
+
+
+#: Names of the supervisor states in :class:`SupervisorState` order (plot labels).
+STATES = tuple(str(s) for s in SupervisorState)
 
 
 class PositioningController:
@@ -242,7 +255,7 @@ class _Axis:
         self.tol = ctl.tol[mode]
         self.obs = ctl.new_observer(mode)
         self.design = ctl.fine[mode]
-        self.state = "wait"
+        self.state = SupervisorState.WAIT
         self.U = 0.0
         self.e_prev = None
         self.sat = 0
@@ -256,9 +269,9 @@ class _Axis:
         if state != self.state or not self.history:
             self.history.append((t, state))
         self.state = state
-        if state == "hold":
+        if state == SupervisorState.HOLD:
             self.hold_since = t
-        if state == "fine":
+        if state == SupervisorState.FINE:
             self.e_prev = None
             self.sat = 0
             self.settle = 0
@@ -310,11 +323,11 @@ class _Axis:
         push = (u >= hi and e * d.dc_gain > 0) or (u <= lo and e * d.dc_gain < 0)
         self.sat = self.sat + 1 if (push and abs(e) > 2 * self.tol) else 0
         if self.sat >= 3:
-            self.set_state(t, "exit")
+            self.set_state(t, SupervisorState.EXIT)
         elif abs(e) <= 0.25 * self.tol and s <= 0.25 * self.tol:
             self.settle += 1
             if self.settle >= 2:
-                self.set_state(t, "hold")
+                self.set_state(t, SupervisorState.HOLD)
                 u = self.U
         else:
             self.settle = 0
@@ -328,7 +341,7 @@ class _Axis:
         x, s = self.obs.estimate(t, U=self.U)
         # in hold the estimate is certain (std < tol / 4): a drift past a quarter tol is real
         if abs(self.target - x) > 0.25 * self.tol:
-            self.set_state(t, "fine")
+            self.set_state(t, SupervisorState.FINE)
 
 
 class Session:
@@ -345,7 +358,7 @@ class Session:
         self.target = {"linear": target[0], "angular": target[1]}
         self.axes = {m: _Axis(ctl, m, self.target[m]) for m in MODES}
         for ax in self.axes.values():
-            ax.set_state(t0, "wait")
+            ax.set_state(t0, SupervisorState.WAIT)
         self.done = False
         self.t = t0
 
@@ -384,9 +397,9 @@ class Session:
 
     def _take_coarse(self, t, a):
         """The next coarse chunk of axis a, or None after sending a to fine mode."""
-        was_coarse = a.state == "coarse"
+        was_coarse = a.state == SupervisorState.COARSE
         chunk = a.next_chunk(t)
-        a.set_state(t, "fine" if chunk is None else "coarse")
+        a.set_state(t, SupervisorState.FINE if chunk is None else SupervisorState.COARSE)
         if chunk is None and was_coarse:
             # the last skid may outlast the lull: no fine voltage until the hemisphere sticks again
             a.fine_from = t + self.ctl.late_skid[a.mode]
@@ -394,20 +407,20 @@ class Session:
 
     def _coarse_axis(self, t, axes):
         """(axis, chunk) of the mode that steps next, or (None, None): modes in order, one at a time."""
-        coarse = next((a for a in axes if a.state == "coarse"), None)
+        coarse = next((a for a in axes if a.state == SupervisorState.COARSE), None)
         if coarse is not None:
             chunk = self._take_coarse(t, coarse)
             if chunk is not None:
                 return coarse, chunk
         # hand out the coarse token
         for a in axes:
-            if a.state == "wait":
+            if a.state == SupervisorState.WAIT:
                 if a.obs.n_updates >= 3:
                     chunk = self._take_coarse(t, a)
                     if chunk is not None:
                         return a, chunk
                 return None, None
-            if a.state == "exit" and a.U == 0.0:
+            if a.state == SupervisorState.EXIT and a.U == 0.0:
                 chunk = self._take_coarse(t, a)
                 if chunk is not None:
                     return a, chunk
@@ -423,19 +436,19 @@ class Session:
     def _finished(self, t, axes):
         """Every mode has held its target for the hold time with a certain estimate."""
         ctl = self.ctl
-        if not all(a.state == "hold" for a in axes):
+        if not all(a.state == SupervisorState.HOLD for a in axes):
             return False
         for a in axes:
             a.hold_check(t)
-        return (all(a.state == "hold" for a in axes) and t - max(a.hold_since for a in axes) >= ctl.hold_time - 1e-12
+        return (all(a.state == SupervisorState.HOLD for a in axes) and t - max(a.hold_since for a in axes) >= ctl.hold_time - 1e-12
                 and all(a.obs.estimate(t, U=a.U)[1] <= ctl.verify_std * a.tol for a in axes))
 
     def _voltage_span(self, t, axes):
         """One control period of fine / exit ramps (or a long span when everything holds)."""
         ctl = self.ctl
         on_tick = abs(t / ctl.control_period - round(t / ctl.control_period)) < 1e-6
-        waiting = any(a.state == "wait" for a in axes)
-        if waiting or any(a.state in ("fine", "exit") for a in axes):
+        waiting = any(a.state == SupervisorState.WAIT for a in axes)
+        if waiting or any(a.state in (SupervisorState.FINE, SupervisorState.EXIT) for a in axes):
             t_next = self._tick_after(t)
         else:
             # everything holds: long spans, checked at each
@@ -443,9 +456,9 @@ class Session:
         dt = t_next - t
         drives = {}
         for a in axes:
-            if a.state == "fine" and on_tick and not waiting and t >= a.fine_from - 1e-12:
+            if a.state == SupervisorState.FINE and on_tick and not waiting and t >= a.fine_from - 1e-12:
                 u = a.fine_tick(t, dt)
-            elif a.state == "exit" and on_tick:
+            elif a.state == SupervisorState.EXIT and on_tick:
                 u = a.exit_tick(dt)
             else:
                 u = a.U

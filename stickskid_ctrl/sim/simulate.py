@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.params import Parameters, check_mode, check_params
-from ..model.plant import NSTATE, STATE_NAMES, STICK, pack, stick_matrices
+from ..model.plant import NSTATE, STATE_NAMES, STICK, Phase, SwitchKind, pack, stick_matrices
 from . import _engine
 from .clock import first_sample, last_sample
 from .drive import as_drive
@@ -31,7 +31,12 @@ from .lti import modal_form
 __all__ = ["simulate", "SimulationResult", "PlantState", "SWITCH_KINDS", "concatenate"]
 
 #: Event kinds in :attr:`SimulationResult.switch_kind`.
-SWITCH_KINDS = {1: "stick->skid", 2: "skid->stick", 3: "skid reversal (V_I crossed zero, skid goes on)"}
+SWITCH_KINDS = {
+    SwitchKind.STICK_TO_SKID: "stick->skid",
+    SwitchKind.SKID_TO_STICK: "skid->stick",
+    SwitchKind.REVERSAL: "skid reversal (V_I crossed zero, skid goes on)",
+}
+_SWITCHES = (SwitchKind.STICK_TO_SKID, SwitchKind.SKID_TO_STICK)  # the real phase changes
 
 
 @dataclass(frozen=True)
@@ -172,16 +177,16 @@ class SimulationResult:
         return np.histogram(self.switch_t[np.isin(self.switch_kind, kinds)], bins=edges)[0]
 
     def switches_per_period(self) -> np.ndarray:
-        """Stick <-> skid switches (kinds 1 and 2) in each whole period of ``period_t``."""
-        return self._events_per_period((1, 2))
+        """Stick <-> skid switches (STICK_TO_SKID and SKID_TO_STICK) in each whole period of ``period_t``."""
+        return self._events_per_period(_SWITCHES)
 
     def skids_per_period(self) -> np.ndarray:
-        """Skids (stick -> skid switches, kind 1) that start in each whole period of ``period_t``.
+        """Skids (STICK_TO_SKID events) that start in each whole period of ``period_t``.
 
         A period steps when it holds at least one; a light or undamped contact
         may skid more than once in a period (still one step).
         """
-        return self._events_per_period((1,))
+        return self._events_per_period((SwitchKind.STICK_TO_SKID,))
 
     def plot(self, fig=None):
         """Draw the Fig. 14 panels (U, phi, position, T with +-mu_s N); return the figure."""
@@ -453,7 +458,7 @@ def simulate(
         period_t = np.zeros(0)
         period_disp = np.zeros(0)
     kinds = ev_kind[:nev].copy()
-    final = PlantState(float(t_f), y_f.copy(), int(ph_f), float(off_f), float(h_f), float(s_f), mode,
+    final = PlantState(float(t_f), y_f.copy(), Phase(int(ph_f)), float(off_f), float(h_f), float(s_f), mode,
                        params.position_gain(mode))
     return SimulationResult(
         t=t_s.copy(),
@@ -473,7 +478,7 @@ def simulate(
         switch_kind=kinds,
         switch_T_before=ev_Tb[:nev].copy(),
         switch_T_after=ev_Ta[:nev].copy(),
-        n_switches=int(np.count_nonzero((kinds == 1) | (kinds == 2))),
+        n_switches=int(np.count_nonzero(np.isin(kinds, _SWITCHES))),
         stats={"nfev": int(stats[0]), "naccept": int(stats[1]), "nreject": int(stats[2]),
                "nroot": int(stats[3]), "n_linear_checks": int(stats[7]),
                "stick_solver": "linear" if lin[0] else "rk", "wall_time": wall},

@@ -17,7 +17,7 @@ from stickskid_ctrl.analysis.linear import (
     stick_state_names,
     stick_system,
 )
-from stickskid_ctrl.model.plant import STICK, rhs
+from stickskid_ctrl.model.plant import STICK, SwitchKind, rhs
 
 SETS = {"paper": Parameters.paper(), "dynamic": Parameters.dynamic()}
 MODES = ("linear", "angular")
@@ -292,7 +292,7 @@ def test_stick_limit_amplitude_is_where_a_sine_drive_first_skids(frequency):
     low, high = run(0.97 * A_lim), run(1.03 * A_lim)
     assert low.n_switches == 0
     assert np.max(np.abs(low.T)) > 0.95 * p.mu_s * p.N  # it did come close
-    assert np.any(high.switch_kind == 1)
+    assert np.any(high.switch_kind == SwitchKind.STICK_TO_SKID)
 
 
 # --------------------------------------------------------------------- CLI

@@ -12,7 +12,7 @@ from stickskid_ctrl import Parameters
 from stickskid_ctrl.analysis.reach import reachability
 from stickskid_ctrl.analysis.steps import analytic_step_gain
 from stickskid_ctrl.positioning.closed_loop import assert_reaches, perturbed, run_closed_loop
-from stickskid_ctrl.positioning.controller import PositioningController, design_fine_loop
+from stickskid_ctrl.positioning.controller import PositioningController, SupervisorState, design_fine_loop
 
 P = Parameters.dynamic()
 MODES = ("linear", "angular")
@@ -121,7 +121,7 @@ def test_reaches_targets_within_tolerance_and_budget(ctl, target):
     # both modes went through coarse (or needed none), fine and hold
     for m in MODES:
         states = [s for _, s in r.mode_history[m]]
-        assert states[0] == "wait" and states[-1] == "hold"
+        assert states[0] == SupervisorState.WAIT and states[-1] == SupervisorState.HOLD
 
 
 def test_reaches_target_on_a_plant_unlike_its_model(ctl):
@@ -205,27 +205,27 @@ def test_short_distance_takes_a_step_back_then_lands(ctl):
 def test_fine_saturation_hands_back_to_coarse_and_hold_has_hysteresis(ctl):
     ax = ctl.start((0.0, 0.0)).axes["linear"]
     ax.obs = _StubObserver(-50e-9, 1e-11)  # 50 nm short: far beyond the 6 nm the voltage can reach
-    ax.set_state(0.0, "fine")
+    ax.set_state(0.0, SupervisorState.FINE)
     for k in range(400):
         ax.U = ax.fine_tick(k * 1e-4, 1e-4)
-        if ax.state != "fine":
+        if ax.state != SupervisorState.FINE:
             break
-    assert ax.state == "exit" and ax.U == pytest.approx(150.0)
+    assert ax.state == SupervisorState.EXIT and ax.U == pytest.approx(150.0)
     for _ in range(100):
         ax.U = ax.exit_tick(1e-4)  # slew-limited ramp back to 0 V, then coarse
     assert ax.U == 0.0
     # hold: entered below a quarter tolerance with a certain estimate, left only past a quarter
     ax.obs = _StubObserver(0.1e-9, 0.1e-9, g=4e-11)
-    ax.set_state(0.0, "fine")
+    ax.set_state(0.0, SupervisorState.FINE)
     for k in range(5):
         ax.U = ax.fine_tick(k * 1e-4, 1e-4)
-    assert ax.state == "hold"
+    assert ax.state == SupervisorState.HOLD
     ax.obs.x = 0.2e-9 - ax.obs.fine_gain * ax.U
     ax.hold_check(1e-3)
-    assert ax.state == "hold"
+    assert ax.state == SupervisorState.HOLD
     ax.obs.x = 0.3e-9 - ax.obs.fine_gain * ax.U
     ax.hold_check(1e-3)
-    assert ax.state == "fine"
+    assert ax.state == SupervisorState.FINE
 
 
 # --------------------------------------------------------- assert helper

@@ -10,7 +10,7 @@ from scipy.integrate import solve_ivp
 
 from stickskid_ctrl import Parameters, PiecewiseLinear, Sawtooth, concatenate, simulate
 from stickskid_ctrl.model.friction import bristle_rate, lugre_force, steady_state_force, stribeck
-from stickskid_ctrl.model.plant import SKID, STICK, rhs, stick_outputs
+from stickskid_ctrl.model.plant import SKID, STICK, SwitchKind, rhs, stick_outputs
 
 SETS = {"paper": Parameters.paper(), "dynamic": Parameters.dynamic()}
 D = Sawtooth()
@@ -156,11 +156,11 @@ def test_fig14_behaviour(name, mode):
         assert np.allclose(r.period_displacement, lin.period_displacement / p.R, rtol=0.02)
     kinds, ts = r.switch_kind, r.switch_t
     for fall_start, fall_end, period_end in _period_windows(r, D):
-        onsets = ts[(kinds == 1) & (ts >= fall_start) & (ts <= fall_end)]
+        onsets = ts[(kinds == SwitchKind.STICK_TO_SKID) & (ts >= fall_start) & (ts <= fall_end)]
         assert onsets.size >= 1, "no skid at the abrupt slope"
         in_period = (ts > fall_start - D.ramp_time) & (ts <= period_end)
-        last = kinds[in_period & ((kinds == 1) | (kinds == 2))][-1]
-        assert last == 2, "the hemisphere must stick again before the lull ends"
+        last = kinds[in_period & np.isin(kinds, (SwitchKind.STICK_TO_SKID, SwitchKind.SKID_TO_STICK))][-1]
+        assert last == SwitchKind.SKID_TO_STICK, "the hemisphere must stick again before the lull ends"
     assert np.all(r.switches_per_period() <= 4)
     stick = r.phase == STICK
     assert np.all(np.abs(r.T[stick]) <= p.mu_s * p.N * (1 + 1e-9))
@@ -170,7 +170,7 @@ def test_fig14_behaviour(name, mode):
 def test_friction_is_continuous_at_stick_to_skid(name):
     p = SETS[name]
     r = simulate(p, D, "linear", 2 * D.period)
-    onset = r.switch_kind == 1
+    onset = r.switch_kind == SwitchKind.STICK_TO_SKID
     assert onset.any()
     assert np.allclose(np.abs(r.switch_T_before[onset]), p.mu_s * p.N, rtol=1e-9)
     assert np.allclose(r.switch_T_after[onset], r.switch_T_before[onset], rtol=1e-9, atol=0)
@@ -301,7 +301,7 @@ def test_first_skid_agrees_with_independent_solve_ivp():
                     atol=[1e-16, 1e-10, 1e-19, 1e-13, 1e-19], events=event)
     assert sol.status == 1
     r = simulate(p, D, "linear", D.period, rtol=1e-8)
-    t_onset = r.switch_t[r.switch_kind == 1][0]
+    t_onset = r.switch_t[r.switch_kind == SwitchKind.STICK_TO_SKID][0]
     # both locate the crossing to ~1e-15 s; the states differ by the tolerances: 1e-4 of the fall
     assert t_onset == pytest.approx(sol.t_events[0][0], abs=1e-4 * D.fall_time)
 
