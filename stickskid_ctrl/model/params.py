@@ -47,8 +47,35 @@ _F2 = 0.5e6  # Hz, axial effect (a2, b2)
 _ZETA = 1.0 / (2.0 * 100.0)
 
 
-def _f(default, unit, doc, rule=None):
-    return field(default=default, metadata={"unit": unit, "doc": doc, "rule": rule})
+# Rules of a single field: name -> (text, test). The text is what an error says and
+# what ``describe()`` shows; cross-field rules are in Parameters.__post_init__.
+_RULES = {
+    "finite": ("finite", lambda v: True),
+    "positive": ("positive", lambda v: v > 0),
+    "non-negative": ("non-negative", lambda v: v >= 0),
+}
+
+#: Fastest response allowed to a layer effect (Hz): a root of a s^2 + b s + 1 beyond
+#: 2 pi times this is refused. The layer's lowest modes are N1 / length (1500 Hz m over
+#: millimetres: MHz); 1 GHz would be a layer a micrometre long, and an explicit
+#: integrator would need about 1e5 steps per drive period per MHz of it.
+MAX_LAYER_RATE = 1.0e9
+
+#: Smallest presliding deflection mu_s / sigma0 allowed (m). LuGre's bristles stand for
+#: asperities deflecting nanometres to micrometres before sliding; below a picometre (a
+#: hundredth of an atomic spacing) the picture has no meaning, and the skid's bristle
+#: mode (sqrt(sigma0 N / m)) becomes too stiff to integrate (about 6e4 steps a period
+#: at sigma0 = 1e12 1/m already).
+MIN_PRESLIDING = 1.0e-12
+
+
+_LAYER_RULE = "a{0} s^2 + b{0} s + 1 responds no faster than 1 GHz (MAX_LAYER_RATE)"
+
+
+def _f(default, unit, doc, rule="finite", also=None):
+    # metadata "check": the single-field rule's key; "rule": its text, with `also`, a rule on several fields
+    text = _RULES[rule][0] + (f"; {also}" if also else "")
+    return field(default=default, metadata={"unit": unit, "doc": doc, "rule": text, "check": rule})
 
 
 def check_mode(mode):
@@ -107,7 +134,12 @@ class Parameters:
     """
 
     # --- PIC 151 layer (PI Ceramic standard data sheet, docs/model.md §2) ----------
-    d31: float = _f(-2.10e-10, "m/V", "transversal charge constant, PIC 151 data sheet")
+    d31: float = _f(
+        -2.10e-10,
+        "m/V",
+        "transversal charge constant, PIC 151 data sheet (any sign; 0 is a layer without transversal "
+        "effect, which the model handles)",
+    )
     d33: float = _f(5.00e-10, "m/V", "axial charge constant, PIC 151 data sheet", "positive")
     s11: float = _f(15.0e-12, "m^2/N", "elastic compliance s11E, PIC 151 data sheet", "positive")
     s13: float = _f(
@@ -129,10 +161,10 @@ class Parameters:
     )
     q31: float = _f(1.0, "-", "FEM corrector of the transversal effect: 1 (no correction)", "positive")
     q33: float = _f(1.0, "-", "FEM corrector of the axial effect: 1 (no correction)", "positive")
-    a1: float = _f(0.0, "s^2", "inertial coefficient, transversal effect: 0, quasi-static", "non-negative")
-    b1: float = _f(0.0, "s", "viscous coefficient, transversal effect: 0, quasi-static", "non-negative")
-    a2: float = _f(0.0, "s^2", "inertial coefficient, axial effect: 0, quasi-static", "non-negative")
-    b2: float = _f(0.0, "s", "viscous coefficient, axial effect: 0, quasi-static", "non-negative")
+    a1: float = _f(0.0, "s^2", "inertial coefficient, transversal effect: 0, quasi-static", "non-negative", _LAYER_RULE.format("1"))
+    b1: float = _f(0.0, "s", "viscous coefficient, transversal effect: 0, quasi-static", "non-negative", _LAYER_RULE.format("1"))
+    a2: float = _f(0.0, "s^2", "inertial coefficient, axial effect: 0, quasi-static", "non-negative", _LAYER_RULE.format("2"))
+    b2: float = _f(0.0, "s", "viscous coefficient, axial effect: 0, quasi-static", "non-negative", _LAYER_RULE.format("2"))
     # --- sapphire hemisphere and spindle ----------------------------------------
     rs: float = _f(
         _RS,
@@ -160,6 +192,7 @@ class Parameters:
         "normalised bristle stiffness: chosen so that the presliding deflection "
         "mu_s / sigma0 = 2.5 nm is small against a step",
         "positive",
+        "mu_s / sigma0 >= 1e-12 m (MIN_PRESLIDING)",
     )
     sigma1: float = _f(
         1.0,
@@ -169,8 +202,16 @@ class Parameters:
         "non-negative",
     )
     sigma2: float = _f(0.4, "s/m", "normalised viscous damping, Canudas de Wit et al. 1995 Table I", "non-negative")
-    mu_c: float = _f(0.20, "-", "Coulomb friction coefficient, sapphire on steel, typical", "non-negative")
-    mu_s: float = _f(0.25, "-", "static friction coefficient, sapphire on steel, typical", ">= mu_c and positive")
+    mu_c: float = _f(
+        0.20,
+        "-",
+        "Coulomb friction coefficient, sapphire on steel, typical. Positive: (12) divides by "
+        "g(V) = mu_c + (mu_s - mu_c) exp(-(V/v_s)^2), which mu_c = 0 lets vanish at sliding "
+        "speeds (LuGre needs F_c > 0, Canudas de Wit et al. 1995)",
+        "positive",
+    )
+    mu_s: float = _f(0.25, "-", "static friction coefficient, sapphire on steel, typical", "positive",
+                    ">= mu_c")
     v_s: float = _f(1.0e-3, "m/s", "Stribeck velocity, Canudas de Wit et al. 1995 Table I", "positive")
 
     def __post_init__(self):
@@ -178,19 +219,30 @@ class Parameters:
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise TypeError(f"Parameters field `{f.name}` must be a real number, got {value!r}")
-            if not math.isfinite(value):
-                raise ValueError(f"Parameters field `{f.name}` = {value!r} breaks the rule: must be finite")
-            rule = f.metadata["rule"]
-            bad = (
-                (rule in ("positive", ">= mu_c and positive") and not value > 0)
-                or (rule == "non-negative" and value < 0)
-            )
-            if bad:
-                raise ValueError(f"Parameters field `{f.name}` = {value!r} breaks the rule: must be {rule}")
+            rule, ok = _RULES[f.metadata["check"]]
+            if not (math.isfinite(value) and ok(value)):
+                raise ValueError(
+                    f"Parameters field `{f.name}` = {value!r} breaks the rule: must be finite"
+                    + ("" if rule == "finite" else f" and {rule}")
+                )
         if self.mu_s < self.mu_c:
             raise ValueError(
                 f"Parameters field `mu_s` = {self.mu_s!r} breaks the rule: must be >= mu_c = {self.mu_c!r}"
             )
+        if self.mu_s / self.sigma0 < MIN_PRESLIDING:
+            raise ValueError(
+                f"Parameters field `sigma0` = {self.sigma0!r} 1/m breaks the rule: the presliding deflection "
+                f"mu_s / sigma0 = {self.mu_s / self.sigma0:.3g} m must be >= {MIN_PRESLIDING:g} m "
+                f"(sigma0 <= {self.mu_s / MIN_PRESLIDING:.3g} 1/m with mu_s = {self.mu_s!r})"
+            )
+        for k, (a, b) in enumerate(((self.a1, self.b1), (self.a2, self.b2)), start=1):
+            rate = _fastest_rate(a, b)
+            if rate > 2 * math.pi * MAX_LAYER_RATE:
+                raise ValueError(
+                    f"Parameters fields `a{k}` = {a!r} s^2, `b{k}` = {b!r} s break the rule: the layer effect "
+                    f"a{k} s^2 + b{k} s + 1 must respond no faster than {MAX_LAYER_RATE:g} Hz (its fastest "
+                    f"root is {rate / (2 * math.pi):.3g} Hz); 0 and 0 is the quasi-static layer"
+                )
 
     # ------------------------------------------------------------------ sets
     @classmethod
@@ -268,27 +320,74 @@ class Parameters:
 
     @classmethod
     def from_dict(cls, data) -> "Parameters":
-        """Build from a dict of field values; unknown names raise ValueError."""
+        """Build from a dict of field values (numbers; missing fields keep the paper's default).
+
+        Raises
+        ------
+        ValueError
+            For unknown field names or a value that breaks a field's rule.
+        TypeError
+            For `data` that is not a dict, or a value that is not a real number
+            (strings, None and booleans are refused, not converted).
+        """
+        if not isinstance(data, dict):
+            raise TypeError(f"Parameters data must be a dict of field values, got {type(data).__name__}")
         known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
+        unknown = sorted(map(str, set(data) - known))
         if unknown:
             raise ValueError(f"unknown Parameters field(s) {unknown}; known: {sorted(known)}")
-        return cls(**{k: float(v) for k, v in data.items()})
+        values = {}
+        for k, v in data.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise TypeError(f"Parameters field `{k}` must be a real number, got {v!r}")
+            values[k] = float(v)
+        return cls(**values)
 
     @classmethod
     def from_json(cls, source) -> "Parameters":
-        """Load from a JSON string or file path written by :meth:`to_json`."""
+        """Load from a JSON string (starting with ``{``) or a file path, as written by :meth:`to_json`.
+
+        Raises
+        ------
+        ValueError
+            For text that is not JSON, not a JSON object, or holds bad fields;
+            the message names the file when there is one.
+        OSError
+            When the file cannot be read (the message names it).
+        """
         text = str(source)
-        if not text.lstrip().startswith("{"):
-            text = Path(source).read_text()
-        data = json.loads(text)
+        where = "JSON text"
+        if not text.lstrip().startswith(("{", "[")):
+            where = f"file {str(source)!r}"
+            text = Path(source).read_text(encoding="utf-8-sig")
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"Parameters {where}: not valid JSON ({exc})") from None
         if isinstance(data, dict) and "stickskid_ctrl.Parameters" in data:
             data = data["stickskid_ctrl.Parameters"]
-        return cls.from_dict(data)
+        if not isinstance(data, dict):
+            raise ValueError(f"Parameters {where}: must hold a JSON object of field values, got "
+                             f"{type(data).__name__}")
+        try:
+            return cls.from_dict(data)
+        except (TypeError, ValueError) as exc:
+            raise type(exc)(f"Parameters {where}: {exc}") from None
 
     def describe(self) -> str:
-        """A table of every field with its value, unit and source."""
+        """A table of every field with its value, unit, rule and source."""
         lines = []
         for f in fields(self):
-            lines.append(f"{f.name:>7} = {getattr(self, f.name):<12.6g} {f.metadata['unit']:<7} {f.metadata['doc']}")
+            lines.append(f"{f.name:>7} = {getattr(self, f.name):<12.6g} {f.metadata['unit']:<7} "
+                         f"[{f.metadata['rule']}] {f.metadata['doc']}")
         return "\n".join(lines)
+
+
+def _fastest_rate(a, b):
+    """Largest |s| (rad/s) of the roots of a s^2 + b s + 1 (0 when a = b = 0: no dynamics)."""
+    if a == 0:
+        return 1.0 / b if b > 0 else 0.0
+    disc = b * b - 4 * a
+    if disc <= 0:
+        return 1.0 / math.sqrt(a)  # complex pair: |s| = 1/sqrt(a)
+    return (b + math.sqrt(disc)) / (2 * a)

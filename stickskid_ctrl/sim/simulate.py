@@ -13,6 +13,7 @@ True
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import sys
@@ -21,14 +22,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._validate import check_real
 from ..model.params import Parameters, check_mode, check_params
 from ..model.plant import NSTATE, STATE_NAMES, STICK, Phase, SwitchKind, pack, stick_matrices
-from . import _engine
+from . import _checks, _engine
 from .clock import first_sample, last_sample
 from .drive import as_drive
 from .lti import modal_form
 
-__all__ = ["simulate", "SimulationResult", "PlantState", "SWITCH_KINDS", "concatenate"]
+__all__ = ["simulate", "simulate_pieces", "SimulationResult", "PlantState", "SWITCH_KINDS", "concatenate"]
 
 #: Event kinds in :attr:`SimulationResult.switch_kind`.
 SWITCH_KINDS = {
@@ -63,6 +65,13 @@ class PlantState:
     gain : float
         d(contact position)/d(phi) of the mode: rs (m/rad) or rs/R (rad/rad);
         only :attr:`contact_position` uses it.
+    params : Parameters or None
+        The parameters of the run that ended here; :func:`simulate` refuses
+        to continue the state with others. None: any (see :meth:`detach`).
+    U : float
+        The drive voltage (V) at `t` in that run; :func:`simulate` refuses a
+        drive that starts elsewhere (the layer would see a voltage step).
+        NaN: not checked.
     """
 
     t: float
@@ -74,6 +83,27 @@ class PlantState:
     mode: str
 
     gain: float = 0.0
+    params: Parameters | None = None
+    U: float = math.nan
+
+    def detach(self) -> "PlantState":
+        """The same state without its run's parameters and voltage: continue it on purpose with others.
+
+        Examples
+        --------
+        >>> import dataclasses
+        >>> from stickskid_ctrl import Parameters, Sawtooth, simulate
+        >>> p, d = Parameters.dynamic(), Sawtooth()
+        >>> r = simulate(p, d, "linear", 0.5 * d.period)
+        >>> q = dataclasses.replace(p, N=0.03)
+        >>> simulate(q, d, "linear", d.period, initial=r).success
+        Traceback (most recent call last):
+        ...
+        ValueError: `initial` is a state of other Parameters (N = 0.02, not 0.03); pass `initial=state.detach()` to continue it with these on purpose
+        >>> simulate(q, d, "linear", d.period, initial=r.final_state.detach()).success
+        True
+        """
+        return dataclasses.replace(self, params=None, U=math.nan)
 
     @classmethod
     def rest(cls, mode, t=0.0, params=None):
@@ -199,10 +229,14 @@ def _default_atol(params, u_ref, rtol):
     # Reference magnitudes of each state (docs/model.md §10 orders of magnitude),
     # times rtol: phi, rates over a 1 us time scale, presliding deflection.
     phi_ref = params.q33 * params.d33 * u_ref / params.ri
-    dx_ref = abs(params.q31 * params.d31) * u_ref
+    # dx_C's own scale, or (d31 = 0: no transversal effect) a thousandth of the rolling one, rs phi
+    dx_ref = max(abs(params.q31 * params.d31) * u_ref, 1e-3 * params.rs * phi_ref)
     w = 2 * math.pi * 1.0e6
     return rtol * np.array([phi_ref, phi_ref * w, dx_ref, dx_ref * w, params.mu_s / params.sigma0])
 
+
+#: Drive periods per piece of a long run with output="periods" (or progress=True).
+_CHUNK_PERIODS = 2000
 
 _NO_LIN = (
     False,
@@ -271,6 +305,8 @@ def simulate(
     max_steps=50_000_000,
     stick_solver="auto",
     progress=False,
+    output="samples",
+    max_samples=_checks.MAX_SAMPLES,
 ):
     """Simulate the hybrid stick-skid plant driven by `drive`.
 
@@ -336,25 +372,23 @@ def simulate(
     check_params(params)
     drive = as_drive(drive)
     mode = check_mode(mode)
-    if isinstance(initial, SimulationResult):
-        initial = initial.final_state
-    if initial is None:
-        initial = PlantState.rest(mode, params=params)
-    if not isinstance(initial, PlantState):
-        raise TypeError(f"`initial` must be a PlantState or a SimulationResult, got {type(initial).__name__}")
-    if initial.mode != mode:
-        raise ValueError(f"`initial` is a state of mode {initial.mode!r}, not of `mode` = {mode!r}")
+    initial = _initial_state(initial, params, drive, mode)
     t0 = initial.t
-    if t_end is None or not isinstance(t_end, (int, float)) or not math.isfinite(t_end) or not t_end > t0:
-        raise ValueError(f"`t_end` = {t_end!r} s breaks the rule: must be a finite time after the start {t0!r} s")
-    if not (isinstance(rtol, (int, float)) and 0 < rtol <= 1e-2):
-        raise ValueError(f"`rtol` = {rtol!r} breaks the rule: must be in (0, 1e-2]")
-    t_end = float(t_end)
+    max_samples = _checks.check_int("max_samples", max_samples, "positive", lambda v: v > 0)
+    t_end, rtol, atol, max_step, max_events, max_steps = _checks.check_options(
+        t0, t_end, rtol, atol, max_step, max_events, max_steps, max_samples, output)
     period = getattr(drive, "period", None)
+    if sample_time is None:
+        sample_time = drive.fall_time / 8 if hasattr(drive, "fall_time") else (t_end - t0) / 2000
+    sample_time = check_real("sample_time", sample_time, "positive", unit="s")
+    _checks.output_budget(t0, t_end, sample_time, period, output, max_samples)
 
-    if progress and period is not None and (t_end - t0) > 50 * period:
-        return _simulate_with_progress(params, drive, mode, t_end, initial, rtol, atol, sample_time,
-                                       max_step, max_events, max_steps)
+    if period is not None and ((progress and (t_end - t0) > 50 * period)
+                               or (output == "periods" and (t_end - t0) > _CHUNK_PERIODS * period)):
+        return _simulate_in_pieces(params, drive, mode, t_end, initial, progress,
+                                   dict(rtol=rtol, atol=atol, sample_time=sample_time, max_step=max_step,
+                                        max_events=max_events, max_steps=max_steps, stick_solver=stick_solver,
+                                        output=output, max_samples=max_samples))
 
     u_ref = getattr(drive, "u_max", None)
     if u_ref is None:
@@ -382,13 +416,9 @@ def simulate(
         U_fn = 1
         _engine.PY_DRIVE[0] = drive
 
-    # output grid
-    if sample_time is None:
-        sample_time = drive.fall_time / 8 if hasattr(drive, "fall_time") else (t_end - t0) / 2000
-    if not (isinstance(sample_time, (int, float)) and sample_time > 0 and math.isfinite(sample_time)):
-        raise ValueError(f"`sample_time` = {sample_time!r} s breaks the rule: must be positive and finite")
+    # output grid (none but the period boundaries and the ends for output="periods")
     k0 = first_sample(t0, sample_time)
-    k1 = last_sample(t_end, sample_time)
+    k1 = last_sample(t_end, sample_time) if output == "samples" else k0 - 1
     grid = np.arange(k0, k1 + 1) * sample_time
     if period is not None:
         origin = float(getattr(drive, "t0", 0.0))
@@ -408,7 +438,7 @@ def simulate(
     out_phase = np.zeros(nout, dtype=np.int64)
 
     if max_events is None:
-        max_events = 50 * kt.size + 1000
+        max_events = min(50 * kt.size + 1000, max_samples)
     ev_t = np.zeros(max_events)
     ev_kind = np.zeros(max_events, dtype=np.int64)
     ev_Tb = np.zeros(max_events)
@@ -459,7 +489,7 @@ def simulate(
         period_disp = np.zeros(0)
     kinds = ev_kind[:nev].copy()
     final = PlantState(float(t_f), y_f.copy(), Phase(int(ph_f)), float(off_f), float(h_f), float(s_f), mode,
-                       params.position_gain(mode))
+                       params.position_gain(mode), params, float(drive(float(t_f))))
     return SimulationResult(
         t=t_s.copy(),
         U=out_U[sl].copy(),
@@ -489,6 +519,32 @@ def simulate(
         params=params,
         drive=drive,
     )
+
+
+def _initial_state(initial, params, drive, mode):
+    """The start state of a run: rest, or `initial` checked against this run (see PlantState)."""
+    if isinstance(initial, SimulationResult):
+        initial = initial.final_state
+    if initial is None:
+        return PlantState.rest(mode, params=params)
+    if not isinstance(initial, PlantState):
+        raise TypeError(f"`initial` must be a PlantState or a SimulationResult, got {type(initial).__name__}")
+    if initial.mode != mode:
+        raise ValueError(f"`initial` is a state of mode {initial.mode!r}, not of `mode` = {mode!r}")
+    _checks.check_state_values(initial)
+    if initial.params is not None and initial.params != params:
+        diff = [f"{f.name} = {getattr(initial.params, f.name)!r}, not {getattr(params, f.name)!r}"
+                for f in dataclasses.fields(params) if getattr(initial.params, f.name) != getattr(params, f.name)]
+        raise ValueError(f"`initial` is a state of other Parameters ({'; '.join(diff[:3])}"
+                         f"{'; ...' if len(diff) > 3 else ''}); pass `initial=state.detach()` to continue it "
+                         "with these on purpose")
+    if math.isfinite(initial.U):
+        u0 = float(drive(initial.t))
+        if not abs(u0 - initial.U) <= 1e-6 * max(1.0, abs(u0), abs(initial.U)):
+            raise ValueError(f"`drive` starts at U = {u0!r} V at t = {initial.t!r} s where the run of `initial` "
+                             f"ended at U = {initial.U!r} V: the layer would see a voltage step; start the new "
+                             "drive at that voltage, or pass `initial=state.detach()` to apply the step on purpose")
+    return initial
 
 
 def concatenate(results):
@@ -527,35 +583,93 @@ def concatenate(results):
     )
 
 
-def _simulate_with_progress(params, drive, mode, t_end, initial, rtol, atol, sample_time, max_step,
-                            max_events, max_steps):
-    period = drive.period
-    t0 = initial.t
-    n_total = (t_end - t0) / period
-    chunk = max(1, int(n_total // 50))
-    parts = []
+def simulate_pieces(params, drive, mode, t_end, *, initial=None, periods_per_piece=_CHUNK_PERIODS, **options):
+    """Run :func:`simulate` over [start, `t_end`] in pieces of whole drive periods; yield each piece.
+
+    Each piece continues the previous one exactly (from its ``final_state``,
+    at a period boundary), so the pieces joined by :func:`concatenate` are
+    the one long run, to rounding; a caller that writes each piece out (the
+    command line's CSV) holds only one in memory. The pieces stop after the
+    first that fails (``success`` False).
+
+    Parameters
+    ----------
+    params, drive, mode, t_end, initial
+        As for :func:`simulate`; `drive` must have a ``period`` (a Sawtooth).
+    periods_per_piece : int
+        Drive periods in each piece (default 2000).
+    **options
+        Keyword options of :func:`simulate` (not ``progress``).
+
+    Yields
+    ------
+    SimulationResult
+
+    Examples
+    --------
+    >>> from stickskid_ctrl import Parameters, Sawtooth
+    >>> d = Sawtooth()
+    >>> parts = list(simulate_pieces(Parameters.dynamic(), d, "linear", 5 * d.period, periods_per_piece=2))
+    >>> [len(r.period_displacement) for r in parts]
+    [2, 2, 1]
+    """
+    periods_per_piece = _checks.check_int("periods_per_piece", periods_per_piece, "positive", lambda v: v > 0)
+    if "progress" in options:
+        raise TypeError("simulate_pieces() takes no `progress` option (the caller reports its own)")
+    period = getattr(drive, "period", None)
+    if period is None:
+        raise ValueError(f"`drive` = {drive!r} has no period: simulate_pieces cuts the run at period boundaries")
     state = initial
+    t0 = _start_time(initial)
+    k = 0
+    while True:
+        k += periods_per_piece
+        stop = min(_piece_end(drive, t0, k), t_end)
+        r = simulate(params, drive, mode, stop, initial=state, **options)
+        yield r
+        state = r.final_state
+        if not r.success or stop >= t_end:
+            return
+
+
+def _start_time(initial):
+    if initial is None:
+        return 0.0
+    return (initial.final_state if isinstance(initial, SimulationResult) else initial).t
+
+
+def _piece_end(drive, t0, k):
+    """The period boundary k whole periods after the last boundary at or before t0."""
+    origin = float(getattr(drive, "t0", 0.0))
+    j = math.floor((t0 - origin) / drive.period + 1e-9)
+    return origin + (j + k) * drive.period
+
+
+def _simulate_in_pieces(params, drive, mode, t_end, initial, progress, options):
+    # simulate(progress=True) or output="periods" over many periods: pieces of whole periods, so
+    # that the buffers stay small and a bar can be drawn; the pieces are joined at the end.
+    t0 = initial.t
+    n_total = (t_end - t0) / drive.period
+    per = _CHUNK_PERIODS if options["output"] == "periods" else _CHUNK_PERIODS * 10
+    if progress:
+        per = min(per, max(1, int(n_total // 50)))
+    parts = []
+    left = options["max_events"]
     shown = False
     start = time.perf_counter()
-    origin = float(getattr(drive, "t0", 0.0))
-    k = math.floor((t0 - origin) / period + 1e-9)
-    while state.t < t_end - 1e-15:
-        k += chunk
-        stop = min(origin + k * period, t_end)
-        r = simulate(params, drive, mode, stop, initial=state, rtol=rtol, atol=atol, sample_time=sample_time,
-                     max_step=max_step, max_events=max_events, max_steps=max_steps)
+    for r in simulate_pieces(params, drive, mode, t_end, initial=initial, periods_per_piece=per, **options):
         parts.append(r)
-        state = r.final_state
-        done = (state.t - t0) / (t_end - t0)
+        if left is not None:  # `max_events` counts over the whole run
+            left -= r.switch_t.size
+            options["max_events"] = max(left, 0)
+        done = (r.final_state.t - t0) / (t_end - t0)
         el = time.perf_counter() - start
-        if el > 2.0:  # only runs longer than a couple of seconds get a bar
+        if progress and el > 2.0:  # only runs longer than a couple of seconds get a bar
             bar = "#" * int(30 * done)
             sys.stderr.write(f"\r[{bar:<30}] {100 * done:5.1f} %  {el:6.1f} s elapsed, "
                              f"{el / done * (1 - done):6.1f} s to go")
             sys.stderr.flush()
             shown = True
-        if not r.success:
-            break
     if shown:
         sys.stderr.write("\n")
     return concatenate(parts)

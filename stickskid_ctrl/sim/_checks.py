@@ -1,0 +1,110 @@
+"""Validation of :func:`~stickskid_ctrl.simulate`'s arguments, and its output budget.
+
+Everything here runs before any work: a refusal names the argument, its
+value and the rule, and, for a run too large to store, the option to use.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+
+import numpy as np
+
+from .._validate import check_real
+from ..model.plant import NSTATE, SKID, STICK
+
+__all__ = ["MAX_SAMPLES", "OUTPUTS", "check_int", "check_state_values", "check_options", "output_budget"]
+
+#: Default limit on the samples a run stores (``max_samples``): each costs about
+#: 160 bytes while a run ends (the kernel's buffers and the result's arrays), so
+#: 5e6 samples are about 0.8 GB.
+MAX_SAMPLES = 5_000_000
+
+#: Bytes per stored sample: 9 float64 columns in the kernel's buffers, 11 in the result.
+BYTES_PER_SAMPLE = 160
+
+#: Output modes of simulate: every sample of the grid, or the period ends only.
+OUTPUTS = ("samples", "periods")
+
+
+def check_int(name, value, rule, ok):
+    """Return `value` as an int if it is an integer (not a bool) with ok(value) true, else raise."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"`{name}` must be an integer, got {value!r}")
+    value = int(value)
+    if not ok(value):
+        raise ValueError(f"`{name}` = {value!r} breaks the rule: must be {rule}")
+    return value
+
+
+def check_state_values(state):
+    """Check the numbers of a PlantState (shape, finiteness, phase); return y as a float array."""
+    y = np.asarray(state.y, dtype=float) if not isinstance(state.y, str) else None
+    if y is None or y.shape != (NSTATE,):
+        shape = None if y is None else y.shape
+        raise ValueError(f"`initial.y` must have shape ({NSTATE},), the state (phi, phi_dot, dx_C, dx_C_dot, a); "
+                         f"got shape {shape}")
+    if not np.all(np.isfinite(y)):
+        raise ValueError(f"`initial.y` = {y.tolist()} breaks the rule: every entry must be finite")
+    if isinstance(state.phase, bool) or state.phase not in (STICK, SKID):
+        raise ValueError(f"`initial.phase` = {state.phase!r} breaks the rule: must be {int(STICK)} (stick) or "
+                         f"{int(SKID)} (skid)")
+    check_real("initial.t", state.t, "finite", unit="s")
+    check_real("initial.offset", state.offset, "finite")
+    if not (isinstance(state.h, numbers.Real) and (math.isnan(state.h) or (math.isfinite(state.h) and state.h > 0))):
+        raise ValueError(f"`initial.h` = {state.h!r} s breaks the rule: must be NaN (no step proposed yet) "
+                         "or positive and finite")
+    if state.s_ref not in (-1.0, 0.0, 1.0):
+        raise ValueError(f"`initial.s_ref` = {state.s_ref!r} breaks the rule: must be -1, 0 or +1")
+    if state.phase == SKID and state.s_ref == 0:
+        raise ValueError("`initial` is in skid with `s_ref` = 0: a skid has the sign of its sliding velocity")
+    return y
+
+
+def check_options(t0, t_end, rtol, atol, max_step, max_events, max_steps, max_samples, output):
+    """Validate simulate's scalar options; return them cleaned (atol as an array or None)."""
+    t_end = check_real("t_end", t_end, f"a finite time after the start {t0!r} s", lambda v: v > t0, unit="s")
+    rtol = check_real("rtol", rtol, "in (0, 1e-2]")
+    if atol is not None:
+        a = np.asarray(atol, dtype=float) if not isinstance(atol, str) else np.array([np.nan])
+        if a.ndim > 1 or a.size not in (1, NSTATE):
+            raise ValueError(f"`atol` = {atol!r} breaks the rule: must be a scalar or have shape ({NSTATE},), "
+                             "one per state")
+        a = np.broadcast_to(a.reshape(-1), (NSTATE,)).copy()
+        if not (np.all(np.isfinite(a)) and np.all(a > 0)):
+            raise ValueError(f"`atol` = {atol!r} breaks the rule: must be positive and finite")
+        atol = a
+    if not (isinstance(max_step, numbers.Real) and not isinstance(max_step, bool) and max_step > 0):
+        raise ValueError(f"`max_step` = {max_step!r} s breaks the rule: must be positive (inf: no limit)")
+    max_step = float(max_step)
+    if max_events is not None:
+        max_events = check_int("max_events", max_events, f"in [0, {max_samples}] (max_samples)",
+                               lambda v: 0 <= v <= max_samples)
+    max_steps = check_int("max_steps", max_steps, "positive", lambda v: v > 0)
+    if output not in OUTPUTS:
+        raise ValueError(f"`output` = {output!r} breaks the rule: must be one of {OUTPUTS}")
+    return t_end, rtol, atol, max_step, max_events, max_steps
+
+
+def output_budget(t0, t_end, sample_time, period, output, max_samples):
+    """Refuse a run that would store more than `max_samples` samples; say which option to use.
+
+    The estimate counts the grid of `sample_time` (for ``output="samples"``)
+    and the period boundaries, so it costs nothing whatever the run's length.
+    """
+    span = t_end - t0
+    n_periods = span / period if period else 0.0
+    n = n_periods + 2 + (span / sample_time if output == "samples" else 0.0)
+    if n <= max_samples:
+        return
+    mb = n * (BYTES_PER_SAMPLE / 1e6)
+    if output == "samples" and n_periods + 2 <= max_samples:
+        st = span / (max_samples - n_periods - 2)
+        hint = (f"pass output='periods' (period ends and events only), a `sample_time` of at least {st:.3g} s, "
+                f"or a larger `max_samples`")
+    else:
+        hint = ("split the run: continue it with `initial=` in shorter pieces, or pass a larger `max_samples`"
+                f" ({n_periods:.3g} drive periods)")
+    raise ValueError(f"the run would store about {n:.3g} samples ({mb:.3g} MB) over [{t0!r}, {t_end!r}] s, "
+                     f"more than `max_samples` = {max_samples}: {hint}")
