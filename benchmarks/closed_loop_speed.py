@@ -118,9 +118,10 @@ def speed_table(base, rounds, repeats):
 
 def _move(item, rng):
     """A campaign task: one move to the target `item`."""
+    cpu = time.process_time()
     r = run_closed_loop(Parameters.dynamic(), _controller(), target=item)
     return {"error_x": r.final_error[0], "error_theta": r.final_error[1], "t_end": r.t_end,
-            "success": bool(r.success)}
+            "success": bool(r.success), "cpu": time.process_time() - cpu}
 
 
 @functools.cache
@@ -139,11 +140,18 @@ def campaign(n, seed):
         start = time.perf_counter()
         rows[workers] = run_campaign(_move, targets, seed=seed, workers=workers, progress=False)
         walls[workers] = time.perf_counter() - start
-    same = [[v.hex() if isinstance(v, float) else v for v in r.values()] for r in rows[1]] == \
-           [[v.hex() if isinstance(v, float) else v for v in r.values()] for r in rows[2]]
-    print(f"\ncampaign of {n} moves ({available_cores()} cores): 1 worker {walls[1]:.2f} s, 2 workers "
-          f"{walls[2]:.2f} s, ratio {walls[1] / walls[2]:.2f}x; results {'identical' if same else 'DIFFERENT'} "
-          "bit for bit")
+
+    def bits(rs):  # the results without the CPU time each took
+        return [[v.hex() if isinstance(v, float) else v for k, v in r.items() if k != "cpu"] for r in rs]
+
+    same = bits(rows[1]) == bits(rows[2])
+    print(f"\ncampaign of {n} moves ({available_cores()} cores), results {'identical' if same else 'DIFFERENT'} "
+          "bit for bit on 1 and 2 workers:")
+    for workers in (1, 2):
+        cpu = sum(r["cpu"] for r in rows[workers])
+        print(f"  {workers} worker{'s' if workers > 1 else ' '}: wall {walls[workers]:.2f} s, CPU of the runs "
+              f"{cpu:.2f} s, cores obtained {cpu / walls[workers]:.2f}")
+    print(f"  ratio 1 worker / 2 workers: {walls[1] / walls[2]:.2f}x in wall time")
 
 
 def main():
