@@ -12,8 +12,9 @@ from __future__ import annotations
 import bisect
 
 import numpy as np
+from numba import njit
 
-from ..sim.drive import Sawtooth
+from ..sim.drive import PiecewiseLinear, Sawtooth
 
 __all__ = ["DriveLog", "steps_before", "n_periods"]
 
@@ -76,6 +77,14 @@ class DriveLog:
     def __init__(self):
         self.records = []
         self._t1s = []
+        # the records as arrays for the compiled voltage grid: kind (_COARSE, _KNOTS: a
+        # PiecewiseLinear whose knots are in _kt, _ku from _ks to _ke, _CALLABLE: through Python)
+        self._n = 0
+        self._rt0 = self._rt1 = np.zeros(0)
+        self._kind = self._ks = self._ke = np.zeros(0, dtype=np.int64)
+        self._nk = 0
+        self._kt = self._ku = np.zeros(0)
+        self._callables = 0
 
     def __len__(self):
         return len(self.records)
@@ -95,6 +104,27 @@ class DriveLog:
             raise ValueError(f"`t1` = {t1!r} s must be after `t0` = {t0!r} s")
         self.records.append((float(t0), float(t1), drive))
         self._t1s.append(float(t1))
+        self._add_arrays(float(t0), float(t1), drive)
+
+    def _add_arrays(self, t0, t1, drive):
+        n = self._n
+        if n == self._rt0.size:  # grow by doubling: amortised O(1) per record
+            grow = max(16, 2 * n)
+            self._rt0, self._rt1 = (np.resize(a, grow) for a in (self._rt0, self._rt1))
+            self._kind, self._ks, self._ke = (np.resize(a, grow) for a in (self._kind, self._ks, self._ke))
+        kind = _COARSE if isinstance(drive, Sawtooth) else _KNOTS if type(drive) is PiecewiseLinear else _CALLABLE
+        self._rt0[n], self._rt1[n], self._kind[n] = t0, t1, kind
+        self._callables += kind == _CALLABLE
+        self._ks[n] = self._ke[n] = self._nk
+        if kind == _KNOTS:
+            m = len(drive.t)
+            while self._nk + m > self._kt.size:
+                self._kt, self._ku = (np.resize(a, max(64, 2 * a.size)) for a in (self._kt, self._ku))
+            self._kt[self._nk:self._nk + m] = drive.t
+            self._ku[self._nk:self._nk + m] = drive.U
+            self._nk += m
+            self._ke[n] = self._nk
+        self._n = n + 1
 
     def at(self, t):
         """Index of the record containing t: t0 < t <= t1 (the first one for t <= its t0)."""
@@ -113,7 +143,21 @@ class DriveLog:
         return float(d(min(t, t1)))
 
     def voltage_grid(self, k0, k1, dt):
-        """U (V) seen by the fine filter at the sample instants k0 * dt ... k1 * dt (s)."""
+        """U (V) seen by the fine filter at the sample instants k0 * dt ... k1 * dt (s).
+
+        Compiled for sawtooth and piecewise-linear records (numpy's
+        interpolation, to the bit); through the drives' own calls where a
+        record is another callable.
+        """
+        r0, r1 = self.at(k0 * dt), self.at(k1 * dt)
+        if self._callables and np.any(self._kind[r0:r1 + 1] == _CALLABLE):
+            return self._voltage_grid_calls(k0, k1, dt)
+        n = self._n
+        return _voltage_grid(k0, k1, dt, r0, r1, self._rt0[:n], self._rt1[:n], self._kind[:n], self._ks[:n],
+                             self._ke[:n], self._kt[:self._nk], self._ku[:self._nk])
+
+    def _voltage_grid_calls(self, k0, k1, dt):
+        # the reference: each record's drive called on its samples
         tt = np.arange(k0, k1 + 1) * dt
         u = np.zeros(tt.size)
         for r in range(self.at(tt[0]), self.at(tt[-1]) + 1):
@@ -127,3 +171,41 @@ class DriveLog:
         return u
 
 
+_COARSE, _KNOTS, _CALLABLE = 0, 1, 2
+
+
+@njit(cache=True)
+def _interp(x, xp, fp):
+    # numpy.interp's arithmetic for one point (numpy/_core/src/multiarray/compiled_base.c):
+    # the ends, an exact knot, else slope * (x - xp[j]) + fp[j]
+    n = xp.shape[0]
+    if x > xp[n - 1]:
+        return fp[n - 1]
+    if x < xp[0]:
+        return fp[0]
+    j = np.searchsorted(xp, x, side="right") - 1  # xp[j] <= x < xp[j + 1]
+    if j >= n - 1:
+        return fp[n - 1]
+    if xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    return slope * (x - xp[j]) + fp[j]
+
+
+@njit(cache=True)
+def _voltage_grid(k0, k1, dt, r0, r1, rt0, rt1, kind, ks, ke, kt, ku):
+    n = k1 - k0 + 1
+    tt = np.empty(n)
+    for i in range(n):
+        tt[i] = (k0 + i) * dt
+    u = np.zeros(n)
+    for r in range(r0, r1 + 1):
+        if kind[r] == _COARSE:
+            continue  # coarse drives start and end at 0 V
+        # the samples in (t0, t1], with the records' tolerance; later records win at a shared instant
+        i0 = np.searchsorted(tt, rt0[r] - 1e-13, side="right")
+        i1 = np.searchsorted(tt, rt1[r] + 1e-13, side="right")
+        xp, fp = kt[ks[r]:ke[r]], ku[ks[r]:ke[r]]
+        for i in range(i0, i1):
+            u[i] = _interp(min(tt[i], rt1[r]), xp, fp)
+    return u

@@ -7,7 +7,7 @@ import pytest
 
 from stickskid_ctrl import Parameters, PiecewiseLinear, Sawtooth
 from stickskid_ctrl.positioning.closed_loop import perturbed
-from stickskid_ctrl.positioning.drive_log import steps_before
+from stickskid_ctrl.positioning.drive_log import DriveLog, steps_before
 from stickskid_ctrl.positioning.observer import AxisObserver
 from stickskid_ctrl.positioning.sensor import PositionSensor
 
@@ -124,3 +124,42 @@ def test_step_std_is_the_step_model_noise():
     expected = obs.kappa * A * (obs.repeatability + obs.nonlinearity * (obs.threshold / A) ** 2)
     assert obs.step_std(A) == pytest.approx(abs(expected), rel=1e-15)
     assert math.isfinite(obs.step_std(-A))
+
+
+class _Wrapped:
+    """A drive known only as a callable: the log evaluates it through Python."""
+
+    def __init__(self, d):
+        self.d = d
+
+    def __call__(self, t):
+        return self.d(t)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_compiled_voltage_grid_is_numpys_interpolation_to_the_bit(seed):
+    rng = np.random.default_rng(seed)
+    dt = 2e-5
+    compiled, called = DriveLog(), DriveLog()
+    t = 0.0
+    for _ in range(40):
+        if rng.uniform() < 0.2:
+            d = Sawtooth(rng.uniform(40, 150), direction=int(rng.choice([-1, 1])), t0=t)
+            t1 = t + int(rng.integers(1, 4)) * d.period
+            rec, ref = d, d
+        else:
+            t1 = t + int(rng.integers(1, 12)) * dt + rng.choice([0.0, rng.uniform(0, dt)])  # on the grid or off
+            # knots beyond the record and inside it, voltages of any sign
+            kt = np.sort(np.r_[t - rng.uniform(0, dt), rng.uniform(t, t1, int(rng.integers(0, 3))),
+                               t1 + rng.uniform(0, dt)])
+            rec = PiecewiseLinear(kt, rng.uniform(-30, 150, kt.size))
+            ref = _Wrapped(rec)
+        compiled.add(t, t1, rec)
+        called.add(t, t1, ref)
+        t = t1
+    k_end = int(t / dt)
+    for _ in range(200):
+        k0 = int(rng.integers(0, k_end))
+        k1 = int(rng.integers(k0, min(k0 + 30, k_end) + 1))
+        a, b = compiled.voltage_grid(k0, k1, dt), called.voltage_grid(k0, k1, dt)
+        assert a.tobytes() == b.tobytes(), (k0, k1)
