@@ -452,9 +452,11 @@ def discrete_stick_model(params, mode, dt, U0=0.0, *, name=None):
     """
     dt = check_real("dt", dt, "positive", unit="s")
     mode = check_mode(mode)
-    # python-control's zero-order hold (scipy's cont2discrete): as accurate as a
-    # balanced exponential on these matrices (see stickskid_ctrl.sim.lti.ramp_hold)
-    return control.sample_system(linearize_stick(params, mode, U0), dt, "zoh", name=name or f"stick_{mode}_zoh")
+    G = linearize_stick(params, mode, U0)
+    # not control.sample_system: scipy's exponential of the unbalanced matrix is the slow one (see ramp_hold)
+    Ad, Bd, _ = ramp_hold(G.A, G.B[:, 0], dt)
+    return control.ss(Ad, Bd.reshape(-1, 1), G.C, G.D, dt, inputs=G.input_labels, outputs=G.output_labels,
+                      states=G.state_labels, name=name or f"stick_{mode}_zoh")
 
 
 # ----------------------------------------------------------------- stick limit

@@ -16,7 +16,6 @@ True
 
 import numpy as np
 import scipy.linalg
-import scipy.signal
 
 __all__ = ["modal_form", "ramp_hold"]
 
@@ -60,15 +59,19 @@ def ramp_hold(A, B, dt):
         x[k+1] = Phi x[k] + Gamma0 U_k + Gamma1 r
 
     ``(Phi, Gamma0)`` is the zero-order hold (r = 0); a first-order hold
-    (U linear between samples) takes r = (U_{k+1} - U_k) / dt. The three come
-    from the zero-order hold of the augmented system (x, U)' = [[A, B],
-    [0, 0]] (x, U) + (0, 1) r, by :func:`scipy.signal.cont2discrete`.
+    (U linear between samples) takes r = (U_{k+1} - U_k) / dt. The three are
+    blocks of the exponential of the augmented matrix [[A, B, 0], [0, 0, 1],
+    [0, 0, 0]] dt of the state, the voltage and its slope.
 
-    (scipy's exponential is accurate enough unbalanced: on the stick models
-    of both parameter sets and modes at dt = 5 ns, 1 us and 20 us, Phi,
-    Gamma0 and Gamma1 are within 6.6e-12 of a 40-digit exponential, relative
-    to each column's largest entry; the exponential of the balanced matrix
-    is within 4.8e-11.)
+    The exponential is taken of the balanced matrix (a diagonal similarity,
+    undone exactly after), not by :func:`scipy.signal.cont2discrete`
+    (measured on the stick model of ``Parameters.dynamic()`` at dt = 20 us,
+    whose 1-norm balancing brings from 8e8 to 169: scipy's exponential of
+    the unbalanced matrix took 44 ms of a 340 ms closed-loop move, which
+    builds two observers, the balanced one under 1 ms). Both are as
+    accurate: within 4.8e-11 (balanced) and 6.6e-12 of a 40-digit
+    exponential, relative to each column's largest entry, on the stick
+    models of both parameter sets and modes at dt = 5 ns, 1 us and 20 us.
 
     Parameters
     ----------
@@ -89,10 +92,11 @@ def ramp_hold(A, B, dt):
     """
     A = np.asarray(A, dtype=float)
     n = A.shape[0]
-    Aa = np.zeros((n + 1, n + 1))
-    Aa[:n, :n] = A
-    Aa[:n, n] = np.ravel(B)
-    Ba = np.zeros((n + 1, 1))
-    Ba[n, 0] = 1.0
-    Ad, Bd, *_ = scipy.signal.cont2discrete((Aa, Ba, np.zeros((1, n + 1)), np.zeros((1, 1))), dt, "zoh")
-    return Ad[:n, :n].copy(), Ad[:n, n].copy(), Bd[:n, 0].copy()
+    M = np.zeros((n + 2, n + 2))
+    M[:n, :n] = A * dt
+    M[:n, n] = np.ravel(B) * dt
+    M[n, n + 1] = dt
+    Mb, T = scipy.linalg.matrix_balance(M, permute=False)
+    d = np.diag(T)
+    E = scipy.linalg.expm(Mb) * d[:, None] / d[None, :]
+    return E[:n, :n].copy(), E[:n, n].copy(), E[:n, n + 1].copy()
