@@ -6,6 +6,7 @@ package itself (every public module of the subpackage, its ``__all__``), so
 a module added, split or renamed needs no edit here.
 """
 
+import dataclasses
 import importlib
 import pkgutil
 from pathlib import Path
@@ -99,5 +100,25 @@ def _write_api_pages(app):
             path.write_text(text)
 
 
+def _field_table(app, what, name, obj, options, lines):
+    """Document a dataclass's fields from their metadata (``unit``, ``doc``), as an Attributes section.
+
+    Parameters keeps each field's unit and the source of its default in the
+    field itself (``Parameters.describe()`` prints them); this puts the same
+    text in the reference, so it is written once.
+    """
+    if what != "class" or not dataclasses.is_dataclass(obj):
+        return
+    documented = [f for f in dataclasses.fields(obj) if {"unit", "doc"} <= set(f.metadata)]
+    if not documented or any(line.strip() == "Attributes" for line in lines):
+        return
+    lines += ["", "Attributes", "----------"]
+    for f in documented:
+        default = "" if f.default is dataclasses.MISSING else f"; default {f.default!r}"
+        lines += [f"{f.name} : {getattr(f.type, '__name__', f.type)}",
+                  f"    {f.metadata['doc']} ({f.metadata['unit']}{default})."]
+
+
 def setup(app):
     app.connect("builder-inited", _write_api_pages)
+    app.connect("autodoc-process-docstring", _field_table, priority=400)  # before numpydoc reads the sections
