@@ -1,13 +1,22 @@
 """The repository's own documentation stays in step with the code: the model page has the
 sections the code cites, its table of corrections names tests that exist, README lists every
-command of the CLI, and every relative link of README and docs/ leads to a file."""
+command of the CLI, every relative link of README and docs/ leads to a file, and the docstrings
+parse as reStructuredText the way the API reference reads them."""
 
+import dataclasses
+import importlib
+import inspect
+import pkgutil
 import re
 from pathlib import Path
 
 import pytest
 
+import stickskid_ctrl
 from stickskid_ctrl.cli import COMMANDS
+
+docutils_core = pytest.importorskip("docutils.core")  # the docs extra, part of [dev]
+docutils_nodes = pytest.importorskip("docutils.nodes")
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "docs" / "model.md"
@@ -66,3 +75,45 @@ def test_relative_links_lead_to_files_in_the_repository(page):
         path = (page.parent / target).resolve()
         assert path.is_file(), f"{page.name} links to {target}, which does not exist"
         assert ROOT in path.parents, f"{page.name} links outside the repository: {target}"
+
+
+def _documented_texts():
+    """(where, text) of every docstring, ``#:`` comment and field ``doc`` the API reference reads."""
+    for info in pkgutil.walk_packages(stickskid_ctrl.__path__, "stickskid_ctrl."):
+        if info.name.rsplit(".", 1)[-1].startswith("_"):
+            continue  # private modules are not in the reference
+        mod = importlib.import_module(info.name)
+        yield info.name, mod.__doc__ or ""
+        source = inspect.getsource(mod)
+        for lineno, line in enumerate(source.splitlines(), 1):
+            if "#:" in line:
+                yield f"{info.name}:{lineno}", line.split("#:", 1)[1]
+        for name, obj in vars(mod).items():
+            if (name.startswith("_") or getattr(obj, "__module__", None) != mod.__name__
+                    or not (inspect.isclass(obj) or inspect.isfunction(obj))):
+                continue
+            yield f"{info.name}.{name}", obj.__doc__ or ""
+            if inspect.isclass(obj):
+                for member, value in vars(obj).items():
+                    if member.startswith("_"):
+                        continue
+                    doc = getattr(value, "__doc__", None) if callable(value) or isinstance(value, property) else None
+                    if doc and doc != getattr(type(value), "__doc__", None):
+                        yield f"{info.name}.{name}.{member}", doc
+                if dataclasses.is_dataclass(obj):
+                    for f in dataclasses.fields(obj):
+                        yield f"{info.name}.{name}.{f.name}", f.metadata.get("doc", "")
+
+
+def test_docstrings_have_no_bare_bars():
+    """``|x|`` is a reStructuredText substitution, an error in the API reference: write abs(x)."""
+    bad = []
+    for where, text in _documented_texts():
+        if "|" not in text:
+            continue
+        tree = docutils_core.publish_doctree(
+            inspect.cleandoc(text), settings_overrides={"report_level": 5, "halt_level": 5, "warning_stream": False})
+        for node in tree.findall(docutils_nodes.problematic):
+            if node.astext().startswith("|"):
+                bad.append(f"{where}: {node.astext()}")
+    assert not bad, "write abs(x) or ``|x|`` instead of |x| in: " + "; ".join(bad)

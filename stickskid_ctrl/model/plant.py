@@ -77,7 +77,7 @@ class SwitchKind(IntEnum):
     """Kind of a phase event (:attr:`stickskid_ctrl.SimulationResult.switch_kind`, docs/model.md §8)."""
 
     STICK_TO_SKID = 1  #: the friction demand reached mu_s N
-    SKID_TO_STICK = 2  #: the sliding velocity V_I reached zero with |T| below mu_s N: re-stick
+    SKID_TO_STICK = 2  #: the sliding velocity V_I reached zero with abs(T) below mu_s N: re-stick
     REVERSAL = 3  #: V_I crossed zero with the demand still above mu_s N: the skid goes on, reversed
 
 
