@@ -1,56 +1,135 @@
-"""Benchmark: drive periods simulated per wall-clock second.
+"""Benchmark: drive periods of the hybrid plant simulated per wall-clock second.
 
-Simulates 1000 periods of the default Sawtooth (150 V, 9800 Hz) with
-Parameters.dynamic() in linear mode at the default accuracy (rtol = 1e-6,
-at which tightening tenfold changes the steps by < 0.1 %), on one core, and
-prints periods per second and the real-time factor (simulated time / wall
-time; real time is 9800 periods per second). Also times the quasi-static
-paper set and the all-Runge-Kutta stick solver for comparison.
+Each case simulates periods of the default Sawtooth (150 V, 9800 Hz; real
+time is 9800 periods per second) on one core and prints periods per second
+and the real-time factor (simulated time / wall time). With ``--base PATH``
+(a checkout of an earlier version of this package, e.g. made with
+``git worktree add /tmp/base <commit>``) the same cases run, interleaved
+run by run, in a second process importing the package from PATH, and each
+line shows both figures, their ratio, and how far the period displacements
+of the two versions differ (relative)::
 
-    python benchmarks/plant_speed.py [--periods 1000] [--repeat 3]
+    python benchmarks/plant_speed.py [--base PATH] [--periods 1000] [--repeat 5]
+
+The figure per case is the best of the repeats (the machine's other load
+only ever slows a run down). Targets: one sample a period >= 5x real time,
+default output >= 2x, the quasi-static paper set >= 1x.
 """
 
 import argparse
+import json
 import os
+import subprocess
+import sys
 import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from stickskid_ctrl import Parameters, Sawtooth, simulate  # noqa: E402
+REAL_TIME = 9800.0  # periods per second of the device
+
+# label, parameter set, mode, simulate() keywords, periods as a fraction of --periods, target RT factor
+CASES = [
+    ("dynamic set, linear, one sample a period", "dynamic", "linear", {"sample_time": "period"}, 1.0, 5.0),
+    ("dynamic set, linear, default output", "dynamic", "linear", {}, 1.0, 2.0),
+    ("dynamic set, angular, default output", "dynamic", "angular", {}, 1.0, None),
+    ("paper set (12 MHz ringing), linear, default output", "paper", "linear", {}, 0.2, 1.0),
+    ("paper set, linear, one sample a period", "paper", "linear", {"sample_time": "period"}, 0.2, None),
+    ("dynamic set, linear, stick_solver='rk'", "dynamic", "linear", {"stick_solver": "rk"}, 0.1, None),
+    ("dynamic set, 100 us spans continued (control loop)", "dynamic", "linear", {"span": 1e-4}, 0.1, None),
+]
 
 
-def bench(params, mode, periods, repeat, **kw):
+def _worker():
+    """Answer 'index periods' lines on stdin with JSON timings, importing stickskid_ctrl from sys.path."""
+    from stickskid_ctrl import Parameters, Sawtooth, simulate
+
     d = Sawtooth()
-    simulate(params, d, mode, 2 * d.period, **kw)  # compile / warm up
-    best = float("inf")
-    for _ in range(repeat):
+    sets = {"paper": Parameters.paper(), "dynamic": Parameters.dynamic()}
+
+    def run(i, periods):
+        _, pset, mode, kw, _, _ = CASES[i]
+        kw = dict(kw)
+        p = sets[pset]
+        if kw.get("sample_time") == "period":
+            kw["sample_time"] = d.period
+        span = kw.pop("span", None)
         t = time.perf_counter()
-        r = simulate(params, d, mode, periods * d.period, **kw)
-        best = min(best, time.perf_counter() - t)
-    assert r.success, r.message
-    return periods / best, r
+        if span is None:
+            r = simulate(p, d, mode, periods * d.period, **kw)
+            disp = r.period_displacement
+        else:
+            r = simulate(p, d, mode, span, **kw)
+            start = r.x[0]
+            while r.final_state.t < periods * d.period - 1e-12:
+                r = simulate(p, d, mode, min(r.final_state.t + span, periods * d.period), initial=r, **kw)
+            disp = [r.x[-1] - start]
+        wall = time.perf_counter() - t
+        assert r.success, r.message
+        return wall, [float(v) for v in disp]
+
+    for i in range(len(CASES)):  # compile / warm up
+        run(i, 2)
+    print("ready", flush=True)
+    for line in sys.stdin:
+        i, periods = map(int, line.split())
+        wall, disp = run(i, periods)
+        print(json.dumps({"wall": wall, "disp": disp}), flush=True)
+
+
+class _Proc:
+    def __init__(self, path):
+        env = dict(os.environ, PYTHONPATH=os.path.abspath(path))
+        self.p = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--worker"], env=env, text=True,
+                                  stdin=subprocess.PIPE, stdout=subprocess.PIPE, cwd=os.path.abspath(path))
+        assert self.p.stdout.readline().strip() == "ready"
+
+    def ask(self, i, periods):
+        self.p.stdin.write(f"{i} {periods}\n")
+        self.p.stdin.flush()
+        return json.loads(self.p.stdout.readline())
+
+    def close(self):
+        self.p.stdin.close()
+        self.p.wait()
 
 
 def main():
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--base", help="checkout of the version to compare with")
     ap.add_argument("--periods", type=int, default=1000)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--cases", default="", help="comma-separated case numbers (default: all)")
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
-    cases = [
-        ("dynamic set, linear mode (the benchmark)", Parameters.dynamic(), "linear", {}),
-        ("dynamic set, angular mode", Parameters.dynamic(), "angular", {}),
-        ("dynamic set, linear, coarse output (sample_time 10 us)", Parameters.dynamic(), "linear",
-         {"sample_time": 1e-5}),
-        ("paper set (quasi-static, 12 MHz ringing), linear", Parameters.paper(), "linear", {}),
-        ("dynamic set, linear, stick_solver='rk'", Parameters.dynamic(), "linear", {"stick_solver": "rk"}),
-    ]
-    for label, p, mode, kw in cases:
-        n = a.periods if kw.get("stick_solver") != "rk" else max(a.periods // 5, 10)
-        rate, r = bench(p, mode, n, a.repeat, **kw)
-        print(f"{label}: {rate:8.0f} periods/s, real-time factor {rate / 9800:.3f} "
-              f"({n} periods, mean step {r.period_displacement.mean():.4g} {r.position_unit}, "
-              f"{r.n_switches / n:.2f} switches/period, {r.stats['nfev'] / n:.0f} f-evals/period)")
+    if a.worker:
+        return _worker()
+    here = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
+    procs = {"this": _Proc(here)}
+    if a.base:
+        procs["base"] = _Proc(a.base)
+    chosen = [int(c) for c in a.cases.split(",") if c] or range(len(CASES))
+    print(f"{'case':52s} {'periods/s':>10s} {'RT factor':>9s} {'target':>7s}"
+          + (f" {'base p/s':>10s} {'ratio':>6s} {'max rel. diff':>13s}" if a.base else ""))
+    for i in chosen:
+        label, _, _, _, frac, target = CASES[i]
+        n = max(int(a.periods * frac), 10)
+        best = {k: float("inf") for k in procs}
+        disp = {}
+        for _ in range(a.repeat):
+            for k, proc in procs.items():
+                out = proc.ask(i, n)
+                best[k] = min(best[k], out["wall"])
+                disp[k] = out["disp"]
+        rate = n / best["this"]
+        line = f"{label:52s} {rate:10.0f} {rate / REAL_TIME:9.3f} {'' if target is None else target:>7}"
+        if a.base:
+            rb = n / best["base"]
+            dif = max(abs(x / y - 1) for x, y in zip(disp["this"], disp["base"]))
+            line += f" {rb:10.0f} {rate / rb:6.2f} {dif:13.2e}"
+        print(line, flush=True)
+    for proc in procs.values():
+        proc.close()
 
 
 if __name__ == "__main__":

@@ -85,27 +85,36 @@ STICK = Phase.STICK
 SKID = Phase.SKID
 _STICK = int(STICK)  # plain integers for the compiled kernels
 
-# Indices into the packed parameter vector (compile-time constants for numba).
-_D31, _D33, _S11, _S13, _E, _RI, _S, _Q31, _Q33, _A1, _B1, _A2, _B2 = range(13)
-_RS, _N, _SIG0, _SIG1, _SIG2, _MUC, _MUS, _VS = range(13, 21)
-_JSTICK, _JSKID, _TGAIN, _PGAIN, _ANG, _ARM, _K0, _DXORD = range(21, 29)
-NPACK = 29
+# The packed parameter vector the compiled kernels read: one table, in order. A name is a
+# field of Parameters, or one of the mode's derived quantities below; pack() fills the
+# vector from this table and every kernel takes its indices from PACK_INDEX.
+PACK_FIELDS = (
+    "d31", "d33", "s11", "s13", "e", "ri", "S", "q31", "q33", "a1", "b1", "a2", "b2",
+    "rs", "N", "sigma0", "sigma1", "sigma2", "mu_c", "mu_s", "v_s",
+    "J_stick", "J_skid", "T_gain", "P_gain", "angular", "arm", "k0", "dx_order",
+)
+_DERIVED = {
+    "J_stick": lambda p, mode: p.stick_inertia(mode),  # kg m^2
+    "J_skid": lambda p, mode: p.J_C,  # kg m^2
+    "T_gain": lambda p, mode: p.stick_force_gain(mode),  # T = T_gain phi'' in stick
+    "P_gain": lambda p, mode: p.position_gain(mode),  # d(contact position)/d(phi)
+    "angular": lambda p, mode: 1.0 if mode == "angular" else 0.0,
+    "arm": lambda p, mode: p.R + p.rs + p.e,  # m, from the spindle axis to the alumina
+    "k0": lambda p, mode: compliance_k0(p),  # 1/N
+    "dx_order": lambda p, mode: 2.0 if p.a1 > 0 else (1.0 if p.b1 > 0 else 0.0),
+}
+PACK_INDEX = {name: i for i, name in enumerate(PACK_FIELDS)}
+NPACK = len(PACK_FIELDS)
+# compile-time constants for numba
+(_D31, _D33, _S11, _S13, _E, _RI, _S, _Q31, _Q33, _A1, _B1, _A2, _B2, _RS, _N, _SIG0, _SIG1, _SIG2, _MUC,
+ _MUS, _VS, _JSTICK, _JSKID, _TGAIN, _PGAIN, _ANG, _ARM, _K0, _DXORD) = (PACK_INDEX[n] for n in PACK_FIELDS)
 
 
 def pack(params, mode):
-    """Pack `params` for `mode` into the float64 vector the compiled kernels read."""
+    """Pack `params` for `mode` into the float64 vector the compiled kernels read (order: PACK_FIELDS)."""
     mode = check_mode(mode)
-    p = params
-    dx_order = 2.0 if p.a1 > 0 else (1.0 if p.b1 > 0 else 0.0)
-    return np.array(
-        [
-            p.d31, p.d33, p.s11, p.s13, p.e, p.ri, p.S, p.q31, p.q33, p.a1, p.b1, p.a2, p.b2,
-            p.rs, p.N, p.sigma0, p.sigma1, p.sigma2, p.mu_c, p.mu_s, p.v_s,
-            p.stick_inertia(mode), p.J_C, p.stick_force_gain(mode), p.position_gain(mode),
-            1.0 if mode == "angular" else 0.0, p.R + p.rs + p.e, compliance_k0(p), dx_order,
-        ],
-        dtype=np.float64,
-    )
+    return np.array([_DERIVED[n](params, mode) if n in _DERIVED else getattr(params, n) for n in PACK_FIELDS],
+                    dtype=np.float64)
 
 
 @njit(cache=True, inline="always")

@@ -1,325 +1,205 @@
 """Compiled hybrid integrator: Dormand-Prince 5(4) with phase-switch location.
 
-Private: :func:`stickskid_ctrl.simulate` is the public entry point. The
-Butcher tableau, error weights and Shampine's dense-output matrix are read
-from :class:`scipy.integrate.RK45`, so the stepping is scipy's RK45 formula,
-compiled, with these additions:
+Private: :func:`stickskid_ctrl.simulate` is the public entry point and calls
+:func:`run`. The stepping is scipy's RK45 formula, compiled (``_dopri``),
+with these additions:
 
-* breakpoints (the drive's kinks, the end time) are stepped onto exactly;
-* after each accepted step the switching rules of docs/model.md §8 are checked:
-  stick -> skid when |T| reaches mu_s N, skid -> stick when V_I = rs phi_dot
-  crosses zero and the stick demand is within mu_s N; the instant is located
-  by the Illinois method on fresh RK steps of the fraction of the step (so the
-  located state is as accurate as a step, not an interpolant);
-* samples are interpolated at requested output times with the dense output;
+* the drive's kinks (its knots) and the end time are stepped onto exactly, so
+  each step lies in one affine drive segment, known, never searched;
+* after each accepted step the switching rules of docs/model.md §8 are checked
+  (``_events``): stick -> skid when |T| reaches mu_s N, skid -> stick when
+  V_I = rs phi_dot crosses zero and the stick demand is within mu_s N; the
+  instant is located on the step's dense output and the state there computed
+  by a fresh step;
+* samples are interpolated at the requested times with the dense output
+  (``_output``);
 * in stick, when the caller supplies the modal form of the stick phase
-  linearised about phi = 0 (:func:`stickskid_ctrl.model.plant.stick_matrices`),
-  each drive segment is propagated exactly (the drive is affine there): a
-  bound on |T| from the modal amplitudes lets whole ramps go by in one
-  evaluation, and only where the bound reaches mu_s N is T evaluated on a
-  grid of 1/32 of the fastest modal period and the crossing located.
+  linearised about phi = 0, each drive segment is propagated exactly
+  (``_stick``).
 
-The drive enters as knots (kt, ku) of a piecewise-linear interpolant for the
-built-in drives (``U_fn = 0``), or as a Python callable in ``PY_DRIVE[0]``
-called through numba's object mode (``U_fn = 1``), a slower path.
+A non-finite value (state, derivative or drive) ends the run with status
+:data:`NONFINITE` and the state and time where it appeared.
 """
 
-import cmath
 import math
+from typing import NamedTuple
 
 import numpy as np
-from numba import njit, objmode
-from scipy.integrate import RK45
+from numba import njit
 
-from ..model.plant import NSTATE, SKID, STICK, derivs, position, skid_bristle
+from ..model.plant import NPACK, NSTATE, PACK_INDEX, STICK
+from . import _dopri
+from ._dopri import drive_at, error_ratio, rhs_row, rk_step, dense_state
+from ._events import apply_switch, event_value, first_nonfinite, locate_in_step, step_to_root
+from ._output import NROWS, grow, store
+from ._stick import state_at, stick_samples, stick_segment
 
-_A = np.zeros((7, 7))
-_A[:6, :5] = RK45.A
-_A[6, :6] = RK45.B
-_C = np.append(RK45.C, 1.0)
-_B = np.asarray(RK45.B, dtype=float)
-_E = np.asarray(RK45.E, dtype=float)
-_P = np.asarray(RK45.P, dtype=float)
-
-# indices of p used here (see plant.pack)
-_RS, _N, _MUS, _TGAIN, _PGAIN = 13, 14, 19, 23, 24
+_N, _MUS = PACK_INDEX["N"], PACK_INDEX["mu_s"]
+_STICK = int(STICK)  # a plain integer inside the kernel
 
 # status codes
-OK, MAX_EVENTS, MAX_STEPS, STEP_TOO_SMALL = 0, 1, 2, 3
+OK, MAX_EVENTS, MAX_STEPS, STEP_TOO_SMALL, NONFINITE = 0, 1, 2, 3, 4
+# entries of the stats vector
+(S_NFEV, S_NACCEPT, S_NREJECT, S_NROOT, S_NEVENTS, S_STATUS, S_NSAMPLES, S_NLIN, S_BAD_STATE, S_BAD_T0,
+ S_BAD_T1) = range(11)
+NSTATS = 11
+#: Consecutive non-finite trial steps (each a fifth of the last) before a run gives up.
+MAX_NONFINITE_TRIES = 8
+
+
+class Problem(NamedTuple):
+    """What the kernel integrates: the plant, the drive, the tolerances and limits."""
+
+    p: np.ndarray  #: packed parameters, order plant.PACK_FIELDS
+    kt: np.ndarray  #: drive knot times (s), non-decreasing, kt[0] = start, kt[-1] = end
+    ku: np.ndarray  #: drive voltage at the knots (V)
+    py: bool  #: the drive is the Python callable on this thread's stack (kt, ku: the ends only)
+    rtol: float
+    atol: np.ndarray  #: per state, shape (NSTATE,)
+    max_step: float  #: s
+    max_events: int
+    max_steps: int
+
+
+class Modal(NamedTuple):
+    """The modal form of the linear stick phase (see ``_stick``); ``use`` False: none."""
+
+    use: bool
+    lam: np.ndarray
+    V: np.ndarray
+    Vinv: np.ndarray
+    beta: np.ndarray
+    qT: np.ndarray
+    dT: float
+    act: np.ndarray
+    dtmin: float
+
+
+class Start(NamedTuple):
+    """The state a run starts from (the fields of PlantState the kernel needs)."""
+
+    t: float
+    y: np.ndarray
+    phase: int
+    offset: float
+    h: float
+    s_ref: float
+
+
+class Samples(NamedTuple):
+    """Output buffers: times (s), an (NROWS, n) array of rows ``_output.ROWS``, the phase."""
+
+    t: np.ndarray
+    cols: np.ndarray
+    phases: np.ndarray
+
+
+NO_MODAL = Modal(False, np.ones(1, dtype=np.complex128), np.ones((1, 1), dtype=np.complex128),
+                 np.ones((1, 1), dtype=np.complex128), np.ones(1, dtype=np.complex128),
+                 np.ones(1, dtype=np.complex128), 0.0, np.zeros(1, dtype=np.int64), 1.0)
 
 
 @njit(cache=True, inline="always")
-def pwl(t, kt, ku):
-    """Piecewise-linear interpolation of the knots (kt, ku) at t; ends held."""
-    n = kt.shape[0]
-    if t <= kt[0]:
-        return ku[0]
-    if t >= kt[n - 1]:
-        return ku[n - 1]
-    i = np.searchsorted(kt, t, side="right") - 1
-    return ku[i] + (ku[i + 1] - ku[i]) * (t - kt[i]) / (kt[i + 1] - kt[i])
-
-
-# A Python drive callable, called through object mode (see simulate).
-PY_DRIVE = [None]
-
-
-def _call_py_drive(t):
-    return float(PY_DRIVE[0](t))
-
-
-@njit
-def _py_drive(t):
-    with objmode(u="float64"):
-        u = _call_py_drive(t)
-    return u
-
-
-@njit(cache=True, inline="always")
-def drive_value(t, U_fn, kt, ku):
-    """U (V) at t: the knots' interpolant, or the Python drive when U_fn is 1."""
-    if U_fn == 1:
-        return _py_drive(t)
-    return pwl(t, kt, ku)
-
-
-@njit(cache=True, inline="always")
-def _f(t, y, phase, p, U_fn, kt, ku, out, row):
-    U = drive_value(t, U_fn, kt, ku)
-    T, dx, dxd = derivs(y, U, phase, p, out, row)
-    return T
+def _segment(kt, ku, k, t):
+    """Index of the drive segment holding t (from k on), its start, start voltage and slope."""
+    nk = kt.shape[0]
+    while k < nk - 2 and kt[k + 1] <= t:
+        k += 1
+    dt = kt[k + 1] - kt[k]
+    r = (ku[k + 1] - ku[k]) / dt if dt > 0 else 0.0
+    return k, kt[k], ku[k], r
 
 
 @njit(cache=True)
-def _rk_step(t, y, h, phase, p, U_fn, kt, ku, K, ynew, ys, A, C):
-    """One DOPRI5 step of size h from (t, y) with K[0] = f(t, y) set. Fills K[1:7], ynew."""
-    n = y.shape[0]
-    for s in range(1, 6):
-        for i in range(n):
-            acc = 0.0
-            for j in range(s):
-                acc += A[s, j] * K[j, i]
-            ys[i] = y[i] + h * acc
-        _f(t + C[s] * h, ys, phase, p, U_fn, kt, ku, K, s)
-    for i in range(n):
-        acc = 0.0
-        for j in range(6):
-            acc += A[6, j] * K[j, i]
-        ynew[i] = y[i] + h * acc
-    return _f(t + h, ynew, phase, p, U_fn, kt, ku, K, 6)
+def _first_bad(K, ynew):
+    # the state whose rate (stage by stage) or whose new value first went non-finite
+    for j in range(K.shape[0]):
+        for i in range(K.shape[1]):
+            if not math.isfinite(K[j, i]):
+                return i
+    return max(first_nonfinite(ynew), 0)
 
 
 @njit(cache=True)
-def _event_value(phase, T_end, ynew, s_ref, muN):
-    # > 0 while the phase goes on; <= 0 once its switching condition is met.
-    if phase == 0:
-        return muN - abs(T_end)
-    return s_ref * ynew[1]
+def integrate(pb, md, st, smp):  # noqa: C901 - the hybrid loop: one piece, its branches documented inline
+    """Integrate the hybrid plant from st.t to pb.kt[-1].
 
-
-@njit(cache=True)
-def _sign(x):
-    return 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
-
-
-@njit(cache=True, inline="always")
-def _lin_eval(tau, w, p0, p1, lam, na, zt):
-    for m in range(na):
-        zt[m] = w[m] * cmath.exp(lam[m] * tau) + p0[m] + p1[m] * tau
-
-
-@njit(cache=True)
-def _lin_T(tau, w, p0, p1, lam, qT, dT, U0, r, na, zt):
-    _lin_eval(tau, w, p0, p1, lam, na, zt)
-    acc = 0.0
-    for m in range(na):
-        acc += (qT[m] * zt[m]).real
-    return acc + dT * (U0 + r * tau)
-
-
-@njit(cache=True)
-def _lin_state(tau, w, p0, p1, lam, V, na, zt, act, y):
-    _lin_eval(tau, w, p0, p1, lam, na, zt)
-    for i in range(na):
-        acc = 0.0
-        for m in range(na):
-            acc += (V[i, m] * zt[m]).real
-        y[act[i]] = acc
-
-
-@njit(cache=True)
-def _stick_segment(t, t_stop, y, U0, U1, muN, lam, V, Vinv, beta, qT, dT, act, dtmin, w, p0, p1, zt, cnt):
-    """Propagate the linear stick phase over [t, t_stop] (U affine there).
-
-    Returns (tau_end, event, T_end): event is True when |T| reached mu_s N at
-    t + tau_end. The modal amplitudes w and particular solution p0 + p1 tau
-    are left in w, p0, p1 for the caller's output samples; y is not touched.
-    """
-    na = lam.shape[0]
-    L = t_stop - t
-    r = (U1 - U0) / L
-    for m in range(na):
-        z0 = 0.0 + 0.0j
-        for i in range(na):
-            z0 += Vinv[m, i] * y[act[i]]
-        p1[m] = -beta[m] * r / lam[m]
-        p0[m] = (p1[m] - beta[m] * U0) / lam[m]
-        w[m] = z0 - p0[m]
-    alpha = dT * U0
-    slope = dT * r
-    for m in range(na):
-        alpha += (qT[m] * p0[m]).real
-        slope += (qT[m] * p1[m]).real
-    tau = 0.0
-    d = L
-    g_prev = muN - abs(_lin_T(0.0, w, p0, p1, lam, qT, dT, U0, r, na, zt))
-    while tau < L:
-        if d > L - tau:
-            d = L - tau
-        # bound of |T| over [tau, tau + d]
-        bnd = max(abs(alpha + slope * tau), abs(alpha + slope * (tau + d)))
-        for m in range(na):
-            s = lam[m].real
-            bnd += abs(qT[m] * w[m]) * math.exp(s * (tau if s <= 0 else tau + d))
-        cnt[0] += 1
-        if bnd < muN:
-            tau += d
-            d *= 2.0
-            continue
-        if d > dtmin:
-            d = max(dtmin, 0.25 * d)
-            continue
-        g = muN - abs(_lin_T(tau + d, w, p0, p1, lam, qT, dT, U0, r, na, zt))
-        cnt[0] += 1
-        if g > 0.0:
-            tau += d
-            g_prev = g
-            continue
-        # crossing in (tau, tau + d]: Illinois
-        lo = tau
-        glo = g_prev
-        hi = tau + d
-        ghi = g
-        side = 0
-        for _ in range(200):
-            if hi - lo <= 1e-15 + 4e-16 * abs(t):
-                break
-            th = (lo * ghi - hi * glo) / (ghi - glo)
-            if not (lo < th < hi):
-                th = 0.5 * (lo + hi)
-            gm = muN - abs(_lin_T(th, w, p0, p1, lam, qT, dT, U0, r, na, zt))
-            cnt[0] += 1
-            if gm <= 0.0:
-                hi = th
-                ghi = gm
-                if side == -1:
-                    glo *= 0.5
-                side = -1
-            else:
-                lo = th
-                glo = gm
-                if side == 1:
-                    ghi *= 0.5
-                side = 1
-        return hi, True, _lin_T(hi, w, p0, p1, lam, qT, dT, U0, r, na, zt)
-    return L, False, _lin_T(L, w, p0, p1, lam, qT, dT, U0, r, na, zt)
-
-
-@njit(cache=True, inline="always")
-def _store(io, t, yint, U, phase, offset, p, out_y, out_U, out_T, out_pos, out_phase, dtmp):
-    Ts, dxs, dxds = derivs(yint, U, phase, p, dtmp, 0)
-    for i in range(yint.shape[0]):
-        out_y[io, i] = yint[i]
-    out_y[io, 2] = dxs
-    out_y[io, 3] = dxds
-    out_U[io] = U
-    out_T[io] = Ts
-    out_pos[io] = position(offset, yint[0], dxs, phase, p)
-    out_phase[io] = phase
-
-
-@njit(cache=True)
-def integrate(
-    t0, t_end, y0, phase0, offset0, h0, s_ref0,
-    p, U_fn, kt, ku, breaks,
-    rtol, atol, max_step, max_events, max_steps,
-    t_out, out_y, out_U, out_T, out_pos, out_phase,
-    ev_t, ev_kind, ev_Tb, ev_Ta,
-    A, C, E, P, stats,
-    use_lin, lam, V, Vinv, beta, qT, dT, act, dtmin,
-):
-    """Integrate the hybrid plant from t0 to t_end. Returns the end state.
-
-    Output arrays are filled at the times t_out (sorted, within [t0, t_end]).
-    Events (ev_*): kind 1 stick->skid, 2 skid->stick, 3 V_I reversal while the
-    skid goes on. stats: [nfev, naccept, nreject, nroot_steps, nevents,
-    status, nsamples, n_linear_checks].
+    Returns ((t, y, phase, offset, h, s_ref) at the end, event times and T
+    before / after (3, n), event kinds (n,), stats (see S_*)). Samples are
+    written into smp at the times smp.t (sorted, within the run).
     """
     n = NSTATE
-    y = y0.copy()
-    phase = phase0
-    offset = offset0
-    s_ref = s_ref0
+    p, kt, ku, py, rtol, atol = pb.p, pb.kt, pb.ku, pb.py, pb.rtol, pb.atol
+    t_out, cols, phases = smp.t, smp.cols, smp.phases
+    nout = t_out.shape[0]
+    t_end = kt[kt.shape[0] - 1]
+    y = st.y.copy()
+    phase, offset, s_ref, h_prop = st.phase, st.offset, st.s_ref, st.h
     K = np.zeros((7, n))
     Kt = np.zeros((7, n))
     ynew = np.zeros(n)
     ys = np.zeros(n)
-    ytr = np.zeros(n)
     yint = np.zeros(n)
     dtmp = np.zeros((1, n))
-    na = lam.shape[0]
-    wl = np.zeros(na, dtype=np.complex128)
-    p0l = np.zeros(na, dtype=np.complex128)
-    p1l = np.zeros(na, dtype=np.complex128)
-    ztl = np.zeros(na, dtype=np.complex128)
+    q = np.zeros(7)
+    na = md.lam.shape[0]
+    w = np.zeros(na, dtype=np.complex128)
+    p0 = np.zeros(na, dtype=np.complex128)
+    p1 = np.zeros(na, dtype=np.complex128)
+    zt = np.zeros(na, dtype=np.complex128)
+    e = np.zeros(na, dtype=np.complex128)
+    E = np.zeros(na, dtype=np.complex128)
     cnt = np.zeros(1)
+    stats = np.zeros(NSTATS)
+    cap = max(1, min(pb.max_events, 16 + 2 * kt.shape[0]))
+    ev_f = np.empty((3, cap))
+    ev_k = np.empty(cap, dtype=np.int64)
+    nev = 0
     muN = p[_MUS] * p[_N]
-    t = t0
-    T_cur = _f(t, y, phase, p, U_fn, kt, ku, K, 0)
+    t = st.t
+    k, ts, u0, r = _segment(kt, ku, 0, t)
+    status = OK
+    bad = first_nonfinite(y)
+    if bad >= 0:
+        status = NONFINITE
+        stats[S_BAD_STATE], stats[S_BAD_T0], stats[S_BAD_T1] = bad, t, t
+    T_cur = rhs_row(t, y, phase, p, py, ts, u0, r, K, 0)
     nfev = 1
     naccept = 0
     nreject = 0
     nroot = 0
-    nev = 0
-    status = OK
-    h_prop = h0
+    n_bad_tries = 0
     io = 0
-    nout = t_out.shape[0]
-    ib = 0
-    nb = breaks.shape[0]
     while io < nout and t_out[io] <= t:
-        _store(io, t, y, drive_value(t, U_fn, kt, ku), phase, offset, p, out_y, out_U, out_T, out_pos,
-               out_phase, dtmp)
+        store(io, y, drive_at(t, py, ts, u0, r), phase, offset, p, cols, phases, dtmp)
         io += 1
-    while t < t_end:
-        if naccept + nreject >= max_steps:
+    while status == OK and t < t_end:
+        if naccept + nreject >= pb.max_steps:
             status = MAX_STEPS
             break
-        while ib < nb and breaks[ib] <= t:
-            ib += 1
-        t_stop = t_end
-        if ib < nb and breaks[ib] < t_end:
-            t_stop = breaks[ib]
+        if kt[k + 1] <= t:
+            k, ts, u0, r = _segment(kt, ku, k, t)
+        t_stop = kt[k + 1]
         switched = False
-        if use_lin and phase == STICK:
-            U0 = drive_value(t, U_fn, kt, ku)
-            U1 = drive_value(t_stop, U_fn, kt, ku)
-            tau, switched, T_end = _stick_segment(t, t_stop, y, U0, U1, muN, lam, V, Vinv, beta, qT, dT,
-                                                  act, dtmin, wl, p0l, p1l, ztl, cnt)
+        T_end = 0.0
+        if md.use and phase == _STICK:
+            # exact linear stick over the rest of the segment, or up to |T| = mu_s N
+            U0 = u0 + r * (t - ts)
+            tau, switched, T_end = stick_segment(t, t_stop - t, y, U0, ku[k + 1], muN, md, w, p0, p1, zt, cnt)
             t_new = t + tau if switched else t_stop
-            r = (U1 - U0) / (t_stop - t)
-            while io < nout and t_out[io] <= t_new:
-                for i in range(n):
-                    yint[i] = y[i]
-                _lin_state(t_out[io] - t, wl, p0l, p1l, lam, V, na, ztl, act, yint)
-                _store(io, t_out[io], yint, U0 + r * (t_out[io] - t), phase, offset, p, out_y, out_U, out_T,
-                       out_pos, out_phase, dtmp)
-                nfev += 1
-                io += 1
-            _lin_state(t_new - t, wl, p0l, p1l, lam, V, na, ztl, act, y)
+            io0 = io
+            io = stick_samples(t, t_new, io, t_out, y, U0, r, md, w, p0, p1, e, E, zt, yint, phase, offset, p,
+                               cols, phases, dtmp)
+            nfev += io - io0
+            state_at(t_new - t, md, w, p0, p1, zt, y)
+            bad = first_nonfinite(y)
+            if bad >= 0 or not math.isfinite(T_end):
+                status = NONFINITE
+                stats[S_BAD_STATE], stats[S_BAD_T0], stats[S_BAD_T1] = bad, t, t_new  # -1: T
+                break
             t = t_new
         else:
-            h = min(h_prop, max_step)
+            h = min(h_prop, pb.max_step)
             hit = False
             if t + h >= t_stop or t_stop - (t + h) < 1e-9 * h:
                 h = t_stop - t
@@ -328,82 +208,44 @@ def integrate(
                 if hit:
                     t = t_stop
                     continue
-                status = STEP_TOO_SMALL
+                # shrinking onto a non-finite value is that value's fault, not the step size's
+                status = NONFINITE if n_bad_tries > 0 else STEP_TOO_SMALL
                 break
-            T_end = _rk_step(t, y, h, phase, p, U_fn, kt, ku, K, ynew, ys, A, C)
+            T_end = rk_step(t, y, h, phase, p, py, ts, u0, r, K, ynew, ys)
             nfev += 6
-            err = 0.0
-            for i in range(n):
-                acc = 0.0
-                for j in range(7):
-                    acc += E[j] * K[j, i]
-                sc = atol[i] + rtol * max(abs(y[i]), abs(ynew[i]))
-                e = abs(h * acc) / sc
-                if e > err:
-                    err = e
+            err = error_ratio(y, ynew, K, h, rtol, atol)
             if err > 1.0:
                 nreject += 1
-                h_prop = h * max(0.2, 0.9 * err ** -0.2)
+                h_prop = h * max(0.2, 0.9 * err ** -0.2)  # a fifth when the trial is not finite
+                if not math.isfinite(err):
+                    n_bad_tries += 1
+                    stats[S_BAD_STATE], stats[S_BAD_T0], stats[S_BAD_T1] = _first_bad(K, ynew), t, t + h
+                    if n_bad_tries >= MAX_NONFINITE_TRIES:
+                        status = NONFINITE
+                        break
                 continue
+            n_bad_tries = 0
             naccept += 1
             fac = 10.0 if err == 0.0 else min(10.0, max(0.2, 0.9 * err ** -0.2))
             h_next = h * fac
             if hit:
                 h_next = max(h_next, h_prop)
-            g1 = _event_value(phase, T_end, ynew, s_ref, muN)
+            g1 = event_value(phase, T_end, ynew[1], s_ref, muN)
             theta_ev = 1.0
             if g1 <= 0.0:
                 switched = True
-                # Illinois on theta in (0, 1]: g(0) > 0, g(1) <= 0.
-                lo = 0.0
-                glo = _event_value(phase, T_cur, y, s_ref, muN)
-                if glo <= 0.0:
-                    glo = 1e-300
-                hi = 1.0
-                ghi = g1
-                side = 0
-                for _ in range(100):
-                    if (hi - lo) * h <= 1e-15 + 4e-16 * abs(t):
-                        break
-                    th = (lo * ghi - hi * glo) / (ghi - glo)
-                    if not (lo < th < hi):
-                        th = 0.5 * (lo + hi)
-                    for i in range(n):
-                        Kt[0, i] = K[0, i]
-                    Ttr = _rk_step(t, y, th * h, phase, p, U_fn, kt, ku, Kt, ytr, ys, A, C)
-                    nfev += 6
-                    nroot += 1
-                    gm = _event_value(phase, Ttr, ytr, s_ref, muN)
-                    if gm <= 0.0:
-                        hi = th
-                        ghi = gm
-                        if side == -1:
-                            glo *= 0.5
-                        side = -1
-                    else:
-                        lo = th
-                        glo = gm
-                        if side == 1:
-                            ghi *= 0.5
-                        side = 1
-                theta_ev = hi
-                for i in range(n):
-                    Kt[0, i] = K[0, i]
-                T_end = _rk_step(t, y, hi * h, phase, p, U_fn, kt, ku, Kt, ynew, ys, A, C)
-                nfev += 6
+                g0 = event_value(phase, T_cur, y[1], s_ref, muN)
+                th = locate_in_step(t, y, h, K, g0, g1, phase, p, py, ts, u0, r, s_ref, muN, q, yint, dtmp)
+                theta_ev, T_end, nst = step_to_root(t, y, h, th, g0, K, Kt, ynew, ys, phase, p, py, ts, u0, r,
+                                                    muN)
+                nfev += 6 * nst
+                nroot += nst
                 h_next = min(h_next, max(h * theta_ev, 1e-3 * h))
             t_new = t + theta_ev * h
-            # outputs in (t, t_new] from the dense output of this step
+            # samples in (t, t_new] from the dense output of this step
             while io < nout and t_out[io] <= t_new:
-                th = (t_out[io] - t) / h
-                for i in range(n):
-                    acc = 0.0
-                    for j in range(7):
-                        q = th * (P[j, 0] + th * (P[j, 1] + th * (P[j, 2] + th * P[j, 3])))
-                        acc += K[j, i] * q
-                    yint[i] = y[i] + h * acc
-                _store(io, t_out[io], yint, drive_value(t_out[io], U_fn, kt, ku), phase, offset, p, out_y,
-                       out_U, out_T, out_pos, out_phase, dtmp)
+                dense_state((t_out[io] - t) / h, y, K, h, q, yint)
+                store(io, yint, drive_at(t_out[io], py, ts, u0, r), phase, offset, p, cols, phases, dtmp)
                 nfev += 1
                 io += 1
             t = t_new
@@ -415,45 +257,84 @@ def integrate(
                     K[0, i] = K[6, i]
                 T_cur = T_end
         if switched:
-            # the switching rules of docs/model.md §8
-            kind = 0
-            T_before = T_end
-            if phase == STICK:
-                y[4] = skid_bristle(T_end, y[1], p)
-                offset = offset + p[_PGAIN] * y[0]  # C freezes where it is
-                phase = SKID
-                kind = 1
-            else:
-                Td = _f(t, y, STICK, p, U_fn, kt, ku, dtmp, 0)
-                nfev += 1
-                if abs(Td) < muN:
-                    offset = offset - p[_PGAIN] * y[0]
-                    phase = STICK
-                    kind = 2
-                else:
-                    kind = 3
-            T_cur = _f(t, y, phase, p, U_fn, kt, ku, K, 0)
-            nfev += 1
-            if phase == SKID:
-                s_ref = _sign(y[1]) if kind == 1 else 0.0
-                if s_ref == 0.0:
-                    s_ref = _sign(K[0, 1])
-            else:
-                s_ref = 0.0
-            if nev >= max_events:
+            kind, phase, offset, s_ref, T_cur, nf = apply_switch(t, y, T_end, phase, offset, p, py, ts, u0, r,
+                                                                 muN, K, dtmp)
+            nfev += nf
+            if nev >= pb.max_events:
                 status = MAX_EVENTS
                 break
-            ev_t[nev] = t
-            ev_kind[nev] = kind
-            ev_Tb[nev] = T_before
-            ev_Ta[nev] = T_cur
+            if nev == cap:
+                cap = min(2 * cap, pb.max_events)
+                ev_f, ev_k = grow(ev_f[:, :nev], ev_k[:nev], cap)
+            ev_f[0, nev] = t
+            ev_f[1, nev] = T_end
+            ev_f[2, nev] = T_cur
+            ev_k[nev] = kind
             nev += 1
-    stats[0] = nfev
-    stats[1] = naccept
-    stats[2] = nreject
-    stats[3] = nroot
-    stats[4] = nev
-    stats[5] = status
-    stats[6] = io
-    stats[7] = cnt[0]
-    return t, y, phase, offset, h_prop, s_ref
+    stats[S_NFEV] = nfev
+    stats[S_NACCEPT] = naccept
+    stats[S_NREJECT] = nreject
+    stats[S_NROOT] = nroot
+    stats[S_NEVENTS] = nev
+    stats[S_STATUS] = status
+    stats[S_NSAMPLES] = io
+    stats[S_NLIN] = cnt[0]
+    return (t, y, phase, offset, h_prop, s_ref), ev_f[:, :nev], ev_k[:nev], stats
+
+
+def _check(name, a, shape, dtype):
+    if not isinstance(a, np.ndarray) or a.dtype != dtype or a.shape != shape or not a.flags.c_contiguous:
+        got = (getattr(a, "shape", None), getattr(a, "dtype", type(a).__name__))
+        raise ValueError(f"kernel argument `{name}` must be a C-contiguous {dtype} array of shape {shape}, "
+                         f"got {got}")
+
+
+def run(pb, md, st, smp, drive=None):
+    """Check every array the kernel reads against the sizes it assumes, then call :func:`integrate`.
+
+    `drive` is the Python callable when ``pb.py`` (pushed on this thread's
+    drive stack for the call, so runs in other threads and nested runs keep
+    their own).
+    """
+    nk = pb.kt.shape[0] if isinstance(pb.kt, np.ndarray) else 0
+    _check("p", pb.p, (NPACK,), np.float64)
+    if nk < 2:
+        raise ValueError("kernel argument `kt` must hold at least the two ends of the run")
+    _check("kt", pb.kt, (nk,), np.float64)
+    _check("ku", pb.ku, (nk,), np.float64)
+    _check("atol", pb.atol, (NSTATE,), np.float64)
+    _check("y", st.y, (NSTATE,), np.float64)
+    if not (pb.kt[0] == st.t and np.all(np.diff(pb.kt) >= 0)):
+        raise ValueError("kernel argument `kt` must start at the start time and be non-decreasing")
+    na = md.lam.shape[0]
+    _check("lam", md.lam, (na,), np.complex128)
+    for name, a in (("V", md.V), ("Vinv", md.Vinv)):
+        _check(name, a, (na, na), np.complex128)
+    for name, a in (("beta", md.beta), ("qT", md.qT)):
+        _check(name, a, (na,), np.complex128)
+    _check("act", md.act, (na,), np.int64)
+    if md.use and not (np.all((md.act >= 0) & (md.act < NSTATE)) and md.dtmin > 0):
+        raise ValueError("kernel argument `act` must index states and `dtmin` be positive")
+    nout = smp.t.shape[0]
+    _check("t_out", smp.t, (nout,), np.float64)
+    _check("cols", smp.cols, (NROWS, nout), np.float64)
+    _check("phases", smp.phases, (nout,), np.int64)
+    if st.phase not in (0, 1):
+        raise ValueError(f"kernel argument `phase` must be 0 (stick) or 1 (skid), got {st.phase!r}")
+    # the scalars as the types the kernel was compiled for (no second compilation)
+    pb = pb._replace(py=bool(pb.py), rtol=float(pb.rtol), max_step=float(pb.max_step),
+                     max_events=int(pb.max_events), max_steps=int(pb.max_steps))
+    st = st._replace(t=float(st.t), phase=int(st.phase), offset=float(st.offset), h=float(st.h),
+                     s_ref=float(st.s_ref))
+    if pb.py != (drive is not None):
+        raise ValueError("a Python drive is passed exactly when `py` is set")
+    if not pb.py:
+        return integrate(pb, md, st, smp)
+    stack = getattr(_dopri.DRIVES, "stack", None)
+    if stack is None:
+        stack = _dopri.DRIVES.stack = []
+    stack.append(drive)
+    try:
+        return integrate(pb, md, st, smp)
+    finally:
+        stack.pop()

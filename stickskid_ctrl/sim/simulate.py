@@ -25,8 +25,7 @@ import numpy as np
 from .._validate import check_real
 from ..model.params import Parameters, check_mode, check_params
 from ..model.plant import NSTATE, STATE_NAMES, STICK, Phase, SwitchKind, pack, stick_matrices
-from . import _checks, _engine
-from .clock import first_sample, last_sample
+from . import _checks, _engine, _output
 from .drive import as_drive
 from .lti import modal_form
 
@@ -238,37 +237,32 @@ def _default_atol(params, u_ref, rtol):
 #: Drive periods per piece of a long run with output="periods" (or progress=True).
 _CHUNK_PERIODS = 2000
 
-_NO_LIN = (
-    False,
-    np.ones(1, dtype=np.complex128),
-    np.ones((1, 1), dtype=np.complex128),
-    np.ones((1, 1), dtype=np.complex128),
-    np.ones(1, dtype=np.complex128),
-    np.ones(1, dtype=np.complex128),
-    0.0,
-    np.zeros(1, dtype=np.int64),
-    1.0,
-)
+@functools.lru_cache(maxsize=256)
+def _setup(params, mode, u_ref, rtol, stick_solver, py):
+    # Everything a run needs that depends only on these (hashable) arguments, once:
+    # the packed parameters, the default absolute tolerances, the stick's modal form.
+    p = pack(params, mode)
+    return p, _default_atol(params, u_ref, rtol), _stick_modal(params, mode, u_ref, stick_solver, py)
 
 
-def _stick_modal(params, mode, u_ref, stick_solver, U_fn):
-    """Modal form of the linear stick phase for the kernel, or _NO_LIN."""
+def _stick_modal(params, mode, u_ref, stick_solver, py):
+    """Modal form of the linear stick phase for the kernel, or _engine.NO_MODAL."""
     if stick_solver not in ("auto", "linear", "rk"):
         raise ValueError(f"`stick_solver` must be 'auto', 'linear' or 'rk', got {stick_solver!r}")
     if stick_solver == "rk":
-        return _NO_LIN
-    if U_fn != 0:
+        return _engine.NO_MODAL
+    if py:
         if stick_solver == "linear":
             raise ValueError("`stick_solver` = 'linear' needs a piecewise-linear drive (Sawtooth, PiecewiseLinear)")
-        return _NO_LIN
+        return _engine.NO_MODAL
     phi_peak = params.q33 * params.d33 * u_ref / params.ri
     if stick_solver == "auto" and phi_peak > 1e-3:
-        return _NO_LIN
+        return _engine.NO_MODAL
     modal, cond = _modal_form(params, mode)
     if modal is None:
         if stick_solver == "linear":
             raise ValueError(f"the linear stick model is not diagonalisable (cond {cond:.3g}); use 'rk'")
-        return _NO_LIN
+        return _engine.NO_MODAL
     return modal
 
 
@@ -284,9 +278,9 @@ def _modal_form(params, mode):
     qT = gain * (c @ V)
     w = np.max(np.abs(lam))
     dtmin = 2 * math.pi / w / 32 if np.any(np.abs(lam.imag) > 0) else 1.0 / w / 32
-    modal = (True, lam.astype(np.complex128), np.ascontiguousarray(V, dtype=np.complex128),
-             np.ascontiguousarray(Vinv, dtype=np.complex128), beta.astype(np.complex128),
-             qT.astype(np.complex128), float(gain * d), np.asarray(act, dtype=np.int64), float(dtmin))
+    modal = _engine.Modal(True, lam.astype(np.complex128), np.ascontiguousarray(V, dtype=np.complex128),
+                          np.ascontiguousarray(Vinv, dtype=np.complex128), beta.astype(np.complex128),
+                          qT.astype(np.complex128), float(gain * d), np.asarray(act, dtype=np.int64), float(dtmin))
     return modal, cond
 
 
@@ -397,121 +391,95 @@ def simulate(
             raise ValueError("`drive` returned a non-finite voltage")
         u_ref = float(np.max(np.abs(probe)))
     u_ref = max(u_ref, 1.0)
-    if atol is None:
-        atol_v = _default_atol(params, u_ref, rtol)
-    else:
-        atol_v = np.broadcast_to(np.asarray(atol, dtype=float), (NSTATE,)).copy()
-        if not np.all(atol_v > 0) or not np.all(np.isfinite(atol_v)):
-            raise ValueError(f"`atol` = {atol!r} breaks the rule: must be positive and finite")
+    py = not hasattr(drive, "knots")
+    p, atol_v, lin = _setup(params, mode, float(u_ref), float(rtol), stick_solver, py)
+    if atol is not None:
+        atol_v = atol
 
-    # drive knots, breakpoints, and the function the kernel calls
-    if hasattr(drive, "knots"):
-        kt, ku = drive.knots(t0, t_end)
-        breaks = kt[1:].copy()
-        U_fn = 0
+    # drive knots (the kernel steps onto each), or the ends only for a callable
+    if py:
+        kt, ku = np.array([t0, t_end]), np.zeros(2)
     else:
-        kt = np.array([t0, t_end])
-        ku = np.zeros(2)
-        breaks = np.array([t_end])
-        U_fn = 1
-        _engine.PY_DRIVE[0] = drive
+        kt, ku = drive.knots(t0, t_end)
+        kt, ku = np.ascontiguousarray(kt, dtype=np.float64), np.ascontiguousarray(ku, dtype=np.float64)
 
     # output grid (none but the period boundaries and the ends for output="periods")
-    k0 = first_sample(t0, sample_time)
-    k1 = last_sample(t_end, sample_time) if output == "samples" else k0 - 1
-    grid = np.arange(k0, k1 + 1) * sample_time
-    if period is not None:
-        origin = float(getattr(drive, "t0", 0.0))
-        j0 = max(math.ceil((t0 - origin) / period - 1e-9), 0)
-        j1 = math.floor((t_end - origin) / period + 1e-9)
-        bounds = origin + np.arange(j0, j1 + 1) * period
-        bounds = bounds[(bounds >= t0 - 1e-15) & (bounds <= t_end + 1e-15)]
-        bounds = np.clip(bounds, t0, t_end)
-    else:
-        bounds = np.zeros(0)
-    t_out = np.unique(np.concatenate((grid[(grid >= t0) & (grid <= t_end)], bounds, [t0, t_end])))
+    t_out, bounds = _output.sample_grid(t0, t_end, float(sample_time) if output == "samples" else math.inf,
+                                        float(getattr(drive, "t0", 0.0)),
+                                        math.inf if period is None else float(period))
     nout = t_out.size
-    out_y = np.zeros((nout, NSTATE))
-    out_U = np.zeros(nout)
-    out_T = np.zeros(nout)
-    out_pos = np.zeros(nout)
-    out_phase = np.zeros(nout, dtype=np.int64)
+    smp = _engine.Samples(t_out, np.empty((_output.NROWS, nout)), np.empty(nout, dtype=np.int64))
 
     if max_events is None:
         max_events = min(50 * kt.size + 1000, max_samples)
-    ev_t = np.zeros(max_events)
-    ev_kind = np.zeros(max_events, dtype=np.int64)
-    ev_Tb = np.zeros(max_events)
-    ev_Ta = np.zeros(max_events)
-    stats = np.zeros(8)
-    p = pack(params, mode)
-    lin = _stick_modal(params, mode, u_ref, stick_solver, U_fn)
+    pb = _engine.Problem(p, kt, ku, py, float(rtol), atol_v, float(max_step), int(max_events), int(max_steps))
     h0 = initial.h if math.isfinite(initial.h) else min(1e-8, (t_end - t0) / 10)
+    st = _engine.Start(t0, np.array(initial.y, dtype=np.float64), int(initial.phase), float(initial.offset),
+                       float(h0), float(initial.s_ref))
 
     wall = time.perf_counter()
-    try:
-        t_f, y_f, ph_f, off_f, h_f, s_f = _engine.integrate(
-            t0, t_end, np.asarray(initial.y, dtype=np.float64).copy(), int(initial.phase), float(initial.offset),
-            float(h0), float(initial.s_ref),
-            p, U_fn, kt, ku, breaks,
-            float(rtol), atol_v, float(max_step), int(max_events), int(max_steps),
-            t_out, out_y, out_U, out_T, out_pos, out_phase,
-            ev_t, ev_kind, ev_Tb, ev_Ta,
-            _engine._A, _engine._C, _engine._E, _engine._P, stats,
-            *lin,
-        )
-    finally:
-        _engine.PY_DRIVE[0] = None
+    (t_f, y_f, ph_f, off_f, h_f, s_f), ev_f, kinds, stats = _engine.run(pb, lin, st, smp, drive if py else None)
     wall = time.perf_counter() - wall
+    return _result(params, drive, mode, t_out, bounds, smp, (t_f, y_f, ph_f, off_f, h_f, s_f), ev_f, kinds, stats,
+                   lin, wall, max_events, max_steps)
 
-    status = int(stats[5])
-    filled = int(stats[6])
-    nev = int(stats[4])
+
+def _result(params, drive, mode, t_out, bounds, smp, end, ev_f, kinds, stats, lin, wall, max_events, max_steps):
+    """The SimulationResult of a kernel run: views of its buffers, period displacements, the end state."""
+    t_f, y_f, ph_f, off_f, h_f, s_f = end
+    status = int(stats[_engine.S_STATUS])
+    filled = int(stats[_engine.S_NSAMPLES])
     messages = {
         _engine.OK: "The solver reached the end of the run.",
         _engine.MAX_EVENTS: f"Gave up: more than {max_events} phase events (chattering?).",
         _engine.MAX_STEPS: f"Gave up: more than {max_steps} integrator steps.",
         _engine.STEP_TOO_SMALL: "Gave up: the step size fell below the time resolution.",
     }
-    sl = slice(0, filled)
-    pos = out_pos[sl]
-    t_s = t_out[sl]
-    zeros = np.zeros(filled)
+    if status == _engine.NONFINITE:
+        bad = int(stats[_engine.S_BAD_STATE])
+        what = STATE_NAMES[bad] if bad >= 0 else "T"
+        messages[status] = (f"Gave up: {what} or its rate became non-finite between t = "
+                            f"{float(stats[_engine.S_BAD_T0])!r} s and {float(stats[_engine.S_BAD_T1])!r} s, in "
+                            f"{('stick', 'skid')[ph_f]}.")
+    cols = smp.cols[:, :filled]
+    pos = cols[_output.ROW_POS]
+    t_s = t_out[:filled]
     # displacement over each whole period inside the run
     done = bounds[bounds <= t_s[-1]] if filled else bounds[:0]  # a failed run stops early
     if done.size >= 2:
         idx = np.searchsorted(t_s, done)  # the boundaries are samples, inserted exactly
-        pb = pos[idx]
         period_t = t_s[idx][:-1]
-        period_disp = np.diff(pb)
+        period_disp = np.diff(pos[idx])
     else:
         period_t = np.zeros(0)
         period_disp = np.zeros(0)
-    kinds = ev_kind[:nev].copy()
-    final = PlantState(float(t_f), y_f.copy(), Phase(int(ph_f)), float(off_f), float(h_f), float(s_f), mode,
-                       params.position_gain(mode), params, float(drive(float(t_f))))
+    unused = np.broadcast_to(0.0, (filled,))  # the other mode's coordinate: zero, read-only, no memory
+    U_end = float(cols[_output.ROW_U, -1]) if filled and t_s[-1] == t_f else float(drive(float(t_f)))
+    final = PlantState(float(t_f), y_f, Phase(int(ph_f)), float(off_f), float(h_f), float(s_f), mode,
+                       params.position_gain(mode), params, U_end)
     return SimulationResult(
-        t=t_s.copy(),
-        U=out_U[sl].copy(),
-        phi=out_y[sl, 0].copy(),
-        phi_dot=out_y[sl, 1].copy(),
-        dx_C=out_y[sl, 2].copy(),
-        dx_C_dot=out_y[sl, 3].copy(),
-        a=out_y[sl, 4].copy(),
-        x=pos.copy() if mode == "linear" else zeros,
-        theta=pos.copy() if mode == "angular" else zeros.copy(),
-        T=out_T[sl].copy(),
-        phase=out_phase[sl].copy(),
+        t=t_s,
+        U=cols[_output.ROW_U],
+        phi=cols[0],
+        phi_dot=cols[1],
+        dx_C=cols[2],
+        dx_C_dot=cols[3],
+        a=cols[4],
+        x=pos if mode == "linear" else unused,
+        theta=pos if mode == "angular" else unused,
+        T=cols[_output.ROW_T],
+        phase=smp.phases[:filled],
         period_t=period_t,
         period_displacement=period_disp,
-        switch_t=ev_t[:nev].copy(),
+        switch_t=ev_f[0],
         switch_kind=kinds,
-        switch_T_before=ev_Tb[:nev].copy(),
-        switch_T_after=ev_Ta[:nev].copy(),
+        switch_T_before=ev_f[1],
+        switch_T_after=ev_f[2],
         n_switches=int(np.count_nonzero(np.isin(kinds, _SWITCHES))),
-        stats={"nfev": int(stats[0]), "naccept": int(stats[1]), "nreject": int(stats[2]),
-               "nroot": int(stats[3]), "n_linear_checks": int(stats[7]),
-               "stick_solver": "linear" if lin[0] else "rk", "wall_time": wall},
+        stats={"nfev": int(stats[_engine.S_NFEV]), "naccept": int(stats[_engine.S_NACCEPT]),
+               "nreject": int(stats[_engine.S_NREJECT]), "nroot": int(stats[_engine.S_NROOT]),
+               "n_linear_checks": int(stats[_engine.S_NLIN]),
+               "stick_solver": "linear" if lin.use else "rk", "wall_time": wall},
         success=status == _engine.OK,
         message=messages[status],
         final_state=final,
