@@ -42,7 +42,7 @@ from ..model.params import Parameters, check_mode
 from ..sim.drive import Sawtooth
 from .steps import measure_steps
 
-__all__ = ["StepMap", "step_map", "STEP_MAP_FORMAT", "STEP_UNITS"]
+__all__ = ["StepMap", "step_map", "step_points", "write_step_table", "STEP_MAP_FORMAT", "STEP_UNITS"]
 
 #: ``format`` of a step-map sidecar (identification/README.md).
 STEP_MAP_FORMAT = "stickskid-ctrl step map"
@@ -343,6 +343,38 @@ def _check_grid(name, values, unit, positive):
     return v
 
 
+def step_points(plants, mode, drives, periods=6, skip=1, *, workers=None, scheduler=None, progress=False):
+    """Measure a list of points on the campaign runner: the per-period steps of each (plant, drive).
+
+    Parameters
+    ----------
+    plants : sequence of Parameters
+        One per point.
+    mode : {"linear", "angular"}
+    drives : sequence of Sawtooth or None
+        One per point; None for a zero amplitude (no step, not simulated).
+    periods, skip : int
+        Passed to :func:`~stickskid_ctrl.analysis.steps.measure_steps`.
+    workers, scheduler, progress
+        Passed to :func:`stickskid_ctrl.campaign.run_campaign`.
+
+    Returns
+    -------
+    steps : ndarray, shape (n, periods)
+        Every period's step (m or rad), the first `skip` included.
+    skids : ndarray of int, shape (n, periods)
+    reliable : ndarray of bool, shape (n,)
+    reason : ndarray of str (object), shape (n,)
+    """
+    items = [(p, mode, d, int(periods), int(skip)) for p, d in zip(plants, drives)]
+    rows = run_campaign(_point_task, items, workers=workers, scheduler=scheduler, progress=progress)
+    steps = np.array([[r[f"step_{k}"] for k in range(periods)] for r in rows], dtype=float).reshape(-1, periods)
+    skids = np.array([[r[f"skids_{k}"] for k in range(periods)] for r in rows], dtype=int).reshape(-1, periods)
+    reliable = np.array([bool(r["reliable"]) for r in rows], dtype=bool)
+    reason = np.array([r["reason"] or "" for r in rows], dtype=object)
+    return steps, skids, reliable, reason
+
+
 def step_map(params, mode, amplitudes, frequencies=(9800.0,), loads=None, directions=(1, -1), *, periods=6,
              skip=1, drive=None, resolution=0.25, workers=None, scheduler=None, progress=True):
     """Measure the step map of a parameter set on the hybrid plant.
@@ -410,7 +442,7 @@ def step_map(params, mode, amplitudes, frequencies=(9800.0,), loads=None, direct
     if not periods > skip + 1:
         raise ValueError(f"`periods` = {periods!r} breaks the rule: must exceed `skip` + 1 = {skip + 1} "
                          "(a spread needs two steps)")
-    resolution = check_real("resolution", resolution, "positive", lambda v: v > 0, unit="V")
+    resolution = check_real("resolution", resolution, "positive", unit="V")
     template = Sawtooth() if drive is None else drive
     if not isinstance(template, Sawtooth):
         raise TypeError(f"`drive` must be a Sawtooth, got {type(template).__name__}")
@@ -424,14 +456,14 @@ def step_map(params, mode, amplitudes, frequencies=(9800.0,), loads=None, direct
     def drive_of(i, k, A):
         return dataclasses.replace(template, amplitude=float(A), frequency=float(freq[i]), direction=int(dirs[k]))
 
-    items = [(plants[j], mode, drive_of(i, k, A) if A > 0 else None, int(periods), int(skip))
-             for (i, j, k) in curves for A in amp]
-    rows = run_campaign(_point_task, items, workers=workers, scheduler=scheduler, progress=progress)
+    pts = step_points([plants[j] for (i, j, k) in curves for A in amp], mode,
+                      [drive_of(i, k, A) if A > 0 else None for (i, j, k) in curves for A in amp], periods, skip,
+                      workers=workers, scheduler=scheduler, progress=progress)
     shape = (freq.size, load.size, dirs.size, amp.size)
-    steps = np.array([[r[f"step_{p}"] for p in range(periods)] for r in rows]).reshape(*shape, periods)
-    skids = np.array([[r[f"skids_{p}"] for p in range(periods)] for r in rows], dtype=int).reshape(*shape, periods)
-    reliable = np.array([bool(r["reliable"]) for r in rows]).reshape(shape)
-    reason = np.array([r["reason"] or "" for r in rows], dtype=object).reshape(shape)
+    steps = pts[0].reshape(*shape, periods)
+    skids = pts[1].reshape(*shape, periods)
+    reliable = pts[2].reshape(shape)
+    reason = pts[3].reshape(shape)
     kept = steps[..., skip:]
 
     # thresholds: bracket each curve on the grid, then bisect

@@ -1,0 +1,622 @@
+"""The contact identified from measured steps: which friction parameters a step map fixes, and their fit.
+
+The model of a measured step map (:class:`~stickskid_ctrl.StepData`) is the
+hybrid plant itself: each row's mean step is predicted by
+:func:`~stickskid_ctrl.analysis.steps.measure_steps` on the prior with the
+candidate values and the row's load, drive and periods (the rows run on the
+campaign runner, :func:`stickskid_ctrl.campaign.run_campaign`).
+
+**What a step map fixes.** In stick the friction demand is T = m rs phi''
+(docs/model.md §4) and the skid starts when it reaches mu_s N (§8): each
+curve's threshold moves as mu_s N / q33, and the steps just above it with
+mu_s. Far above it the step is rs times the swing of phi, gain q33 d33 A / ri
+(§10), whatever the contact. During a skid the contact point slides but the
+hemisphere is held by the layer: the sliding friction only adds the torque
+rs T to the layer's couple (§6), which turns phi by k rs mu_c N / ri with
+k = q33 e s11 / (2 ri S), a few 1e-10 rad, so mu_c, sigma0, sigma1, sigma2
+and v_s change the steps by parts per million. :func:`contact_identifiability`
+measures this on the data at hand: the Jacobian of the weighted residuals in
+the logarithms of the parameters, its singular values (each the inverse of
+the relative standard error of one combination) and the combinations they
+fix. :func:`identify_contact` refuses to fit a parameter the data leave
+free, naming it and the measurement that would fix it.
+
+**The fit.** The start scales mu_s by the ratio of the measured thresholds
+(the sidecar's, or the middle of each curve's bracket of rows) to the
+prior's, bisected on the hybrid plant, and q33 by the ratio of the steps far
+above the threshold; :func:`scipy.optimize.least_squares` then minimises
+the residuals (step - predicted) / stderr of the rows that step, plus
+predicted / stderr for the rows that do not, in the logarithms of the
+fitted values. Standard errors come from the Jacobian at the optimum and
+the residual variance, cov = s^2 (J^T J)^-1 over the rows that step; 95 %
+intervals are exp(ln v +- 1.96 se).
+
+Examples
+--------
+>>> import numpy as np, dataclasses
+>>> from stickskid_ctrl import Parameters, StepData, step_map, identify_contact
+>>> truth = dataclasses.replace(Parameters.dynamic(), mu_s=0.27)
+>>> m = step_map(truth, "linear", np.linspace(0.0, 60.0, 13), workers=1, progress=False)
+>>> data = StepData.from_map(m, noise=0.02, seed=0)
+>>> res = identify_contact(data, Parameters.dynamic(), fit=("mu_s",), workers=1)
+>>> bool(abs(res.params.mu_s / 0.27 - 1) < 0.05), res.estimates["mu_s"].covers(0.27)
+(True, True)
+>>> identify_contact(data, Parameters.dynamic(), fit=("mu_s", "mu_c"), workers=1)
+Traceback (most recent call last):
+...
+stickskid_ctrl.ident.contact.IdentifiabilityError: these step data leave `mu_c` free ...
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.optimize
+
+from ..analysis.step_map import _threshold_task, step_points
+from ..campaign import run_campaign
+from ..model.params import Parameters
+from .identify import ParameterEstimate, nrmse_fit
+from .stepdata import StepData, read_step_data
+
+__all__ = ["CONTACT_FITTABLE", "ContactIdentification", "Identifiability", "IdentifiabilityError",
+           "contact_identifiability", "identify_contact"]
+
+#: Parameters identify_contact can be asked to fit (the contact's, and the axial gain q33).
+CONTACT_FITTABLE = ("mu_s", "mu_c", "sigma0", "sigma1", "sigma2", "v_s", "q33")
+_UNITS = {"mu_s": "-", "mu_c": "-", "sigma0": "1/m", "sigma1": "s/m", "sigma2": "s/m", "v_s": "m/s", "q33": "-"}
+#: A combination is fixed by the data when its relative standard error is below this (10 %).
+REL_TOL = 0.1
+# relative change of each parameter for the identifiability differences: large enough that the
+# parts-per-million effects of the sliding contact stand above the solver's rounding (1e-8 of a step)
+PROBE = 0.05
+# the least squares' loss: rows more than F_SCALE standard errors off weigh less (soft l1), so that
+# a row whose step a layer's ringing makes jump with the contact does not drag the fit; and the
+# search box around the start (ln units), whose thresholds already match the measured ones
+LOSS, F_SCALE, SEARCH = "soft_l1", 3.0, 0.25
+# a fit whose chi2 / dof exceeds this is reported as failed (its residuals are not the noise)
+CHI2_MAX = 3.0
+# resolution (V) of the thresholds bisected on the model, against which the measured ones are compared
+REF_RESOLUTION = 0.02
+# relative step of the fit's finite differences, in ln(value): small enough to stay on one side of
+# the thresholds, large enough against the solver's tolerance (rtol 1e-6)
+DIFF_STEP = 1e-3
+
+
+def _remedy(name, prior):
+    """The measurement that would fix `name`, with the size of its effect on the steps where useful."""
+    p = prior
+    k = p.q33 * p.e * p.s11 / (2 * p.ri * p.S)
+    dphi = k * p.rs * p.mu_c * p.N / p.ri
+    share = dphi / (p.q33 * p.d33 / p.ri)   # as volts of amplitude
+    texts = {
+        "mu_c": (f"the sliding friction force (T = mu_c N at sliding speeds >> v_s), e.g. a drag test of the "
+                 f"hemisphere on the spindle; positions hardly see it: the sliding torque rs mu_c N turns phi by "
+                 f"{dphi:.2g} rad, the step of {share * 1e3:.2g} mV of amplitude"),
+        "sigma0": ("the presliding stiffness: the tangential force against the few-nanometre displacement before "
+                   "gross sliding, at forces below mu_s N"),
+        "sigma1": "the presliding damping: the decay of the contact's tangential vibration in stick",
+        "sigma2": "the friction force against sliding speed (a Stribeck curve up to well above v_s)",
+        "v_s": "the friction force against sliding speed around v_s (a Stribeck curve)",
+        "mu_s": ("steps within about 30 % above each curve's threshold, or the thresholds themselves "
+                 "(they move as mu_s N / q33)"),
+        "q33": "steps far above the threshold at two or more amplitudes (their slope is gain q33 d33 / ri)",
+    }
+    return texts[name]
+
+
+class IdentifiabilityError(ValueError):
+    """A parameter asked for is left free by the data.
+
+    Attributes
+    ----------
+    free : tuple of str
+        The parameters refused.
+    report : Identifiability
+    """
+
+    def __init__(self, free, report, message):
+        self.free = tuple(free)
+        self.report = report
+        super().__init__(message)
+
+
+@dataclass(frozen=True)
+class Identifiability:
+    """What a step map fixes: singular values of the weighted Jacobian in ln(parameter).
+
+    Attributes
+    ----------
+    names : tuple of str
+        Parameters probed (the columns).
+    singular_values : ndarray, shape (p,)
+        Decreasing; ``1 / s`` is the relative standard error of the
+        combination ``directions[i]`` (with weights 1 / stderr).
+    directions : ndarray, shape (p, p)
+        Row i: the exponents of the combination prod(v ** e) that
+        ``singular_values[i]`` measures (unit vector, largest entry positive).
+    relative_stderr : ndarray, shape (p,)
+        Relative standard error of each parameter: for a fixed one with the
+        weak combinations held, for a free one with everything free.
+    sensitivity : ndarray, shape (p,)
+        Largest change of a predicted step per relative change of each
+        parameter, over the rows, relative to the largest step of the row's curve.
+    fixed, free : tuple of str
+        A parameter is free when more than half of it (the norm of its
+        exponents) lies in the combinations the data fix worse than `tol`.
+    tol : float
+    """
+
+    names: tuple
+    singular_values: np.ndarray
+    directions: np.ndarray
+    relative_stderr: np.ndarray
+    sensitivity: np.ndarray
+    fixed: tuple
+    free: tuple
+    tol: float
+
+    def combinations(self) -> list:
+        """Each combination as text, ``"mu_s^+0.71 q33^-0.70: 1.2 %"``, best fixed first."""
+        out = []
+        for s, v in zip(self.singular_values, self.directions):
+            terms = " ".join(f"{n}^{e:+.2f}" for n, e in zip(self.names, v) if abs(e) >= 0.05)
+            rel = 1.0 / s if s > 0 else math.inf
+            out.append(f"{terms}: {100 * rel:.3g} %" + ("" if rel < self.tol else " (free)"))
+        return out
+
+    def __str__(self):
+        lines = [f"{'':>7} {'rel. stderr':>12} {'max d ln step / d ln p':>24}"]
+        for n, se, sens in zip(self.names, self.relative_stderr, self.sensitivity):
+            lines.append(f"{n:>7} {100 * se:11.3g}% {sens:24.3g}{'' if se < self.tol else '   free'}")
+        lines.append("combinations (singular directions): " + "; ".join(self.combinations()))
+        return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class ContactIdentification:
+    """Result of :func:`identify_contact`.
+
+    Attributes
+    ----------
+    fitted : tuple of str
+    estimates : dict of str -> ParameterEstimate
+        Value, standard error and 95 % interval of each fitted parameter.
+    covariance : ndarray, shape (p, p)
+        Covariance of the logarithms of the fitted values.
+    params : Parameters
+        The prior with the fitted values (its N is the prior's; the rows carry their loads).
+    initial : Parameters
+        The start of the least squares (thresholds and far steps scaled).
+    identifiability : Identifiability
+        At the start, for the parameters asked for.
+    data : StepData
+    predicted : ndarray, shape (n,)
+        The fitted plant's mean step per row (m or rad).
+    residuals : ndarray, shape (n,)
+        (step - predicted) / stderr per row (for rows that do not step: -predicted / the curve's typical stderr).
+    fit_per_curve : dict of (frequency, load, direction) -> float
+        NRMSE fit (%) of the rows that step, per curve.
+    chi2 : float
+        Sum of the squared residuals of the rows that step, over their number minus the parameters.
+    nfev : int
+        Evaluations of the whole map.
+    fit_time : float
+        Wall time (s).
+    success : bool
+    message : str
+    """
+
+    fitted: tuple
+    estimates: dict
+    covariance: np.ndarray
+    params: Parameters
+    initial: Parameters
+    identifiability: Identifiability
+    data: StepData
+    predicted: np.ndarray
+    residuals: np.ndarray
+    fit_per_curve: dict
+    chi2: float
+    nfev: int
+    fit_time: float
+    success: bool
+    message: str
+
+    def table(self) -> str:
+        """The estimates, the identifiability and the fit per curve as text."""
+        lines = [f"{'':>7} {'value':>12} {'std err':>10}   {'95 % interval':<28} unit"]
+        for k, e in self.estimates.items():
+            lines.append(f"{k:>7} {e.value:12.6g} {e.stderr:10.3g}   [{e.ci95[0]:.6g}, {e.ci95[1]:.6g}]"
+                         f"{'':<4} {e.unit}")
+        lines += ["", str(self.identifiability), ""]
+        for (f, n, d), fit in self.fit_per_curve.items():
+            lines.append(f"curve {f:g} Hz, {n:g} N, direction {d:+d}: fit {fit:.2f} %")
+        lines.append(f"chi2 / dof {self.chi2:.3g}; {self.nfev} map evaluations, {self.fit_time:.1f} s; {self.message}")
+        return "\n".join(lines)
+
+    def __str__(self):
+        return self.table()
+
+    def plot(self, fig=None):
+        """Measured steps (95 % bars) and the fitted plant's, per curve, with the residuals; return the figure."""
+        import matplotlib.pyplot as plt
+
+        if fig is None:
+            fig = plt.figure(figsize=(8, 6))
+        ax, axr = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+        d = self.data
+        scale, unit = (1e9, "nm") if d.mode == "linear" else (1e6, "urad")
+        for f, n, direction, rows in d.curve_keys():
+            line, = ax.plot(d.amplitude[rows], self.predicted[rows] * scale, "-",
+                            label=f"{f:g} Hz, {n:g} N, {direction:+d}")
+            ax.errorbar(d.amplitude[rows], d.step[rows] * scale, yerr=1.96 * d.stderr[rows] * scale, fmt="o",
+                        ms=3, color=line.get_color(), mfc="none")
+            axr.plot(d.amplitude[rows], self.residuals[rows], "o", ms=3, color=line.get_color())
+        ax.set_ylabel(f"step ({unit})")
+        ax.set_title("measured (points, 95 %) and fitted plant (lines)")
+        ax.legend(fontsize=7)
+        axr.axhline(0.0, color="k", lw=0.5)
+        axr.set_ylabel("residual / stderr")
+        axr.set_xlabel("amplitude (V)")
+        fig.tight_layout()
+        return fig
+
+
+# ------------------------------------------------------------------ model
+class _Model:
+    """Predicted mean steps of every row for candidate values, each map evaluated once."""
+
+    def __init__(self, data, prior, names, workers, progress):
+        self.data, self.prior, self.names = data, prior, tuple(names)
+        self.workers, self.progress = workers, progress
+        self.cache = {}
+        self.nfev = 0
+        self.th_pred = None
+        self.steps = data.steps_reliably
+        self.sigma = _noise_model(data)
+
+    def plant(self, values, load=None):
+        f = dict(zip(self.names, (float(v) for v in values)))
+        mu_s, mu_c = f.get("mu_s", self.prior.mu_s), f.get("mu_c", self.prior.mu_c)
+        if mu_c > mu_s:  # Coulomb friction follows static friction down (mu_c <= mu_s)
+            f["mu_c"] = mu_s
+        p = dataclasses.replace(self.prior, **f)
+        return p if load is None else dataclasses.replace(p, N=float(load))
+
+    def predict(self, values):
+        key = tuple(float(v) for v in values)
+        if key not in self.cache:
+            d = self.data
+            plants, drives = [], []
+            by_load = {}
+            for r in range(d.amplitude.size):
+                load = float(d.load[r])
+                if load not in by_load:
+                    by_load[load] = self.plant(values, load)
+                plants.append(by_load[load])
+                drives.append(dataclasses.replace(d.drive, amplitude=float(d.amplitude[r]),
+                                                  frequency=float(d.frequency[r]), direction=int(d.direction[r]),
+                                                  t0=0.0) if d.amplitude[r] > 0 else None)
+            periods = int(d.skip + np.max(d.periods))
+            steps, _, reliable, _ = step_points(plants, d.mode, drives, periods, d.skip, workers=self.workers,
+                                                progress=self.progress)
+            kept = steps[:, d.skip:]
+            mean = np.array([kept[r, :d.periods[r]].mean() for r in range(d.amplitude.size)])
+            self.cache[key] = (np.nan_to_num(mean), reliable)
+            self.nfev += 1
+        return self.cache[key]
+
+    def set_thresholds(self, values, predicted, measured):
+        """Thresholds (V) predicted at `values` per curve, and the measured (centre V, resolution V or None)."""
+        self.th_ref = dict(zip(self.names, values))
+        self.th_pred = np.asarray(predicted, dtype=float)
+        use = [m[1] is not None for m in measured]
+        self.th_use = np.array(use, dtype=bool)
+        self.th_meas = np.array([m[0] for m in measured])
+        # a bisection's error is uniform over its resolution (sd res / sqrt(12)); curves whose thresholds
+        # are alike share their bisection path and so their error: together they weigh as one curve
+        res = np.array([m[1] if m[1] is not None else 0.0 for m in measured])
+        self.th_sigma = np.maximum(res, REF_RESOLUTION) / math.sqrt(12.0) * math.sqrt(max(int(np.sum(use)), 1))
+
+    def thresholds(self, values):
+        """Each curve's threshold (V) at `values`: the reference scaled as mu_s / q33 (docs/model.md §8)."""
+        v = dict(zip(self.names, values))
+        scale = v.get("mu_s", 1.0) / self.th_ref.get("mu_s", 1.0) * self.th_ref.get("q33", 1.0) / v.get("q33", 1.0)
+        return self.th_pred * scale
+
+    def residuals(self, values):
+        mean, _ = self.predict(values)
+        target = np.where(self.steps, self.data.step, 0.0)
+        r = (target - mean) / self.sigma
+        if self.th_pred is None or not self.th_use.any():
+            return r
+        th = (self.th_meas - self.thresholds(values)) / self.th_sigma
+        return np.concatenate((r, th[self.th_use]))
+
+
+def _noise_model(data, window=7):
+    """Weights: each row's standard error pooled with its neighbours' along the curve.
+
+    The standard error of a mean of a few periods is itself uncertain (by
+    1/sqrt(2 (n - 1)), 35 % for five periods): weighting each row by its own
+    would let the rows whose few steps happened to agree dominate the fit,
+    and a row whose step is nearly zero (just at a threshold) would weigh
+    without bound. Each row's weight is the rms standard error of the
+    `window` nearest stepping rows of its curve (the noise of an instrument
+    changes slowly along a curve).
+    """
+    on = data.steps_reliably
+    sigma = np.zeros(data.step.size)
+    for _, _, _, rows in data.curve_keys():
+        ok = rows[on[rows]]
+        if not ok.size:
+            continue
+        se2 = data.stderr[ok] ** 2
+        amp = data.amplitude[ok]
+        for i in rows:
+            near = np.argsort(np.abs(amp - data.amplitude[i]), kind="stable")[:window]
+            sigma[i] = math.sqrt(float(np.mean(se2[near])))
+    # never below 1e-6 of the largest step: the solver's own accuracy
+    return np.maximum(sigma, 1e-6 * np.max(np.abs(data.step)))
+
+
+def _jacobian(model, values, rel):
+    """Central differences of the weighted residuals in ln(value), and the relative sensitivity of the steps."""
+    cols, sens = [], []
+    base, _ = model.predict(values)
+    # a step's change relative to the largest step of its curve (a row just at a threshold steps ~0)
+    scale = np.full(model.data.step.size, np.inf)
+    for _, _, _, rows in model.data.curve_keys():
+        on = rows[model.steps[rows]]
+        scale[on] = np.max(np.abs(model.data.step[on]))
+    n = scale.size
+    _, ok0 = model.predict(values)
+    for j in range(len(values)):
+        hi, lo = np.array(values, dtype=float), np.array(values, dtype=float)
+        hi[j] *= math.exp(rel)
+        lo[j] *= math.exp(-rel)
+        (mh, okh), (ml, okl) = model.predict(hi), model.predict(lo)
+        col = (model.residuals(hi) - model.residuals(lo)) / (2 * rel)
+        # a row that starts or stops stepping between the evaluations crosses its curve's threshold:
+        # its difference is a jump, not a derivative, and what it says is the threshold's (counted by
+        # the threshold residuals)
+        jump = (okh != ok0) | (okl != ok0)
+        col[:n][jump] = 0.0
+        cols.append(col)
+        change = np.where(jump, 0.0, np.abs(mh - ml) / (2 * rel) / scale)
+        sens.append(float(np.max(change)))
+    return np.column_stack(cols), np.array(sens)
+
+
+def _report(names, J, sens, tol):
+    """Singular directions of J; a parameter is free when it lies mostly (> half) in the weak ones.
+
+    A direction is weak when the data fix it worse than `tol` (1 / s > tol).
+    A fixed parameter's relative standard error is computed in the strong
+    directions (the weak combinations held at the prior); a free one's over
+    all of them (large or infinite).
+    """
+    _, s, vt = np.linalg.svd(J, full_matrices=False)
+    vt = vt * np.where(vt[np.arange(vt.shape[0]), np.argmax(np.abs(vt), axis=1)] < 0, -1.0, 1.0)[:, None]
+    with np.errstate(divide="ignore"):
+        inv2 = np.where(s > 0, 1.0 / s, np.inf) ** 2
+    strong = inv2 < tol**2
+    share = np.sqrt(np.sum(vt[~strong] ** 2, axis=0))
+    free_mask = share > 0.5
+    with np.errstate(invalid="ignore"):
+        se_strong = np.sqrt(np.sum(vt[strong] ** 2 * inv2[strong, None], axis=0))
+        se_all = np.sqrt(np.sum(np.where(vt**2 > 0, vt**2 * inv2[:, None], 0.0), axis=0))
+    marginal = np.where(free_mask, se_all, se_strong)
+    fixed = tuple(n for n, f in zip(names, free_mask) if not f)
+    free = tuple(n for n, f in zip(names, free_mask) if f)
+    return Identifiability(tuple(names), s, vt, marginal, sens, fixed, free, tol)
+
+
+def _as_data(steps):
+    if isinstance(steps, StepData):
+        return steps
+    if isinstance(steps, (str, Path)):
+        return read_step_data(steps)
+    raise TypeError(f"`steps` must be a StepData or the path of a step-map CSV, got {type(steps).__name__}")
+
+
+def _check_names(arg, names):
+    names = (names,) if isinstance(names, str) else tuple(names)
+    if not names:
+        raise ValueError(f"`{arg}` = {names!r} breaks the rule: name at least one parameter")
+    for n in names:
+        if n == "N":
+            raise ValueError(f"`{arg}` has 'N': the load is an input of each row (the table's `load` column), "
+                             "not fitted; a step map fixes only mu_s N")
+        if n not in CONTACT_FITTABLE:
+            raise ValueError(f"`{arg}` has {n!r}; the parameters a step map can inform are {CONTACT_FITTABLE}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"`{arg}` = {names!r} breaks the rule: no name twice")
+    return names
+
+
+def contact_identifiability(steps, prior, names=CONTACT_FITTABLE, *, tol=REL_TOL, workers=None, progress=False):
+    """Which of `names` a measured step map fixes, about the start of the fit.
+
+    The start is the prior with mu_s and q33 scaled to the measured
+    thresholds and far steps (as :func:`identify_contact` starts).
+
+    Parameters
+    ----------
+    steps : StepData or str or Path
+        The measured map (or its CSV).
+    prior : Parameters
+        Layer, geometry and the contact to probe around.
+    names : sequence of str
+        Among :data:`CONTACT_FITTABLE`.
+    tol : float
+        A parameter is fixed when its marginal relative standard error is
+        below `tol` (default 0.1).
+    workers : int, optional
+        Passed to the campaign runner (default every core).
+    progress : bool
+
+    Returns
+    -------
+    Identifiability
+    """
+    data = _as_data(steps)
+    if not isinstance(prior, Parameters):
+        raise TypeError(f"`prior` must be a stickskid_ctrl.Parameters, got {type(prior).__name__}")
+    names = _check_names("names", names)
+    model = _Model(data, prior, names, workers, progress)
+    J, sens = _jacobian(model, _start(model, [getattr(prior, n) for n in names]), PROBE)
+    return _report(names, J, sens, tol)
+
+
+def _start(model, values):
+    """Scale q33 by the far steps' ratio and mu_s by the thresholds' ratio (threshold ~ mu_s N / q33).
+
+    Also gives the model its reference thresholds: each curve's, bisected
+    on the hybrid plant at the start values to 0.02 V.
+    """
+    d = model.data
+    names = list(model.names)
+    values = list(values)
+    mean, reliable = model.predict(values)
+    if "q33" in names:
+        ok = model.steps & reliable & (d.amplitude > 0.5 * np.max(d.amplitude))
+        if ok.any():
+            values[names.index("q33")] *= float(np.median(d.step[ok] / mean[ok]))
+    if "mu_s" not in names:
+        return values
+    plant = model.plant(values)
+    _, reliable = model.predict(values)  # the start's rows bracket its thresholds
+    given = {(float(t["frequency"]), float(t["load"]), int(t["direction"])): t for t in d.thresholds}
+    items, measured, keys = [], [], []
+    for f, n, direction, rows in d.curve_keys():
+        on, mine = rows[model.steps[rows]], rows[reliable[rows]]
+        if not mine.size:
+            continue
+        first = float(np.min(d.amplitude[on]))
+        th = given.get((f, n, direction), {})
+        if th.get("amplitude") is not None:  # the smallest amplitude found to step, to its resolution
+            measured.append((float(th["amplitude"]) - 0.5 * float(th.get("resolution", 0.0)),
+                             float(th.get("resolution", 0.0))))
+        else:
+            measured.append((0.5 * (first + _below(d.amplitude[rows], first)), None))
+        hi = float(np.min(d.amplitude[mine]))
+        drive = dataclasses.replace(d.drive, amplitude=hi, frequency=f, direction=direction, t0=0.0)
+        items.append((dataclasses.replace(plant, N=n), d.mode, drive, int(d.skip + np.max(d.periods)), d.skip,
+                      _below(d.amplitude[rows], hi), hi, REF_RESOLUTION))
+        keys.append((f, n, direction))
+    out = run_campaign(_threshold_task, items, workers=model.workers, progress=model.progress)
+    if not out:
+        return values
+    mine = np.array([r["hi"] - 0.5 * REF_RESOLUTION for r in out])
+    ratio = float(np.median([m[0] / t for m, t in zip(measured, mine)]))
+    values[names.index("mu_s")] *= ratio
+    model.set_thresholds(values, mine * ratio, measured)
+    return values
+
+
+def _below(amplitudes, a):
+    """The largest of `amplitudes` below `a`, or 0 V."""
+    lower = amplitudes[amplitudes < a]
+    return float(np.max(lower)) if lower.size else 0.0
+
+
+def identify_contact(steps, prior, fit=("mu_s",), *, tol=REL_TOL, max_nfev=40, workers=None, progress=False):
+    """Fit friction parameters (and q33) to a measured step map, on the hybrid plant.
+
+    Parameters
+    ----------
+    steps : StepData or str or Path
+        The measured map, or the path of its CSV (JSON sidecar beside it,
+        identification/README.md).
+    prior : Parameters
+        Layer, geometry, material and the contact's starting values; its N
+        is replaced by each row's load.
+    fit : sequence of str
+        Parameters to fit, among :data:`CONTACT_FITTABLE` (default mu_s).
+    tol : float
+        Largest relative standard error of a parameter the data fix
+        (default 0.1); one above it is refused.
+    max_nfev : int
+        Largest number of least-squares evaluations of the whole map.
+    workers : int, optional
+        Worker processes of the campaign runner (default every core; 1 in process).
+    progress : bool
+        Progress bars of the map evaluations.
+
+    Returns
+    -------
+    ContactIdentification
+
+    Raises
+    ------
+    IdentifiabilityError
+        (a ValueError) when the data leave a parameter of `fit` free; the
+        message names it, says what the data fix and which measurement
+        would fix it.
+    RecordFormatError
+        For a bad file (see :func:`~stickskid_ctrl.read_step_data`).
+    TypeError, ValueError
+        For bad arguments.
+    """
+    t0 = time.perf_counter()
+    data = _as_data(steps)
+    if not isinstance(prior, Parameters):
+        raise TypeError(f"`prior` must be a stickskid_ctrl.Parameters, got {type(prior).__name__}")
+    names = _check_names("fit", fit)
+    model = _Model(data, prior, names, workers, progress)
+    start = _start(model, [getattr(prior, n) for n in names])
+    J0, sens = _jacobian(model, start, PROBE)
+    report = _report(names, J0, sens, tol)
+    if report.free:
+        fixed = "; ".join(c for c in report.combinations() if "(free)" not in c) or "nothing"
+        lines = [f"these step data leave {', '.join(f'`{n}`' for n in report.free)} free (relative standard "
+                 f"error {', '.join(f'{100 * report.relative_stderr[names.index(n)]:.3g} %' for n in report.free)}, "
+                 f"above {100 * tol:g} %; largest relative change of a step per relative change "
+                 f"{', '.join(f'{report.sensitivity[names.index(n)]:.2g}' for n in report.free)}); they fix: {fixed}"]
+        lines += [f"to fix `{n}`: {_remedy(n, prior)}" for n in report.free]
+        raise IdentifiabilityError(report.free, report, ". ".join(lines))
+
+    x0 = np.log(np.asarray(start, dtype=float))
+
+    def fun(x):
+        return model.residuals(np.exp(x))
+
+    res = scipy.optimize.least_squares(fun, x0, method="trf", diff_step=DIFF_STEP, x_scale=1.0, max_nfev=max_nfev,
+                                       loss=LOSS, f_scale=F_SCALE, bounds=(x0 - SEARCH, x0 + SEARCH))
+    values = np.exp(res.x)
+    predicted, _ = model.predict(values)
+    n = data.amplitude.size
+    r_all = model.residuals(values)
+    r, used = r_all[:n], model.steps
+    dof = max(int(np.count_nonzero(used)) + r_all.size - n - len(names), 1)
+    chi2 = float((np.sum(r[used] ** 2) + np.sum(r_all[n:] ** 2)) / dof)
+    J, _ = _jacobian(model, values, DIFF_STEP)
+    try:
+        cov = np.linalg.inv(J.T @ J) * max(chi2, 1e-300)
+    except np.linalg.LinAlgError:
+        cov = np.full((len(names), len(names)), np.inf)
+    se = np.sqrt(np.abs(np.diag(cov)))
+    estimates = {}
+    for n, v, s in zip(names, values, se):
+        estimates[n] = ParameterEstimate(n, float(v), float(v * s), (float(v * math.exp(-1.96 * s)),
+                                                                     float(v * math.exp(1.96 * s))), _UNITS[n])
+    fits = {(f, n, d): nrmse_fit(data.step[rows[used[rows]]], predicted[rows[used[rows]]])
+            for f, n, d, rows in data.curve_keys()}
+    ok = bool(res.success) and bool(np.all(np.isfinite(se)))
+    msg = res.message if ok else f"the least squares stopped: {res.message}"
+    if ok and chi2 > CHI2_MAX:
+        ok = False
+        msg = (f"the residuals are {math.sqrt(chi2):.3g} times the noise (chi2 / dof {chi2:.3g}): the model does "
+               "not explain these steps, or the least squares stopped in a local minimum (steps that jump with "
+               "the contact, e.g. a layer that rings into the re-stick); the intervals understate the error")
+    return ContactIdentification(fitted=names, estimates=estimates, covariance=cov, params=model.plant(values),
+                                 initial=model.plant(start), identifiability=report, data=data,
+                                 predicted=predicted, residuals=r, fit_per_curve=fits, chi2=chi2, nfev=model.nfev,
+                                 fit_time=time.perf_counter() - t0, success=ok, message=msg)
