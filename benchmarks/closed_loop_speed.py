@@ -7,7 +7,8 @@ to compare with) take turns, ``--rounds`` times each; every child runs
 each move once to compile and warm up, then ``--repeats`` times. Printed
 per move and code: the simulated time, min / median wall time, the
 real-time factor (min wall / simulated time; below 1 is faster than the
-device), the `simulate` calls, the final errors, and the ratios base / this
+device; also from the process's CPU time, the figure an idle core gives on a
+shared machine), the `simulate` calls, the final errors, and the ratios base / this
 code with the difference of the final errors.
 
 With ``--campaign N``: N moves of random targets (x in +-10 um, theta in
@@ -52,11 +53,13 @@ def child(repeats):
     out = {"package": str(Path(stickskid_ctrl.__file__).parent), "moves": []}
     for target in MOVES:
         r = run_closed_loop(p, ctl, target=target)  # compile, warm caches
-        walls = []
+        walls, cpus = [], []
         for _ in range(repeats):
+            cpu = time.process_time()
             r = run_closed_loop(p, ctl, target=target)
+            cpus.append(time.process_time() - cpu)
             walls.append(r.wall_time)
-        move = {"target": target, "walls": walls, "t_end": r.t_end, "n_simulate": r.n_simulate,
+        move = {"target": target, "walls": walls, "cpus": cpus, "t_end": r.t_end, "n_simulate": r.n_simulate,
                 "final_error": list(r.final_error), "success": bool(r.success)}
         try:  # the same move with the filterpy reference filters, where the code has them
             ref = PositioningController(p, observer_options={"engine": "filterpy"})
@@ -78,10 +81,11 @@ def merge(runs):
     """The moves of several child runs, wall times pooled."""
     moves = [dict(m) for m in runs[0]["moves"]]
     for m in moves:
-        m["walls"] = []
+        m["walls"], m["cpus"] = [], []
     for run in runs:
         for m, n in zip(moves, run["moves"]):
             m["walls"] += n["walls"]
+            m["cpus"] += n["cpus"]
             assert n["final_error"] == m["final_error"], "a run of the same code ended elsewhere"
     return moves
 
@@ -99,10 +103,11 @@ def speed_table(base, rounds, repeats):
         print(f"\nmove to ({target[0] * 1e6:g} um, {target[1] * 1e3:g} mrad), Parameters.dynamic():")
         for name in codes:
             m = merged[name][i]
-            w = m["walls"]
+            w, c = m["walls"], m["cpus"]
             print(f"  {name:9s}: {m['t_end'] * 1e3:6.2f} ms simulated, wall min {min(w) * 1e3:7.1f} ms / median "
                   f"{statistics.median(w) * 1e3:7.1f} ms, real-time factor {min(w) / m['t_end']:6.3f} "
-                  f"(median {statistics.median(w) / m['t_end']:.3f}), {m['n_simulate']} simulate calls, final error "
+                  f"(median {statistics.median(w) / m['t_end']:.3f}; CPU time {min(c) / m['t_end']:.3f}), "
+                  f"{m['n_simulate']} simulate calls, final error "
                   f"{m['final_error'][0]:+.6e} m {m['final_error'][1]:+.6e} rad{'' if m['success'] else ' FAILED'}")
             if "final_error_filterpy" in m:
                 de = [abs(x - y) for x, y in zip(m["final_error"], m["final_error_filterpy"])]
@@ -112,7 +117,8 @@ def speed_table(base, rounds, repeats):
             b, t = merged["base"][i], merged["this code"][i]
             de = [abs(x - y) for x, y in zip(b["final_error"], t["final_error"])]
             print(f"  ratio base / this code: wall min {min(b['walls']) / min(t['walls']):.2f}x, median "
-                  f"{statistics.median(b['walls']) / statistics.median(t['walls']):.2f}x; final errors differ by "
+                  f"{statistics.median(b['walls']) / statistics.median(t['walls']):.2f}x, CPU time min "
+                  f"{min(b['cpus']) / min(t['cpus']):.2f}x; final errors differ by "
                   f"{de[0]:.2e} m, {de[1]:.2e} rad")
 
 
