@@ -163,11 +163,7 @@ def run_campaign(task, items, *, seed=0, workers=None, scheduler=None, out=None,
             _run_dask(task, items, todo, seed, scheduler, finish)
         elif (workers or available_cores()) == 1 or len(todo) == 1:
             for i in todo:
-                try:
-                    row = _run_one(task, items[i], seed, i)
-                except Exception as exc:
-                    raise _failed(i, exc, out) from exc
-                finish(i, row)
+                _collect(i, lambda i=i: _run_one(task, items[i], seed, i), finish, out)
         else:
             _run_local(task, items, todo, seed, min(workers or available_cores(), len(todo)), finish, out)
     finally:
@@ -187,9 +183,14 @@ def _run_one(task, item, seed, i):
     return task(item, np.random.default_rng([seed, i]))
 
 
-def _failed(i, exc, out):
-    where = f"; the finished runs are in {os.fspath(out)}" if out is not None else ""
-    return RuntimeError(f"run {i} of the campaign failed ({type(exc).__name__}: {exc}){where}")
+def _collect(i, result, finish, out):
+    """finish(i, result()), a failure of the run re-raised as RuntimeError naming run i."""
+    try:
+        row = result()
+    except Exception as exc:
+        where = f"; the finished runs are in {os.fspath(out)}" if out is not None else ""
+        raise RuntimeError(f"run {i} of the campaign failed ({type(exc).__name__}: {exc}){where}") from exc
+    finish(i, row)
 
 
 def _clean(i, row):
@@ -217,12 +218,7 @@ def _run_local(task, items, todo, seed, workers, finish, out):
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
-                i = pending.pop(future)
-                try:
-                    row = future.result()
-                except Exception as exc:
-                    raise _failed(i, exc, out) from exc
-                finish(i, row)
+                _collect(pending.pop(future), future.result, finish, out)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
@@ -241,12 +237,7 @@ def _run_dask(task, items, todo, seed, scheduler, finish):
         for i in todo:
             futures[client.submit(_run_one, task, items[i], seed, i, pure=False)] = i
         for future in as_completed(futures):
-            i = futures[future]
-            try:
-                row = future.result()
-            except Exception as exc:
-                raise _failed(i, exc, None) from exc
-            finish(i, row)
+            _collect(futures[future], future.result, finish, None)
     finally:
         client.cancel(list(futures))
         if client is not scheduler:

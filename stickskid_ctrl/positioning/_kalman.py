@@ -45,6 +45,28 @@ def bias_q(q_drift, sigma_g, du):
 
 
 @njit(cache=True)
+def _mul(A, B, out, add):
+    """out <- A B (+ out if add), the sums in index order."""
+    for i in range(A.shape[0]):
+        for j in range(B.shape[1]):
+            s = 0.0
+            for k in range(A.shape[1]):
+                s += A[i, k] * B[k, j]
+            out[i, j] = s + out[i, j] if add else s
+
+
+@njit(cache=True)
+def _mul_t(A, B, out, add):
+    """out <- A B' (+ out if add), the sums in index order."""
+    for i in range(A.shape[0]):
+        for j in range(B.shape[0]):
+            s = 0.0
+            for k in range(A.shape[1]):
+                s += A[i, k] * B[j, k]
+            out[i, j] = s + out[i, j] if add else s
+
+
+@njit(cache=True)
 def _predict(x, P, F, b, Q, wx, wP):
     """x <- F x + b, P <- F P F' + Q in place (wx, wP: work arrays of x's and P's shapes)."""
     n = x.shape[0]
@@ -55,48 +77,23 @@ def _predict(x, P, F, b, Q, wx, wP):
         wx[i] = s + b[i]
     for i in range(n):
         x[i, 0] = wx[i]
-    for i in range(n):
-        for j in range(n):
-            s = 0.0
-            for k in range(n):
-                s += F[i, k] * P[k, j]
-            wP[i, j] = s
-    for i in range(n):
-        for j in range(n):
-            s = 0.0
-            for k in range(n):
-                s += wP[i, k] * F[j, k]
-            P[i, j] = s + Q[i, j]
+    _mul(F, P, wP, False)
+    P[:, :] = Q
+    _mul_t(wP, F, P, True)
 
 
 @njit(cache=True)
-def _joseph(P, K, H, R, wA, wB):
-    """P <- (I - K H) P (I - K H)' + K R K' in place; K (n, m), H (m, n), R (m, m); wA, wB (n, n)."""
-    n, m = K.shape
+def _joseph(P, K, H, R, wA, wB, wKR):
+    """P <- (I - K H) P (I - K H)' + K R K' in place; K (n, m), H (m, n), R (m, m); wA, wB (n, n), wKR (n, m)."""
+    n = K.shape[0]
+    _mul(K, H, wA, False)
     for i in range(n):
         for j in range(n):
-            s = 0.0
-            for k in range(m):
-                s += K[i, k] * H[k, j]
-            wA[i, j] = (1.0 if i == j else 0.0) - s
-    for i in range(n):
-        for j in range(n):
-            s = 0.0
-            for k in range(n):
-                s += wA[i, k] * P[k, j]
-            wB[i, j] = s
-    for i in range(n):
-        for j in range(n):
-            s = 0.0
-            for k in range(n):
-                s += wB[i, k] * wA[j, k]
-            t = 0.0
-            for k in range(m):
-                r = 0.0
-                for q in range(m):
-                    r += K[i, q] * R[q, k]
-                t += r * K[j, k]
-            P[i, j] = s + t
+            wA[i, j] = (1.0 if i == j else 0.0) - wA[i, j]
+    _mul(wA, P, wB, False)
+    _mul(K, R, wKR, False)
+    _mul_t(wKR, K, P, False)  # P is free once wB holds (I - K H) P
+    _mul_t(wB, wA, P, True)
 
 
 @njit(cache=True)
@@ -111,38 +108,22 @@ def _update(x, P, H, z, R, wA, wB):
             s += H[k, j] * x[j, 0]
         y[k] = z[k] - s
     PHT = np.empty((n, m))
-    for i in range(n):
-        for k in range(m):
-            s = 0.0
-            for j in range(n):
-                s += P[i, j] * H[k, j]
-            PHT[i, k] = s
-    S = np.empty((m, m))
-    for k in range(m):
-        for q in range(m):
-            s = 0.0
-            for j in range(n):
-                s += H[k, j] * PHT[j, q]
-            S[k, q] = s + R[k, q]
-    SI = np.linalg.inv(S)
+    _mul_t(P, H, PHT, False)
+    S = R.copy()
+    _mul(H, PHT, S, True)
     K = np.empty((n, m))
-    for i in range(n):
-        for q in range(m):
-            s = 0.0
-            for k in range(m):
-                s += PHT[i, k] * SI[k, q]
-            K[i, q] = s
+    _mul(PHT, np.linalg.inv(S), K, False)
     for i in range(n):
         s = 0.0
         for k in range(m):
             s += K[i, k] * y[k]
         x[i, 0] = x[i, 0] + s
-    _joseph(P, K, H, R, wA, wB)
+    _joseph(P, K, H, R, wA, wB, np.empty((n, m)))
 
 
 @njit(cache=True)
-def _update_scalar(x, P, h, z, R, K, wA, wB):
-    """One reading z through the row h (1, n) with variance R (1, 1), in place; K (n, 1) work."""
+def _update_scalar(x, P, h, z, R, K, wA, wB, wKR):
+    """One reading z through the row h (1, n) with variance R (1, 1), in place; K, wKR (n, 1) work."""
     n = x.shape[0]
     s = 0.0
     for j in range(n):
@@ -159,7 +140,7 @@ def _update_scalar(x, P, h, z, R, K, wA, wB):
     for i in range(n):
         K[i, 0] = K[i, 0] * si
         x[i, 0] = x[i, 0] + K[i, 0] * y
-    _joseph(P, K, h, R, wA, wB)
+    _joseph(P, K, h, R, wA, wB, wKR)
 
 
 @njit(cache=True)
@@ -225,6 +206,7 @@ def _fine_span(x, P, F, B, H, R, Qs, qb, sg, dt, d, u, k0, k, ks, z, k_end, log_
     wA = np.empty((n, n))
     wB = np.empty((n, n))
     K = np.empty((n, 1))
+    wKR = np.empty((n, 1))
     used = 0
     lost = 0
     for i in range(ks.shape[0] + 1):
@@ -242,7 +224,7 @@ def _fine_span(x, P, F, B, H, R, Qs, qb, sg, dt, d, u, k0, k, ks, z, k_end, log_
             break
         uk = u[ks[i] - k0]
         if math.isfinite(z[i]):
-            _update_scalar(x, P, H, z[i] - d * uk, R, K, wA, wB)
+            _update_scalar(x, P, H, z[i] - d * uk, R, K, wA, wB, wKR)
             used += 1
         else:
             lost += 1
