@@ -114,10 +114,8 @@ def wide_plant(rng):
     if rng.uniform() < 0.5:
         rs = p.rs * rng.uniform(0.6, 1.6)
         R = p.R * rng.uniform(0.5, 2.0)
-        m = p.m * (rs / p.rs) ** 3  # same sapphire
-        J_C = 0.4 * m * rs**2
-        p = dataclasses.replace(p, rs=rs, R=R, m=m, J_C=J_C, J_O=J_C + m * (R + rs) ** 2,
-                                ri=p.ri * rng.uniform(0.7, 1.5), e=p.e * rng.uniform(0.7, 1.5))
+        # same sapphire: m, J_C and J_O follow rs and R
+        p = dataclasses.replace(p, rs=rs, R=R, ri=p.ri * rng.uniform(0.7, 1.5), e=p.e * rng.uniform(0.7, 1.5))
     f1 = rng.uniform(200e3, 1.2e6)
     f2 = f1 * rng.uniform(0.4, 0.9)
     z1, z2 = rng.uniform(0.01, 0.1, 2)

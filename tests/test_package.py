@@ -1,13 +1,16 @@
 """Fast end-to-end checks that the package imports, a default run behaves and its encodings agree."""
 
+import dataclasses
 import importlib
+import math
 import sys
 
 import numpy as np
 import pytest
 
 import stickskid_ctrl.analysis.linear as new_linear
-from stickskid_ctrl import SKID, STICK, Parameters, Phase, Sawtooth, SwitchKind, simulate
+from stickskid_ctrl import SKID, STICK, Parameters, Phase, PlantState, Sawtooth, SwitchKind, simulate
+from stickskid_ctrl.positioning.stick_model import fine_model
 from stickskid_ctrl.sim.simulate import SWITCH_KINDS
 
 
@@ -42,3 +45,26 @@ def test_switch_kinds_lead_to_the_phase_they_name(mode):
         inside = (r.t > t0) & (r.t < t1)
         assert np.all(r.phase[inside] == after[SwitchKind(kind)])
     assert r.final_state.phase is Phase(r.phase[-1])
+
+
+def test_plant_states_are_values():
+    d = Sawtooth()
+    r = simulate(Parameters.dynamic(), d, "linear", 0.5 * d.period)
+    s = r.final_state
+    with pytest.raises(ValueError, match="read-only"):
+        s.y[0] = 1.0
+    y = np.zeros(5)
+    rest = PlantState(0.0, y, STICK, 0.0, math.nan, 0.0, "linear")
+    y[0] = 1.0  # the caller's array is not the state's
+    assert rest.y[0] == 0.0 and not rest.y.flags.writeable
+    assert s == s and s != dataclasses.replace(s)  # identity: no array comparison, no exception
+    assert simulate(Parameters.dynamic(), d, "linear", d.period, initial=s).success  # still continues
+
+
+def test_fine_models_are_values():
+    m = fine_model(Parameters.dynamic(), "linear", 20e-6)
+    for a in (m.Phi, m.Gamma0, m.Gamma1, m.c):
+        assert not a.flags.writeable
+    with pytest.raises(ValueError, match="read-only"):
+        m.Phi[0, 0] = 0.0
+    assert m == m and m != dataclasses.replace(m)

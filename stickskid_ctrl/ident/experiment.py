@@ -254,7 +254,9 @@ def plant_parameters(params, condition):
     condition = check_condition(condition)
     if condition["kind"] == "stick":
         return params, condition["mode"]
-    return dataclasses.replace(params, m=_FREE_MASS_FRACTION * params.J_C / params.rs**2), "linear"
+    # the inertias given as they are, so that they do not follow the tiny mass
+    return dataclasses.replace(params, m=_FREE_MASS_FRACTION * params.J_C / params.rs**2, J_C=float(params.J_C),
+                               J_O=float(params.J_O)), "linear"
 
 
 def with_layer_frequencies(params, f1, zeta1, f2, zeta2):

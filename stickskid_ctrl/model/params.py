@@ -27,7 +27,7 @@ import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-__all__ = ["Parameters", "MODES", "check_mode", "check_params", "layer_coefficients", "layer_resonance"]
+__all__ = ["Parameters", "MODES", "DERIVED", "Derived", "check_mode", "check_params", "layer_coefficients", "layer_resonance"]
 
 #: The two motion modes of the microsystem (docs/model.md §1).
 MODES = ("linear", "angular")
@@ -35,9 +35,41 @@ MODES = ("linear", "angular")
 _RHO_SAPPHIRE = 3980.0  # kg/m^3, docs/model.md §2 (sapphire)
 _RS = 0.5e-3  # m, hemisphere radius (geometry, see the field doc)
 _R = 10.0e-3  # m, spindle radius: 20 mm diameter (paper, section II)
-_M = (2.0 / 3.0) * math.pi * _RS**3 * _RHO_SAPPHIRE  # kg, sapphire hemisphere
-_J_C = 0.4 * _M * _RS**2  # kg m^2, (2/5) m rs^2, docs/model.md §2 (g ~ rs)
-_J_O = _J_C + _M * (_R + _RS) ** 2  # kg m^2, parallel axes, C at R + rs from O
+
+
+class Derived(float):
+    """A float that a :class:`Parameters` field holds when it was derived from the others, not given.
+
+    The hemisphere's mass and inertias (``m``, ``J_C``, ``J_O``) are derived
+    from its radius ``rs`` (and the spindle's ``R``) unless given: a copy
+    made by :func:`dataclasses.replace` carries the marked value, so the copy
+    derives it again from its own ``rs`` and ``R``. A plain number given for
+    the field stays as given.
+    """
+
+    __slots__ = ()
+
+    def __repr__(self):
+        return float.__repr__(self)
+
+
+def _hemisphere_mass(rs):
+    return (2.0 / 3.0) * math.pi * rs**3 * _RHO_SAPPHIRE  # kg, sapphire hemisphere
+
+
+def _inertia_C(m, rs):
+    return 0.4 * m * rs**2  # kg m^2, (2/5) m rs^2, docs/model.md §2 (g ~ rs)
+
+
+def _inertia_O(J_C, m, R, rs):
+    return J_C + m * (R + rs) ** 2  # kg m^2, parallel axes, C at R + rs from O
+
+
+#: The fields derived from the geometry unless given, in the order they are derived.
+DERIVED = ("m", "J_C", "J_O")
+_M = Derived(_hemisphere_mass(_RS))
+_J_C = Derived(_inertia_C(_M, _RS))
+_J_O = Derived(_inertia_O(_J_C, _M, _R, _RS))
 
 # Layer resonances of the dynamic set (see Parameters.dynamic): the data sheet's
 # frequency constant N1 = 1500 Hz m over layer lengths of 1.5 mm and 3 mm, and
@@ -173,9 +205,12 @@ class Parameters:
         "about 37 nm as in Fig. 14",
         "positive",
     )
-    m: float = _f(_M, "kg", "hemisphere mass (2/3) pi rs^3 rho, sapphire 3980 kg/m^3", "positive")
-    J_C: float = _f(_J_C, "kg m^2", "inertia about C, (2/5) m rs^2 (docs/model.md §2)", "positive")
-    J_O: float = _f(_J_O, "kg m^2", "inertia about the spindle axis, J_C + m (R + rs)^2", "positive")
+    m: float = _f(_M, "kg", "hemisphere mass (2/3) pi rs^3 rho, sapphire 3980 kg/m^3; derived from rs unless given",
+                  "positive")
+    J_C: float = _f(_J_C, "kg m^2", "inertia about C, (2/5) m rs^2 (docs/model.md §2); derived unless given",
+                    "positive")
+    J_O: float = _f(_J_O, "kg m^2", "inertia about the spindle axis, J_C + m (R + rs)^2; derived unless given",
+                    "positive")
     R: float = _f(_R, "m", "spindle radius, 20 mm diameter (paper section II)", "positive")
     # --- contact and LuGre friction (docs/model.md §5) -----------------------------
     N: float = _f(
@@ -215,6 +250,7 @@ class Parameters:
     v_s: float = _f(1.0e-3, "m/s", "Stribeck velocity, Canudas de Wit et al. 1995 Table I", "positive")
 
     def __post_init__(self):
+        self._derive()
         for f in fields(self):
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -243,6 +279,23 @@ class Parameters:
                     f"a{k} s^2 + b{k} s + 1 must respond no faster than {MAX_LAYER_RATE:g} Hz (its fastest "
                     f"root is {rate / (2 * math.pi):.3g} Hz); 0 and 0 is the quasi-static layer"
                 )
+
+    def _derive(self):
+        # m, J_C and J_O not given (still Derived) follow rs and R; see Derived
+        rs, R = self.rs, self.R
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (rs, R)):
+            return  # the field checks name the bad value
+        if isinstance(self.m, Derived):
+            object.__setattr__(self, "m", Derived(_hemisphere_mass(rs)))
+        if isinstance(self.J_C, Derived) and isinstance(self.m, (int, float)):
+            object.__setattr__(self, "J_C", Derived(_inertia_C(self.m, rs)))
+        if isinstance(self.J_O, Derived) and isinstance(self.m, (int, float)) and isinstance(self.J_C, (int, float)):
+            object.__setattr__(self, "J_O", Derived(_inertia_O(self.J_C, self.m, R, rs)))
+
+    @property
+    def derived(self) -> tuple:
+        """Names of the fields derived from the others (not given): a subset of ``DERIVED``."""
+        return tuple(k for k in DERIVED if isinstance(getattr(self, k), Derived))
 
     # ------------------------------------------------------------------ sets
     @classmethod
@@ -308,12 +361,17 @@ class Parameters:
 
     # ---------------------------------------------------------------- JSON
     def to_dict(self) -> dict:
-        """The fields as a plain dict of floats."""
-        return dataclasses.asdict(self)
+        """The fields as a plain dict of floats (derived ones included: see :attr:`derived`)."""
+        return {k: float(v) for k, v in dataclasses.asdict(self).items()}
 
     def to_json(self, path=None) -> str:
-        """Serialise to JSON (floats written with repr: lossless); write `path` if given."""
-        text = json.dumps({"stickskid_ctrl.Parameters": self.to_dict()}, indent=2)
+        """Serialise to JSON (floats written with repr: lossless); write `path` if given.
+
+        The fields derived from the others are listed under ``"derived"``:
+        :meth:`from_json` derives them again, so the loaded parameters still
+        follow ``rs``.
+        """
+        text = json.dumps({"stickskid_ctrl.Parameters": self.to_dict(), "derived": list(self.derived)}, indent=2)
         if path is not None:
             Path(path).write_text(text + "\n")
         return text
@@ -365,7 +423,10 @@ class Parameters:
         except json.JSONDecodeError as exc:
             raise ValueError(f"Parameters {where}: not valid JSON ({exc})") from None
         if isinstance(data, dict) and "stickskid_ctrl.Parameters" in data:
+            derived = data.get("derived", [])
             data = data["stickskid_ctrl.Parameters"]
+            if isinstance(data, dict) and isinstance(derived, list):
+                data = {k: v for k, v in data.items() if k not in DERIVED or k not in derived}
         if not isinstance(data, dict):
             raise ValueError(f"Parameters {where}: must hold a JSON object of field values, got "
                              f"{type(data).__name__}")

@@ -22,9 +22,11 @@ from ..sim.lti import ramp_hold
 __all__ = ["FineModel", "fine_model"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class FineModel:
     """The stick model sampled for a piecewise-linear voltage.
+
+    A value: its arrays are read-only, and models compare by identity.
 
     Over a sample interval of ``dt`` on which U(t) = U_k + r tau,
 
@@ -62,6 +64,12 @@ class FineModel:
     dt: float
     state_names: tuple
     mode: str
+
+    def __post_init__(self):
+        for name in ("Phi", "Gamma0", "Gamma1", "c"):
+            a = np.array(getattr(self, name), dtype=float)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
 
 
 def fine_model(params, mode, dt):
@@ -109,6 +117,4 @@ def _fine_model(params, mode, dt):
         state_names=tuple(stick_state_names(params)),
         mode=mode,
     )
-    for a in (m.Phi, m.Gamma0, m.Gamma1, m.c):
-        a.setflags(write=False)
     return m

@@ -40,9 +40,12 @@ SWITCH_KINDS = {
 _SWITCHES = (SwitchKind.STICK_TO_SKID, SwitchKind.SKID_TO_STICK)  # the real phase changes
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PlantState:
     """Everything needed to continue a simulation exactly where another stopped.
+
+    A value: ``y`` is its own read-only copy, and states compare by identity
+    (``==`` of two states would compare arrays; compare the fields you mean).
 
     Attributes
     ----------
@@ -50,8 +53,8 @@ class PlantState:
         Time (s).
     y : ndarray, shape (5,)
         State ``(phi, phi_dot, dx_C, dx_C_dot, a)`` (rad, rad/s, m, m/s, m).
-    phase : int
-        0 stick, 1 skid.
+    phase : Phase
+        ``STICK`` (0) or ``SKID`` (1).
     offset : float
         Contact-centre position (m or rad) minus ``gain * phi`` in stick; the
         frozen contact-centre position in skid.
@@ -84,6 +87,13 @@ class PlantState:
     gain: float = 0.0
     params: Parameters | None = None
     U: float = math.nan
+
+    def __post_init__(self):
+        y = self.y
+        if isinstance(y, np.ndarray) and y.dtype.kind in "biuf":  # other values: simulate names them
+            y = np.array(y, dtype=np.float64)
+            y.setflags(write=False)
+            object.__setattr__(self, "y", y)
 
     def detach(self) -> "PlantState":
         """The same state without its run's parameters and voltage: continue it on purpose with others.
