@@ -386,6 +386,22 @@ def test_progress_mode_splits_at_period_boundaries_without_changing_the_result()
     assert chunked.n_switches == plain.n_switches == 120
 
 
+def test_progress_keeps_the_stick_solver_asked_for_within_its_work_budget():
+    # a long run with progress=True goes in pieces of whole periods; each piece must run the
+    # stick solver asked for (the pieces once dropped the option and ran the linear one)
+    p, t_end, kw = Parameters.dynamic(), 51 * D.period, dict(sample_time=D.period / 4)
+    rk = simulate(p, D, "linear", t_end, stick_solver="rk", **kw)
+    chunked = simulate(p, D, "linear", t_end, stick_solver="rk", progress=True, **kw)
+    lin = simulate(p, D, "linear", t_end, progress=True, **kw)
+    assert chunked.stats["stick_solver"] == rk.stats["stick_solver"] == "rk"
+    assert lin.stats["stick_solver"] == "linear"
+    # the pieces continue on the carried step size: the same steps, a few evaluations more per join
+    assert rk.stats["nfev"] <= chunked.stats["nfev"] <= rk.stats["nfev"] + 10 * 51
+    assert chunked.stats["naccept"] == rk.stats["naccept"]
+    # and the budget tells the solvers apart: the linear stick phase needs under a tenth of the work
+    assert lin.stats["nfev"] < 0.1 * chunked.stats["nfev"]
+
+
 def test_a_run_that_gives_up_says_why_and_keeps_what_it_computed():
     p = Parameters.dynamic()
     r = simulate(p, D, "linear", 3 * D.period, max_events=2)
