@@ -62,7 +62,7 @@ def test_readme_lists_every_command():
     readme = (ROOT / "README.md").read_text()
     section = readme.split("## Command line")[1].split("\n## ")[0]
     listed = set(re.findall(r"^    stickskid (\w+)", section, flags=re.M))
-    assert listed == set(COMMANDS)
+    assert listed == set(COMMANDS), "README's Command line section lists each `stickskid` command once"
 
 
 @pytest.mark.parametrize("page", PAGES, ids=lambda p: p.relative_to(ROOT).as_posix())
