@@ -6,6 +6,7 @@ value and the rule, and, for a run too large to store, the option to use.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import numbers
 
@@ -13,8 +14,10 @@ import numpy as np
 
 from .._validate import check_real
 from ..model.plant import NSTATE, SKID, STICK
+from .result import PlantState, SimulationResult
 
-__all__ = ["MAX_SAMPLES", "OUTPUTS", "check_int", "check_state_values", "check_options", "output_budget"]
+__all__ = ["MAX_SAMPLES", "OUTPUTS", "check_int", "check_state_values", "check_options", "initial_state",
+           "output_budget"]
 
 #: Default limit on the samples a run stores (``max_samples``): each costs about
 #: 160 bytes while a run ends (the kernel's buffers and the result's arrays), so
@@ -108,3 +111,29 @@ def output_budget(t0, t_end, sample_time, period, output, max_samples):
                 f" ({n_periods:.3g} drive periods)")
     raise ValueError(f"the run would store about {n:.3g} samples ({mb:.3g} MB) over [{t0!r}, {t_end!r}] s, "
                      f"more than `max_samples` = {max_samples}: {hint}")
+
+
+def initial_state(initial, params, drive, mode):
+    """The start state of a run: rest, or `initial` checked against this run (see PlantState)."""
+    if isinstance(initial, SimulationResult):
+        initial = initial.final_state
+    if initial is None:
+        return PlantState.rest(mode, params=params)
+    if not isinstance(initial, PlantState):
+        raise TypeError(f"`initial` must be a PlantState or a SimulationResult, got {type(initial).__name__}")
+    if initial.mode != mode:
+        raise ValueError(f"`initial` is a state of mode {initial.mode!r}, not of `mode` = {mode!r}")
+    check_state_values(initial)
+    if initial.params is not None and initial.params != params:
+        diff = [f"{f.name} = {getattr(initial.params, f.name)!r}, not {getattr(params, f.name)!r}"
+                for f in dataclasses.fields(params) if getattr(initial.params, f.name) != getattr(params, f.name)]
+        raise ValueError(f"`initial` is a state of other Parameters ({'; '.join(diff[:3])}"
+                         f"{'; ...' if len(diff) > 3 else ''}); pass `initial=state.detach()` to continue it "
+                         "with these on purpose")
+    if math.isfinite(initial.U):
+        u0 = float(drive(initial.t))
+        if not abs(u0 - initial.U) <= 1e-6 * max(1.0, abs(u0), abs(initial.U)):
+            raise ValueError(f"`drive` starts at U = {u0!r} V at t = {initial.t!r} s where the run of `initial` "
+                             f"ended at U = {initial.U!r} V: the layer would see a voltage step; start the new "
+                             "drive at that voltage, or pass `initial=state.detach()` to apply the step on purpose")
+    return initial
