@@ -2,33 +2,95 @@
 
 Each sub-command is a pair ``_add_NAME(subparsers)`` / ``_run_NAME(args)``
 registered in ``COMMANDS``. Bad input ends in one line on stderr and exit
-status 2, never a traceback.
+status 2, never a traceback; every output path is checked before the work.
+Ctrl-C ends a command with one line and exit status 130; ``simulate``
+keeps the rows it has written (it streams its CSV).
+
+Figures are drawn on :class:`matplotlib.figure.Figure` objects and saved
+directly, without pyplot or a display.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import sys
+import tempfile
 from pathlib import Path
 
+import control
+import numpy as np
+from matplotlib.figure import Figure
+
+from ._terminal import CtrlC, ProgressBar
+from .analysis.linear import linearize_stick, operating_point, stick_limit_amplitude, stick_limit_slope
+from .analysis.step_map import step_map
+from .ident.dataio import read_record
+from .ident.identify import identify_piezo
+from .model.params import MODES, Parameters
+from .positioning.closed_loop import run_closed_loop
+from .positioning.controller import PositioningController
+from .positioning.sensor import PositionSensor
+from .sim.drive import Sawtooth
+from .sim.simulate import simulate, simulate_pieces
+
 __all__ = ["main"]
+
+#: Exit status of a command stopped by Ctrl-C (128 + SIGINT, as a shell reports it).
+EXIT_INTERRUPTED = 130
 
 
 class CLIError(Exception):
     """A user error: printed as one line, exit status 2."""
 
 
-def _params_from(args):
-    from .model.params import Parameters
+def _named_params(name, flag="--params"):
+    """'paper', 'dynamic' or a Parameters JSON file (its errors name the file)."""
+    if name == "paper":
+        return Parameters.paper()
+    if name == "dynamic":
+        return Parameters.dynamic()
+    if not Path(name).is_file():
+        raise CLIError(f"{flag} {name!r}: not 'paper', 'dynamic' or an existing Parameters JSON file")
+    return Parameters.from_json(Path(name))
 
-    base = getattr(args, "params", "paper")
-    if base == "paper":
-        p = Parameters.paper()
-    elif base == "dynamic":
-        p = Parameters.dynamic()
-    else:
-        p = Parameters.from_json(base)
+
+def _out_dir(path, flag="--out"):
+    """Create the folder `path` if needed and check that files can be written in it, before any work."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise CLIError(f"{flag} {str(out)!r}: exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise CLIError(f"{flag} {str(out)!r}: cannot write there ({exc.strerror or exc})") from None
+    return out
+
+
+def _out_file(path, flag="--out"):
+    """Check that the file `path` can be written (its folder exists and is writable), before any work."""
+    f = Path(path)
+    if f.is_dir():
+        raise CLIError(f"{flag} {str(f)!r}: is a folder, not a file")
+    parent = f.parent if str(f.parent) else Path(".")
+    if not parent.is_dir() or not os.access(parent, os.W_OK) or (f.exists() and not os.access(f, os.W_OK)):
+        raise CLIError(f"{flag} {str(f)!r}: cannot write there (the folder {str(parent)!r} must exist and be "
+                       "writable)")
+    return f
+
+
+def _save(draw, path, figsize):
+    """Draw into a new Figure with `draw(fig)` and save it as a PNG."""
+    fig = Figure(figsize=figsize)
+    draw(fig)
+    fig.savefig(path, dpi=110)
+
+
+def _params_from(args):
+    p = _named_params(getattr(args, "params", "paper"))
     changes = {}
     names = {f.name for f in dataclasses.fields(Parameters)}
     for item in getattr(args, "set", None) or []:
@@ -54,17 +116,8 @@ def _add_demo(sub):
 
 
 def _run_demo(args):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .sim.drive import Sawtooth
-    from .sim.simulate import simulate
-
     p = _params_from(args)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = _out_dir(args.out)
     d = Sawtooth()
     print(f"Fig. 14: {d.amplitude:g} V sawtooth at {d.frequency:g} Hz, 3 periods, parameters '{args.params}'")
     for mode, unit, scale in (("linear", "nm", 1e9), ("angular", "urad", 1e6)):
@@ -78,10 +131,8 @@ def _run_demo(args):
             f"{r.n_switches} phase switches; max |T| in stick {abs(r.T[r.phase == 0]).max() * 1e3:.3f} mN "
             f"(mu_s N = {p.mu_s * p.N * 1e3:.3f} mN)"
         )
-        fig = r.plot()
         path = out / f"fig14_{mode}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+        _save(r.plot, path, (8, 8))
         print(f"           figure: {path}")
     return 0
 
@@ -99,50 +150,106 @@ def _add_simulate(sub):
     s.add_argument("--params", default="paper", help="'paper' (default), 'dynamic' or a Parameters JSON file")
     s.add_argument("--set", action="append", metavar="NAME=VALUE", help="change one parameter (SI units)")
     s.add_argument("--rtol", type=float, default=1e-6, help="solver relative tolerance (default 1e-6)")
+    s.add_argument("--sample-time", type=float, default=None, metavar="S",
+                   help="CSV sample interval in s (default: an eighth of the fall time)")
+    s.add_argument("--output", default="samples",
+                   help="'samples' (default: every sample) or 'periods' (the period ends only)")
     s.add_argument("--out", default="stickskid-out", help="output folder (default stickskid-out)")
 
 
+#: Columns of the trajectory CSV and their units.
+_CSV = (("t", "s"), ("U", "V"), ("phi", "rad"), ("phi_dot", "rad/s"), ("dx_C", "m"), ("dx_C_dot", "m/s"),
+        ("a", "m"), ("x", "m"), ("theta", "rad"), ("T", "N"), ("phase", "0=stick 1=skid"))
+#: Samples held in memory at once while the CSV streams (about 30 MB), and the periods the figure shows.
+_PIECE_SAMPLES = 200_000
+_PLOT_PERIODS = 20
+
+
 def _run_simulate(args):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    from .sim.drive import Sawtooth
-    from .sim.simulate import simulate
-
-    if args.mode not in ("linear", "angular"):
+    if args.mode not in MODES:
         raise CLIError(f"--mode must be 'linear' or 'angular', got {args.mode!r}")
     if args.periods < 1:
         raise CLIError(f"--periods must be a positive integer, got {args.periods}")
     if args.direction not in (1, -1):
         raise CLIError(f"--direction must be +1 or -1, got {args.direction}")
+    if args.output not in ("samples", "periods"):
+        raise CLIError(f"--output must be 'samples' or 'periods', got {args.output!r}")
+    if args.sample_time is not None and not (args.sample_time > 0 and np.isfinite(args.sample_time)):
+        raise CLIError(f"--sample-time must be a positive number of seconds, got {args.sample_time!r}")
     p = _params_from(args)
     d = Sawtooth(args.amplitude, args.frequency, args.fall_time, args.lull, args.direction)
-    r = simulate(p, d, args.mode, args.periods * d.period, rtol=args.rtol, progress=True)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    cols = ["t", "U", "phi", "phi_dot", "dx_C", "dx_C_dot", "a", "x", "theta", "T", "phase"]
-    units = ["s", "V", "rad", "rad/s", "m", "m/s", "m", "m", "rad", "N", "0=stick 1=skid"]
-    data = np.column_stack([getattr(r, c) for c in cols])
+    out = _out_dir(args.out)
+    st = d.fall_time / 8 if args.sample_time is None else args.sample_time
+    per_period = d.period / st + 1 if args.output == "samples" else 1.0
+    if per_period > _PIECE_SAMPLES:
+        raise CLIError(f"--sample-time {st:g} s gives {per_period:.3g} samples per drive period, more than "
+                       f"{_PIECE_SAMPLES}: use --sample-time {d.period / _PIECE_SAMPLES:.3g} or more, or "
+                       f"--output periods")
+    rows = args.periods * per_period
+    if rows * 190 > 100e6:  # about 190 bytes per CSV row
+        print(f"writing about {rows:.3g} rows ({rows * 190 / 1e6:.0f} MB) of CSV; --sample-time or --output "
+              "periods thin it")
     csv = out / f"trajectory_{args.mode}.csv"
-    np.savetxt(csv, data, delimiter=",", header=",".join(f"{c} [{u}]" for c, u in zip(cols, units)),
-               comments="", fmt="%.10g")
-    fig = r.plot()
     png = out / f"trajectory_{args.mode}.png"
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
+    opts = dict(rtol=args.rtol, sample_time=st, output=args.output)
+    with open(csv, "w") as fh, CtrlC() as ctrl_c:
+        fh.write(",".join(f"{c} [{u}]" for c, u in _CSV) + "\n")
+        run = _stream(p, d, args, opts, fh, ctrl_c)
+    if ctrl_c.pressed:
+        print(f"stickskid simulate: interrupted after {run['periods']} of {args.periods} periods; "
+              f"{csv} keeps the {run['rows']} rows written", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    first = run["first"]
+    _save(first.plot, png, (8, 8))
     unit, scale = ("nm", 1e9) if args.mode == "linear" else ("urad", 1e6)
-    steps = r.period_displacement * scale
+    steps = np.concatenate(run["steps"]) * scale
     print(f"{args.periods} periods, {args.mode}: mean step {steps.mean():.4f} {unit} "
-          f"(min {steps.min():.4f}, max {steps.max():.4f}); total {r.position[-1] * scale:.3f} {unit}; "
-          f"{r.n_switches} phase switches; {r.stats['wall_time']:.2f} s wall "
-          f"({args.periods / r.stats['wall_time']:.0f} periods/s)")
-    if not r.success:
-        print(f"warning: {r.message}", file=sys.stderr)
-    print(f"wrote {csv} and {png}")
-    return 0 if r.success else 1
+          f"(min {steps.min():.4f}, max {steps.max():.4f}); total {run['position'] * scale:.3f} {unit}; "
+          f"{run['switches']} phase switches; {run['wall']:.2f} s wall "
+          f"({args.periods / run['wall']:.0f} periods/s)")
+    if run["message"]:
+        print(f"warning: {run['message']}", file=sys.stderr)
+    shown = "" if args.periods <= _PLOT_PERIODS else f" (the figure: the first {_PLOT_PERIODS} periods)"
+    print(f"wrote {csv} and {png}{shown}")
+    return 0 if not run["message"] else 1
+
+
+def _stream(p, d, args, opts, fh, ctrl_c):
+    """Run the simulation in pieces, appending each to the CSV; return what the summary needs."""
+    t_end = args.periods * d.period
+    n_plot = min(args.periods, _PLOT_PERIODS)
+    per_piece = max(1, int(_PIECE_SAMPLES // (d.period / opts["sample_time"] + 1)))
+    if opts["output"] == "periods":
+        per_piece = 2000
+    run = dict(first=None, steps=[], switches=0, rows=0, periods=0, position=0.0, wall=0.0, message="")
+    bar = ProgressBar(args.periods, "periods")
+
+    def pieces():
+        # the first _PLOT_PERIODS periods in one piece (the figure), then the rest
+        head = simulate(p, d, args.mode, n_plot * d.period, **opts)
+        yield head
+        if head.success and args.periods > n_plot:
+            yield from simulate_pieces(p, d, args.mode, t_end, initial=head, periods_per_piece=per_piece, **opts)
+
+    for r in pieces():
+        data = np.column_stack([getattr(r, c) for c, _ in _CSV])
+        np.savetxt(fh, data if run["first"] is None else data[1:], delimiter=",", fmt="%.10g")
+        fh.flush()
+        run["first"] = run["first"] or r
+        run["rows"] += data.shape[0] - (run["rows"] > 0)
+        run["steps"].append(r.period_displacement)
+        run["switches"] += r.n_switches
+        run["periods"] += r.period_displacement.size
+        run["position"] = float(r.position[-1])
+        run["wall"] += r.stats["wall_time"]
+        bar.show(run["periods"])
+        if not r.success:
+            run["message"] = r.message
+            break
+        if ctrl_c.pressed:
+            break
+    bar.close()
+    return run
 
 
 # ------------------------------------------------------------- linearise
@@ -157,11 +264,6 @@ def _add_linearise(sub):
 
 
 def _run_linearise(args):
-    import control
-    import numpy as np
-
-    from .analysis.linear import linearize_stick, operating_point, stick_limit_amplitude, stick_limit_slope
-
     if args.mode not in ("linear", "angular", "both"):
         raise CLIError(f"--mode must be 'linear', 'angular' or 'both', got {args.mode!r}")
     p = _params_from(args)
@@ -195,9 +297,7 @@ def _add_identify(sub):
 
 
 def _run_identify(args):
-    from .ident.dataio import read_record
-    from .ident.identify import identify_piezo
-
+    out = _out_file(args.out)
     prior = _params_from(args)
     rec = read_record(args.data)
     res = identify_piezo(rec, prior, gains=args.gains, holdout=args.holdout)
@@ -205,8 +305,8 @@ def _run_identify(args):
     print(f"{args.data}: {rec.t.size} samples at {rec.sample_rate:.6g} Hz, {cond}, "
           f"signals {', '.join(rec.signal_names)}; prior '{args.params}'")
     print(res.table())
-    res.params.to_json(args.out)
-    print(f"wrote the fitted parameters to {args.out}")
+    res.params.to_json(out)
+    print(f"wrote the fitted parameters to {out}")
     if not res.success:
         print(f"warning: {res.message}", file=sys.stderr)
     return 0 if res.success else 1
@@ -232,29 +332,15 @@ def _add_track(sub):
 
 
 def _run_track(args):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .model.params import Parameters
-    from .positioning.closed_loop import run_closed_loop
-    from .positioning.controller import PositioningController
-    from .positioning.sensor import PositionSensor
-
+    out = _out_dir(args.out)
     plant = _params_from(args)
-    model = {"dynamic": Parameters.dynamic, "paper": Parameters.paper}.get(args.model)
-    model = model() if model else Parameters.from_json(args.model)
+    model = _named_params(args.model, "--model")
     ctl = PositioningController(model, sensor=PositionSensor(seed=args.seed), tol_x=args.tol_x,
                                 tol_theta=args.tol_theta)
     r = run_closed_loop(plant, ctl, target=(args.x, args.theta))
     print(r.summary())
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    fig = r.plot()
     png = out / "closed_loop.png"
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
+    _save(r.plot, png, (9, 9))
     print(f"wrote {png}")
     return 0 if (r.success and r.reached) else 1
 
@@ -262,8 +348,6 @@ def _run_track(args):
 # ------------------------------------------------------------------- map
 def _grid(text, flag):
     """'0:150:31' (start:stop:count, ends included) or '1000,5000,9800' -> list of floats."""
-    import numpy as np
-
     try:
         if ":" in text:
             start, stop, count = text.split(":")
@@ -292,13 +376,7 @@ def _add_map(sub):
 
 
 def _run_map(args):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .analysis.step_map import step_map
-
+    out = _out_dir(args.out)
     dirs = {"forward": (1,), "backward": (-1,), "both": (1, -1)}.get(args.direction)
     if dirs is None:
         raise CLIError(f"--direction must be forward, backward or both, got {args.direction!r}")
@@ -306,14 +384,10 @@ def _run_map(args):
     loads = None if args.load is None else _grid(args.load, "--load")
     m = step_map(p, args.mode, _grid(args.amplitude, "--amplitude"), _grid(args.frequency, "--frequency"), loads,
                  dirs, periods=args.periods, workers=args.workers, scheduler=args.scheduler)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     csv = out / f"step_map_{args.mode}.csv"
     m.to_csv(csv)
-    fig = m.plot()
     png = out / f"step_map_{args.mode}.png"
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
+    _save(lambda fig: m.plot(ax=fig.subplots()), png, (7, 4.5))
     unit, scale = ("nm", 1e9) if args.mode == "linear" else ("urad", 1e6)
     print(f"{args.mode} step map, parameters '{args.params}': {m.amplitude.size} amplitudes x "
           f"{m.frequency.size} frequencies x {m.load.size} loads x {m.direction.size} directions")
@@ -337,17 +411,42 @@ COMMANDS = {
 }
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its usage errors as one line on stderr (`main` returns 2)."""
+
+    def error(self, message):
+        raise CLIError(f"{self.prog}: error: {message} (see {self.prog} --help)")
+
+
 def main(argv=None):
-    parser = argparse.ArgumentParser(prog="stickskid", description="stick-skid micropositioner toolkit")
+    """Run the command line with `argv` (default ``sys.argv[1:]``); return the exit status."""
+    parser = _Parser(prog="stickskid", description="stick-skid micropositioner toolkit")
     sub = parser.add_subparsers(dest="command", required=True)
     for add, _ in COMMANDS.values():
         add(sub)
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except CLIError as exc:
+        print(exc, file=sys.stderr)
+        return 2
     try:
         return COMMANDS[args.command][1](args)
     except (CLIError, ValueError, TypeError, OSError) as exc:
-        print(f"stickskid {args.command}: error: {exc}", file=sys.stderr)
+        print(f"stickskid {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"stickskid {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except SystemError as exc:
+        # Ctrl-C inside a compiled function surfaces as a SystemError whose context is the interrupt
+        if isinstance(exc.__context__, KeyboardInterrupt):
+            print(f"stickskid {args.command}: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        raise
+
+
+def _one_line(exc):
+    return " ".join(str(exc).split()) or type(exc).__name__
 
 
 if __name__ == "__main__":

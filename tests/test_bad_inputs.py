@@ -5,12 +5,17 @@ One table of (what is called, the exception expected, a fragment of its message)
 """
 
 import dataclasses
+import signal
+import subprocess
+import sys
 import time
+import types
 
 import numpy as np
 import pytest
 
-from stickskid_ctrl import Parameters, PlantState, Sawtooth, simulate
+from stickskid_ctrl import Parameters, PlantState, PositioningController, PositionSensor, Sawtooth, simulate
+from stickskid_ctrl.cli import main
 
 P = Parameters.dynamic()
 D = Sawtooth()
@@ -38,6 +43,12 @@ def _continued(params=P, drive=D):
         r = simulate(P, D, "linear", 1.5 * D.period)
         return simulate(params, drive, "linear", T3, initial=r)
     return call
+
+
+def _target(target):
+    # the controller's check reads only the stated travel; no need to design a whole controller
+    travel = types.SimpleNamespace(travel={"linear": 1e-3, "angular": 3.0})
+    return lambda: PositioningController.check_target(travel, target)
 
 
 CASES = {
@@ -95,6 +106,16 @@ CASES = {
     "skid without a sign": (_state(phase=1), ValueError, "in skid with `s_ref` = 0"),
     "mode mismatch": (lambda: simulate(P, D, "angular", T3, initial=PlantState.rest("linear")), ValueError,
                       "`initial` is a state of mode 'linear'"),
+    # --- positioning
+    "sensor latency 1 s": (lambda: PositioningController(P, sensor=PositionSensor(latency=1.0)), ValueError,
+                           "more than the 50 the fine-loop design takes"),
+    "sensor latency 50 ms": (lambda: PositioningController(P, sensor=PositionSensor(latency=0.05)), ValueError,
+                             "use a sensor with a latency of at most 0.005 s"),
+    "sensor latency 1 ms at 300 Hz": (lambda: PositioningController(P, sensor=PositionSensor(latency=1e-3)),
+                                      ValueError, "lower `bandwidth` below 238 Hz"),
+    "target as strings": (_target(("1e-6", "0")), TypeError, "`target x` must be a real number (m), got '1e-6'"),
+    "target a string": (_target("1e-6,0"), TypeError, "`target` must be a pair"),
+    "target NaN": (_target((float("nan"), 0.0)), ValueError, "`target x` = nan m breaks the rule"),
     # --- continuation
     "other Parameters": (_continued(params=dataclasses.replace(P, N=0.03)), ValueError,
                          "`initial` is a state of other Parameters (N = 0.02, not 0.03); pass `initial=state.detach()`"),
@@ -138,3 +159,87 @@ def test_a_continuation_at_a_new_drive_of_the_same_voltage_is_accepted():
     r = simulate(P, D, "linear", 2 * D.period)
     more = simulate(P, Sawtooth(amplitude=100.0), "linear", T3, initial=r)
     assert more.success and more.period_displacement.size == 1
+
+
+# ------------------------------------------------------------------ the command line
+def _cli_cases(tmp):
+    broken = tmp / "broken.json"
+    broken.write_text('{"N": 1,')
+    listed = tmp / "list.json"
+    listed.write_text("[1, 2]")
+    afile = tmp / "afile"
+    afile.write_text("")
+    return {
+        "mu_c=0": (["simulate", "--set", "mu_c=0"], "`mu_c` = 0.0 breaks the rule"),
+        "sigma0=1e16": (["simulate", "--set", "sigma0=1e16"], "presliding deflection"),
+        "--set NAME without =": (["simulate", "--set", "N"], "--set expects NAME=VALUE"),
+        "--set N=abc": (["simulate", "--set", "N=abc"], "not a number"),
+        "--set N=nan": (["simulate", "--set", "N=nan"], "`N` = nan breaks the rule"),
+        "--params broken.json": (["simulate", "--params", str(broken)], f"{broken}"),
+        "--params a JSON list": (["simulate", "--params", str(listed)], "must hold a JSON object"),
+        "--params missing file": (["simulate", "--params", str(tmp / "nope.json")], "nope.json"),
+        "--periods abc": (["simulate", "--periods", "abc"], "argument --periods: invalid int value"),
+        "--periods 0": (["simulate", "--periods", "0"], "--periods must be a positive integer"),
+        "--sample-time 1e-13": (["simulate", "--sample-time", "1e-13"], "--sample-time 1e-13 s gives"),
+        "--sample-time nan": (["simulate", "--sample-time", "nan"], "--sample-time must be a positive number"),
+        "--output every": (["simulate", "--output", "every"], "--output must be 'samples' or 'periods'"),
+        "--out is a file": (["simulate", "--out", str(afile)], "exists and is not a folder"),
+        "--out unwritable": (["simulate", "--out", "/proc/stickskid-out"], "cannot write there"),
+        "--fall-time beyond the period": (["simulate", "--fall-time", "1e-3"], "`fall_time` + `lull`"),
+        "--amplitude nan": (["simulate", "--amplitude", "nan"], "`amplitude` = nan"),
+        "--mode sideways": (["simulate", "--mode", "sideways"], "--mode must be"),
+        "demo --out a file": (["demo", "--out", str(afile)], "exists and is not a folder"),
+        "identify a missing record": (["identify", str(tmp / "none.csv"), "--out", str(tmp / "f.json")], "none.json"),
+        "identify --out a folder": (["identify", str(tmp / "none.csv"), "--out", str(tmp)], "is a folder"),
+        "identify --out unwritable": (["identify", str(tmp / "none.csv"), "--out", "/proc/x/f.json"],
+                                      "cannot write there"),
+        "track without --theta": (["track", "--x", "1e-6"], "the following arguments are required: --theta"),
+        "track --x abc": (["track", "--x", "abc", "--theta", "0"], "argument --x: invalid float value"),
+        "track --model missing": (["track", "--x", "1e-6", "--theta", "0", "--model", str(tmp / "m.json")],
+                                  "--model"),
+        "map --amplitude a:b": (["map", "--amplitude", "a:b"], "--amplitude expects START:STOP:COUNT"),
+        "linearise --mode sideways": (["linearise", "--mode", "sideways"], "--mode must be"),
+        "no command": ([], "the following arguments are required: command"),
+    }
+
+
+@pytest.mark.parametrize("case", [
+    "mu_c=0", "sigma0=1e16", "--set NAME without =", "--set N=abc", "--set N=nan", "--params broken.json",
+    "--params a JSON list", "--params missing file", "--periods abc", "--periods 0", "--sample-time 1e-13",
+    "--sample-time nan", "--output every", "--out is a file", "--out unwritable", "--fall-time beyond the period",
+    "--amplitude nan", "--mode sideways", "demo --out a file", "identify a missing record",
+    "identify --out a folder", "identify --out unwritable", "track without --theta", "track --x abc",
+    "track --model missing", "map --amplitude a:b", "linearise --mode sideways", "no command",
+])
+def test_cli_bad_input_is_one_line_and_exit_2(case, tmp_path, capsys):
+    argv, fragment = _cli_cases(tmp_path)[case]
+    if argv and argv[0] == "simulate" and "--out" not in argv:
+        argv = argv + ["--out", str(tmp_path / "out")]
+    start = time.process_time()
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert fragment in err, err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert time.process_time() - start < 1.0  # refused before the work
+
+
+def test_cli_ctrl_c_ends_with_one_line_and_keeps_the_rows(tmp_path):
+    # a long run streamed to CSV; Ctrl-C once rows are on disk: exit 130, one line, whole rows kept
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "stickskid_ctrl.cli", "simulate", "--periods", "1000000",
+                             "--params", "dynamic", "--output", "periods", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    csv = out / "trajectory_linear.csv"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if csv.exists() and csv.stat().st_size > 20_000:
+            break
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert err.count("\n") == 1 and "interrupted after" in err and "Traceback" not in err
+    lines = csv.read_text().splitlines()
+    assert len(lines) > 100 and all(line.count(",") == 10 for line in lines)
+    t = np.array([float(line.split(",")[0]) for line in lines[1:]])
+    assert np.allclose(np.diff(t), D.period, rtol=1e-9)  # period ends, none lost or repeated

@@ -59,7 +59,7 @@ from ..analysis.reach import check_u_range, reachability
 from ..model.params import MODES, check_params
 from ..sim.clock import last_sample
 from ..sim.drive import PiecewiseLinear, Sawtooth
-from .fine_loop import FineLoopDesign, design_fine_loop
+from .fine_loop import FineLoopDesign, check_latency, design_fine_loop
 from .observer import AxisObserver
 from .sensor import PositionSensor
 
@@ -185,6 +185,7 @@ class PositioningController:
         self.observer_options = dict(observer_options or {})
         self.reach, self.fine, self.kappa, self.floor, self.drives, self.drive_design = {}, {}, {}, {}, {}, {}
         self.skid_time, self.late_skid = {}, {}
+        check_latency(self.sensor.latency, bandwidth, self.control_period)  # before the costly work below
         for mode in MODES:
             if drive is None:
                 dd = design_drive(params, mode, amplitude=self.amplitude, frequency=self.frequency,
@@ -228,13 +229,11 @@ class PositioningController:
 
     def check_target(self, target):
         """Return the target as two floats (m, rad) or raise ValueError naming the stated travel."""
-        try:
-            x, th = (float(v) for v in target)
-        except (TypeError, ValueError):
-            raise TypeError(f"`target` must be a pair (x in m, theta in rad), got {target!r}") from None
+        if isinstance(target, (str, bytes)) or not hasattr(target, "__len__") or len(target) != 2:
+            raise TypeError(f"`target` must be a pair (x in m, theta in rad), got {target!r}")
+        x = check_real("target x", target[0], unit="m")  # strings are refused, not converted
+        th = check_real("target theta", target[1], unit="rad")
         for name, v, mode, unit in (("x", x, "linear", "m"), ("theta", th, "angular", "rad")):
-            if not math.isfinite(v):
-                raise ValueError(f"`target` {name} = {v!r} {unit} breaks the rule: must be finite")
             if abs(v) > self.travel[mode]:
                 raise ValueError(f"`target` {name} = {v!r} {unit} is beyond the stated travel "
                                  f"+-{self.travel[mode]!r} {unit}")

@@ -28,7 +28,38 @@ from ..analysis.reach import check_u_range
 from ..model.params import check_mode, check_params
 from ..sim.clock import first_sample
 
-__all__ = ["FineLoopDesign", "design_fine_loop"]
+__all__ = ["FineLoopDesign", "design_fine_loop", "check_latency", "MAX_DELAY"]
+
+#: Largest measurement delay, in control periods, that the design takes: its model carries
+#: each period of delay as a state (50 design in 0.2 s; 200 take seconds and 10,000 hang).
+MAX_DELAY = 50
+
+
+def check_latency(latency, bandwidth, dt):
+    """Refuse, before any design work, a `latency` (s) no fine loop at `bandwidth` (Hz) can stand.
+
+    The delay of ``ceil(latency / dt)`` control periods plus the zero-order
+    hold's half period lags the loop by 360 bandwidth (delay + 1/2) dt degrees
+    at its crossover; with the integrator's 90 degrees, from 90 on no PI is
+    stable. Returns the delay in control periods.
+    """
+    latency = check_real("latency", latency, "non-negative", unit="s")
+    bandwidth = check_real("bandwidth", bandwidth, "positive", unit="Hz")
+    dt = check_real("dt", dt, "positive", unit="s")
+    delay = first_sample(latency, dt)
+    if delay > MAX_DELAY:
+        raise ValueError(f"`latency` = {latency!r} s is {delay} control periods of {dt!r} s, more than the "
+                         f"{MAX_DELAY} the fine-loop design takes: use a sensor with a latency of at most "
+                         f"{MAX_DELAY * dt:.3g} s, or a longer control period")
+    lag = 360.0 * bandwidth * (delay + 0.5) * dt
+    if lag >= 90.0:
+        bw_max = 0.25 / ((delay + 0.5) * dt)
+        lat_max = max(math.ceil(0.25 / (bandwidth * dt) - 0.5) - 1, 0) * dt
+        raise ValueError(f"`latency` = {latency!r} s lags the fine loop by {lag:.0f} deg at its crossover "
+                         f"(`bandwidth` = {bandwidth!r} Hz), and with the integrator's 90 deg no loop is stable: "
+                         f"lower `bandwidth` below {bw_max:.3g} Hz, or use a sensor with a latency of at most "
+                         f"{lat_max:.3g} s")
+    return delay
 
 
 # ------------------------------------------------------------ fine design
@@ -189,6 +220,7 @@ def design_fine_loop(params, mode, *, bandwidth=300.0, phase_margin=60.0, dt=100
     latency = check_real("latency", latency, "non-negative", unit="s")
     slew_margin = check_real("slew_margin", slew_margin, "in (0, 1]")
     u_range = check_u_range(u_range)
+    check_latency(latency, bandwidth, dt)
 
     Gd = discrete_stick_model(params, mode, dt)
     P = Gd[0, 0]

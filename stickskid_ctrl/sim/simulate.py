@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import functools
 import math
-import sys
 import time
 
 import numpy as np
 
+from .._terminal import ProgressBar
 from .._validate import check_real
 from ..model.params import check_mode, check_params
 from ..model.plant import STATE_NAMES, Phase, pack, stick_matrices
@@ -126,7 +126,10 @@ def simulate(
     initial : PlantState or SimulationResult, optional
         Start from this state (the ``final_state`` of an earlier run) instead
         of rest at t = 0. Continuing at a drive-period boundary gives the same
-        result as one long run, to rounding.
+        result as one long run, to rounding. A state that records its run's
+        parameters and voltage is refused with other parameters or a drive
+        that starts at another voltage; ``state.detach()`` continues it on
+        purpose.
     rtol : float
         Relative tolerance of the error control, in (0, 1e-2]. Default 1e-6.
     atol : array_like, shape (5,), optional
@@ -137,12 +140,13 @@ def simulate(
         eighth of the fall time for a Sawtooth, else 1/2000 of the run.
         Period boundaries and both ends are always sampled.
     max_step : float
-        Largest integrator step (s).
+        Largest integrator step (s), positive (inf: no limit).
     max_events : int, optional
-        Give up (``success=False``) after this many phase events; default 50
-        per drive kink + 1000. Chattering shows here.
+        Give up (``success=False``) after this many phase events, in
+        [0, `max_samples`]; default 50 per drive kink + 1000 (at most
+        `max_samples`). Chattering shows here.
     max_steps : int
-        Give up after this many integrator steps.
+        Give up after this many integrator steps (positive).
     stick_solver : {"auto", "linear", "rk"}
         How the stick phase is integrated. ``"rk"``: the nonlinear equations
         with the same Runge-Kutta method as the skid. ``"linear"``: exact
@@ -155,8 +159,17 @@ def simulate(
         model is diagonalisable, else ``"rk"``. ``stats["stick_solver"]``
         says which ran.
     progress : bool
-        Draw a progress bar on stderr (runs are split at period boundaries,
-        which changes nothing in the result).
+        Draw a progress bar on a terminal's stderr (runs are split at period
+        boundaries, which changes nothing in the result).
+    output : {"samples", "periods"}
+        ``"samples"`` (default): the whole grid of `sample_time`.
+        ``"periods"``: only the period boundaries and both ends (the events
+        are kept whole in ``switch_*``), run in pieces of 2000 periods so
+        that memory stays flat: 200,000 periods in well under 400 MB.
+    max_samples : int
+        Refuse, before any work, a run that would store more samples than
+        this (default 5,000,000, about 0.8 GB); the message says which
+        option to use.
 
     Returns
     -------
@@ -165,9 +178,12 @@ def simulate(
     Raises
     ------
     ValueError
-        For a bad `mode`, `t_end`, tolerance or initial state.
+        For a bad `mode`, `t_end`, tolerance, option or initial state, a
+        continuation that does not belong to this run, or an output beyond
+        `max_samples`; the message names the argument, its value and the rule.
     TypeError
-        For a `params` that is not Parameters or a `drive` that is not one.
+        For a `params` that is not Parameters, a `drive` that is not one,
+        or an option that is not a number (or an integer) at all.
     """
     check_params(params)
     drive = as_drive(drive)
@@ -184,7 +200,7 @@ def simulate(
     _checks.output_budget(t0, t_end, sample_time, period, output, max_samples)
 
     if period is not None and ((progress and (t_end - t0) > 50 * period)
-                               or (output == "periods" and (t_end - t0) > _CHUNK_PERIODS * period)):
+                               or (output == "periods" and (t_end - t0) > (_CHUNK_PERIODS + 0.5) * period)):
         return _simulate_in_pieces(params, drive, mode, t_end, initial, progress,
                                    dict(rtol=rtol, atol=atol, sample_time=sample_time, max_step=max_step,
                                         max_events=max_events, max_steps=max_steps, stick_solver=stick_solver,
@@ -367,21 +383,14 @@ def _simulate_in_pieces(params, drive, mode, t_end, initial, progress, options):
         per = min(per, max(1, int(n_total // 50)))
     parts = []
     left = options["max_events"]
-    shown = False
-    start = time.perf_counter()
+    bar = ProgressBar(n_total, "periods") if progress else None
     for r in simulate_pieces(params, drive, mode, t_end, initial=initial, periods_per_piece=per, **options):
         parts.append(r)
         if left is not None:  # `max_events` counts over the whole run
             left -= r.switch_t.size
             options["max_events"] = max(left, 0)
-        done = (r.final_state.t - t0) / (t_end - t0)
-        el = time.perf_counter() - start
-        if progress and el > 2.0:  # only runs longer than a couple of seconds get a bar
-            bar = "#" * int(30 * done)
-            sys.stderr.write(f"\r[{bar:<30}] {100 * done:5.1f} %  {el:6.1f} s elapsed, "
-                             f"{el / done * (1 - done):6.1f} s to go")
-            sys.stderr.flush()
-            shown = True
-    if shown:
-        sys.stderr.write("\n")
+        if bar:
+            bar.show(round((r.final_state.t - t0) / drive.period, 3))
+    if bar:
+        bar.close()
     return concatenate(parts)
