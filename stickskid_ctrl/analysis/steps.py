@@ -76,6 +76,26 @@ def analytic_threshold(params, mode, drive=None):
     return stick_limit_slope(params, check_mode(mode)) / (1.0 / d.fall_time + 1.0 / d.ramp_time)
 
 
+def _bracket(skids, guess):
+    """(lo, hi): a slope that stays in stick and one that skids, by factors of 2 from `guess` (V/s)."""
+    lo, hi = guess, guess
+    for _ in range(20):
+        if skids(hi):
+            break
+        lo, hi = hi, 2 * hi
+    else:
+        raise RuntimeError(f"no skid up to a slope of {hi!r} V/s")
+    if lo == hi:
+        for _ in range(20):
+            lo = lo / 2
+            if not skids(lo):
+                break
+            hi = lo
+        else:
+            raise RuntimeError(f"the plant skids down to a slope of {lo!r} V/s")
+    return lo, hi
+
+
 def hybrid_skid_slope(params, mode, U0=0.0, *, rel_tol=0.01, guess=None, t_end=None, stick_solver="auto"):
     """The slope at which the hybrid plant first skids, found by bisection.
 
@@ -138,21 +158,7 @@ def hybrid_skid_slope(params, mode, U0=0.0, *, rel_tol=0.01, guess=None, t_end=N
         res = simulate(params, drive, mode, t_end, initial=start, max_events=2, stick_solver=stick_solver)
         return bool(np.any(res.switch_kind == SwitchKind.STICK_TO_SKID))
 
-    lo, hi = guess, guess
-    for _ in range(20):
-        if skids(hi):
-            break
-        lo, hi = hi, 2 * hi
-    else:
-        raise RuntimeError(f"no skid up to a slope of {hi!r} V/s")
-    if lo == hi:
-        for _ in range(20):
-            lo = lo / 2
-            if not skids(lo):
-                break
-            hi = lo
-        else:
-            raise RuntimeError(f"the plant skids down to a slope of {lo!r} V/s")
+    lo, hi = _bracket(skids, guess)
     while hi - lo > rel_tol * lo:
         mid = 0.5 * (lo + hi)
         if skids(mid):
@@ -261,6 +267,38 @@ def _verdict(drive, unit_scale, all_steps, skids, reversals, sticks, skip, sprea
     return ""
 
 
+def _run_windows(params, mode, drive, periods, state):
+    """Simulate window after window from `state`; per window the rest position at its end and its events."""
+    edges = _windows(drive, periods)
+    rest = np.empty(periods + 1)
+    skids = np.zeros(periods, dtype=int)
+    reversals = np.zeros(periods, dtype=int)
+    restick = np.full(periods, math.nan)
+    sticks = np.zeros(periods, dtype=bool)
+    failed = ""
+    for k, t_end in enumerate(edges):
+        if k == 0 and t_end <= state.t:
+            rest[0] = state.offset  # a reverse drive from t0: its first window starts at once
+            continue
+        r = simulate(params, drive, mode, float(t_end), initial=state, sample_time=drive.period)
+        if not r.success:
+            failed = r.message
+            rest[k:] = math.nan
+            break
+        state = r.final_state
+        rest[k] = state.offset if state.phase == STICK else math.nan
+        if k == 0:
+            continue
+        kind = r.switch_kind
+        skids[k - 1] = np.count_nonzero(kind == SwitchKind.STICK_TO_SKID)
+        reversals[k - 1] = np.count_nonzero(kind == SwitchKind.REVERSAL)
+        sticks[k - 1] = state.phase == STICK
+        ends = r.switch_t[kind == SwitchKind.SKID_TO_STICK]
+        if ends.size and sticks[k - 1] and skids[k - 1]:
+            restick[k - 1] = float(ends[-1] - (edges[k - 1] + drive.fall_time))
+    return rest, skids, reversals, restick, sticks, failed
+
+
 def measure_steps(params, mode, drive, periods=6, *, skip=1, spread=0.1, initial=None):
     """Run `periods` periods of `drive` from rest and say whether the plant steps reliably.
 
@@ -319,33 +357,7 @@ def measure_steps(params, mode, drive, periods=6, *, skip=1, spread=0.1, initial
                              lambda v: v >= skip + 2 and v == int(v)))
     spread = check_real("spread", spread, "positive")
     state = PlantState.rest(mode, params=params) if initial is None else initial
-    edges = _windows(drive, periods)
-    rest = np.empty(periods + 1)
-    skids = np.zeros(periods, dtype=int)
-    reversals = np.zeros(periods, dtype=int)
-    restick = np.full(periods, math.nan)
-    sticks = np.zeros(periods, dtype=bool)
-    failed = ""
-    for k, t_end in enumerate(edges):
-        if k == 0 and t_end <= state.t:
-            rest[0] = state.offset  # a reverse drive from t0: its first window starts at once
-            continue
-        r = simulate(params, drive, mode, float(t_end), initial=state, sample_time=drive.period)
-        if not r.success:
-            failed = r.message
-            rest[k:] = math.nan
-            break
-        state = r.final_state
-        rest[k] = state.offset if state.phase == STICK else math.nan
-        if k == 0:
-            continue
-        kind = r.switch_kind
-        skids[k - 1] = np.count_nonzero(kind == SwitchKind.STICK_TO_SKID)
-        reversals[k - 1] = np.count_nonzero(kind == SwitchKind.REVERSAL)
-        sticks[k - 1] = state.phase == STICK
-        ends = r.switch_t[kind == SwitchKind.SKID_TO_STICK]
-        if ends.size and sticks[k - 1] and skids[k - 1]:
-            restick[k - 1] = float(ends[-1] - (edges[k - 1] + drive.fall_time))
+    rest, skids, reversals, restick, sticks, failed = _run_windows(params, mode, drive, periods, state)
     all_steps = np.diff(rest)
     scale = ("nm", 1e9) if mode == "linear" else ("urad", 1e6)
     reason = _verdict(drive, scale, all_steps, skids, reversals, sticks, skip, spread, failed)

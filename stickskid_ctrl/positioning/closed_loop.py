@@ -250,26 +250,14 @@ def run_closed_loop(params, controller, target=(0.0, 0.0), *, sensor=None, t_max
     if not isinstance(sensor, PositionSensor):
         raise TypeError(f"`sensor` must be a PositionSensor, got {type(sensor).__name__}")
     tx, tth = controller.check_target(target)
-    reach = {m: reachability(params, m, u_range=controller.u_range, drive=controller.drives[m]) for m in MODES}
-    for m in MODES:
-        if not reach[m].covered:
-            raise ValueError(f"the plant is not reachable in {m} mode: {reach[m].message}")
-    step_time = (abs(tx) / reach["linear"].full_step + abs(tth) / reach["angular"].full_step) / controller.frequency
+    step_time = _step_time(params, controller, tx, tth)
     budget = 1.2 * step_time + 5e-3
     if t_max is None:
         t_max = 2 * budget + 20e-3
 
     wall = time.perf_counter()
-    stream = sensor.open()
     session = controller.start((tx, tth))
-    dt_s = sensor.period
-    states = {m: PlantState.rest(m, params=params) for m in MODES}
-    last_pos = {m: 0.0 for m in MODES}
-    steps_made = {m: 0 for m in MODES}
-    next_k = {m: 1 for m in MODES}
-    queue = {m: [] for m in MODES}  # (t_k, z) arrays awaiting their latency
-    rec = {m: {"t": [], "pos": [], "z": [], "U": [], "s": []} for m in MODES}
-    n_sim = 0
+    loop = _Loop(params, sensor)
     t = 0.0
     success, message = False, ""
     while True:
@@ -281,82 +269,124 @@ def run_closed_loop(params, controller, target=(0.0, 0.0), *, sensor=None, t_max
         if t_next > t_max + 1e-12:
             message = f"gave up at t_max = {t_max!r} s"
             break
-        failed = None
-        for m in MODES:
-            r = simulate(params, drives[m], m, t_next, initial=states[m], sample_time=dt_s)
-            n_sim += 1
-            if not r.success:
-                failed = f"{m} plant: {r.message}"
-                break
-            states[m] = r.final_state
-            last_pos[m] = float(r.position[-1])
-            k, exact = on_grid(r.t, dt_s)
-            sel = (k >= next_k[m]) & exact
-            tk, pos = r.t[sel], r.position[sel]
-            z = stream.read(m, k[sel], pos)
-            if tk.size:
-                next_k[m] = int(k[sel][-1]) + 1
-            queue[m].append((tk, z))
-            if isinstance(drives[m], Sawtooth):
-                # a period made its step if the hemisphere skidded in it (a light or undamped
-                # contact may skid more than once in a period: still one step)
-                steps_made[m] += int(np.count_nonzero(r.skids_per_period()))
-            R = rec[m]
-            R["t"].append(tk)
-            R["pos"].append(pos)
-            R["z"].append(z)
-            R["U"].append(r.U[sel])
-            R["s"].append(np.full(tk.size, int(session.axes[m].state)))
+        failed = loop.span(drives, t_next, {m: session.axes[m].state for m in MODES})
         if failed:
             message = failed
             break
         t = t_next
+        loop.deliver(session, t)
+    wall = time.perf_counter() - wall
+    return _result(params, controller, session, loop, (tx, tth), t, step_time, budget, success, message, wall)
+
+
+def _step_time(params, controller, tx, tth):
+    """Time (s) of the steps at full amplitude and frequency on the plant; ValueError if a mode is unreachable."""
+    reach = {m: reachability(params, m, u_range=controller.u_range, drive=controller.drives[m]) for m in MODES}
+    for m in MODES:
+        if not reach[m].covered:
+            raise ValueError(f"the plant is not reachable in {m} mode: {reach[m].message}")
+    return (abs(tx) / abs(reach["linear"].full_step) + abs(tth) / abs(reach["angular"].full_step)) / controller.frequency
+
+
+class _Loop:
+    """The plant side of a run: both modes' states, the sensor stream, readings in flight, the record."""
+
+    def __init__(self, params, sensor):
+        self.params = params
+        self.sensor = sensor
+        self.stream = sensor.open()
+        self.states = {m: PlantState.rest(m, params=params) for m in MODES}
+        self.last_pos = {m: 0.0 for m in MODES}
+        self.steps_made = {m: 0 for m in MODES}
+        self.next_k = {m: 1 for m in MODES}
+        self.queue = {m: [] for m in MODES}  # (t_k, z) arrays awaiting their latency
+        self.rec = {m: {"t": [], "pos": [], "z": [], "U": [], "s": []} for m in MODES}
+        self.n_sim = 0
+
+    def span(self, drives, t_next, states):
+        """Simulate both modes to t_next under their drives; sample and record. Returns a failure or ''."""
+        dt_s = self.sensor.period
+        for m in MODES:
+            r = simulate(self.params, drives[m], m, t_next, initial=self.states[m], sample_time=dt_s)
+            self.n_sim += 1
+            if not r.success:
+                return f"{m} plant: {r.message}"
+            self.states[m] = r.final_state
+            self.last_pos[m] = float(r.position[-1])
+            k, exact = on_grid(r.t, dt_s)
+            sel = (k >= self.next_k[m]) & exact
+            tk, pos = r.t[sel], r.position[sel]
+            z = self.stream.read(m, k[sel], pos)
+            if tk.size:
+                self.next_k[m] = int(k[sel][-1]) + 1
+            self.queue[m].append((tk, z))
+            if isinstance(drives[m], Sawtooth):
+                # a period made its step if the hemisphere skidded in it (a light or undamped
+                # contact may skid more than once in a period: still one step)
+                self.steps_made[m] += int(np.count_nonzero(r.skids_per_period()))
+            R = self.rec[m]
+            for key, v in (("t", tk), ("pos", pos), ("z", z), ("U", r.U[sel]),
+                           ("s", np.full(tk.size, int(states[m])))):
+                R[key].append(v)
+        return ""
+
+    def deliver(self, session, t):
+        """Hand the session the readings whose latency has passed by t."""
         for m in MODES:
             keep = []
-            for tk, z in queue[m]:
-                ready = tk + sensor.latency <= t + 1e-12
+            for tk, z in self.queue[m]:
+                ready = tk + self.sensor.latency <= t + 1e-12
                 if np.any(ready):
                     session.deliver(m, tk[ready], z[ready])
                 if not np.all(ready):
                     keep.append((tk[~ready], z[~ready]))
-            queue[m] = keep
-    wall = time.perf_counter() - wall
+            self.queue[m] = keep
 
-    cat = {m: {k: (np.concatenate(v) if v else np.zeros(0)) for k, v in rec[m].items()} for m in MODES}
-    ests, stds = {}, {}
-    for m in MODES:
-        ax = session.axes[m]
-        ests[m], stds[m] = ax.obs.estimate(t, U=ax.U)
-    tol = (controller.tol["linear"], controller.tol["angular"])
-    ts = cat["linear"]["t"]
-    ex = cat["linear"]["pos"] - tx
-    et = cat["angular"]["pos"] - tth
+    def records(self):
+        """Per mode, the record's arrays concatenated."""
+        return {m: {k: (np.concatenate(v) if v else np.zeros(0)) for k, v in self.rec[m].items()} for m in MODES}
+
+
+def _settling(ts, ex, et, tol, final_err):
+    """First sample time after which both true errors stay within the tolerances (NaN if not at the end)."""
     n = min(ex.size, et.size)
     out = (np.abs(ex[:n]) > tol[0]) | (np.abs(et[:n]) > tol[1])
-    final_err = (last_pos["linear"] - tx, last_pos["angular"] - tth)
     if abs(final_err[0]) > tol[0] or abs(final_err[1]) > tol[1] or n == 0 or out[-1]:
-        settling = math.nan
-    elif not np.any(out):
-        settling = float(ts[0])
-    else:
-        settling = float(ts[np.nonzero(out)[0][-1] + 1])
-    logs = {m: (np.asarray(session.axes[m].obs.log_t), np.asarray(session.axes[m].obs.log_x),
-                np.asarray(session.axes[m].obs.log_s)) for m in MODES}
+        return math.nan
+    if not np.any(out):
+        return float(ts[0])
+    return float(ts[np.nonzero(out)[0][-1] + 1])
+
+
+def _result(params, controller, session, loop, target, t, step_time, budget, success, message, wall):
+    """The ClosedLoopResult of a finished run."""
+    tx, tth = target
+    cat = loop.records()
+    axes = session.axes
+    ests, stds = {}, {}
+    for m in MODES:
+        ests[m], stds[m] = axes[m].obs.estimate(t, U=axes[m].U)
+    tol = (controller.tol["linear"], controller.tol["angular"])
+    final_err = (loop.last_pos["linear"] - tx, loop.last_pos["angular"] - tth)
+    ts = cat["linear"]["t"]
+    settling = _settling(ts, cat["linear"]["pos"] - tx, cat["angular"]["pos"] - tth, tol, final_err)
+    logs = {m: (np.asarray(axes[m].obs.log_t), np.asarray(axes[m].obs.log_x), np.asarray(axes[m].obs.log_s))
+            for m in MODES}
     return ClosedLoopResult(
         target=(tx, tth),
-        final_position=(last_pos["linear"], last_pos["angular"]),
+        final_position=(loop.last_pos["linear"], loop.last_pos["angular"]),
         final_estimate=(ests["linear"], ests["angular"]),
         final_error=final_err,
         estimated_error=(ests["linear"] - tx, ests["angular"] - tth),
         estimate_std=(stds["linear"], stds["angular"]),
         tolerance=tol,
-        steps_commanded={m: session.axes[m].steps_commanded for m in MODES},
-        steps_made=steps_made,
+        steps_commanded={m: axes[m].steps_commanded for m in MODES},
+        steps_made=dict(loop.steps_made),
         settling_time=settling,
         step_time=step_time,
         settling_budget=budget,
         t_end=t,
-        mode_history={m: list(session.axes[m].history) for m in MODES},
+        mode_history={m: list(axes[m].history) for m in MODES},
         t=ts,
         x=cat["linear"]["pos"],
         theta=cat["angular"]["pos"],
@@ -367,13 +397,13 @@ def run_closed_loop(params, controller, target=(0.0, 0.0), *, sensor=None, t_max
         state_x=cat["linear"]["s"],
         state_theta=cat["angular"]["s"],
         estimate_log=logs,
-        kappa={m: session.axes[m].obs.kappa for m in MODES},
-        fine_gain={m: session.axes[m].obs.fine_gain for m in MODES},
+        kappa={m: axes[m].obs.kappa for m in MODES},
+        fine_gain={m: axes[m].obs.fine_gain for m in MODES},
         success=success,
         message=message,
         wall_time=wall,
         real_time_factor=wall / t if t > 0 else math.nan,
-        n_simulate=n_sim,
+        n_simulate=loop.n_sim,
         params=params,
     )
 

@@ -164,6 +164,22 @@ class FineLoopDesign:
         return fig
 
 
+def _pi_gains(Pn, dt, bandwidth, phase_margin):
+    """(kp, ki) of C(z) = kp + ki dt z/(z-1) giving |L| = 1 and the phase margin at `bandwidth` on Pn."""
+    wc = 2 * math.pi * bandwidth
+    z = np.exp(1j * wc * dt)
+    Pz = complex(np.ravel(Pn(z))[0])
+    Ct = np.exp(1j * math.radians(phase_margin - 180.0)) / Pz  # C(z) needed at the crossover
+    w = z / (z - 1.0)  # the integrator's z / (z - 1)
+    kin = Ct.imag / (dt * w.imag)  # ki dt Im(w) = Im(Ct)
+    kpn = Ct.real - kin * dt * w.real
+    if kpn < 0 or kin <= 0:
+        # a PI cannot give that phase: integral only, |L(z)| = 1 at the crossover
+        kpn = 0.0
+        kin = 1.0 / (dt * abs(w * Pz))
+    return kpn, kin
+
+
 def design_fine_loop(params, mode, *, bandwidth=300.0, phase_margin=60.0, dt=100e-6, latency=40e-6,
                      u_range=(-150.0, 150.0), slew_margin=0.25):
     """Design the fine-mode PI on the linear stick model; report its margins.
@@ -238,17 +254,7 @@ def design_fine_loop(params, mode, *, bandwidth=300.0, phase_margin=60.0, dt=100
     delay = first_sample(latency, dt)
     if delay:
         Pn = control.ss(control.tf([1.0], [1.0] + [0.0] * delay, dt)) * Pn
-    wc = 2 * math.pi * bandwidth
-    z = np.exp(1j * wc * dt)
-    Pz = complex(np.ravel(Pn(z))[0])
-    Ct = np.exp(1j * math.radians(phase_margin - 180.0)) / Pz  # C(z) needed at the crossover
-    w = z / (z - 1.0)  # the integrator's z / (z - 1)
-    kin = Ct.imag / (dt * w.imag)  # ki dt Im(w) = Im(Ct)
-    kpn = Ct.real - kin * dt * w.real
-    if kpn < 0 or kin <= 0:
-        # a PI cannot give that phase: integral only, |L(z)| = 1 at the crossover
-        kpn = 0.0
-        kin = 1.0 / (dt * abs(w * Pz))
+    kpn, kin = _pi_gains(Pn, dt, bandwidth, phase_margin)
     C = control.tf([kpn + kin * dt, -kpn], [1.0, -1.0], dt)
     L = control.ss(C) * Pn
     gm, pm, sm, wpc, wgc, wms = control.stability_margins(L, returnall=False)
