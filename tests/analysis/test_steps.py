@@ -1,29 +1,11 @@
 """The reliable step (measure_steps) against independent readings of the hybrid plant; reachability on it."""
 
-import dataclasses
-
 import numpy as np
 import pytest
 
 from stickskid_ctrl import Parameters, Sawtooth, simulate
 from stickskid_ctrl.analysis.reach import reachability
 from stickskid_ctrl.analysis.steps import analytic_step_gain, measure_steps
-from stickskid_ctrl.ident.experiment import with_layer_frequencies
-
-
-def wide_box_plant(f1, z1, f2, z2, **fields):
-    """A plant of the wide box: Parameters.dynamic() with these fields and layer resonances."""
-    return with_layer_frequencies(dataclasses.replace(Parameters.dynamic(), **fields), f1, z1, f2, z2)
-
-
-#: the skid outlasts the 2 us lull by about 8 us, both directions
-LATE = wide_box_plant(546970, 0.0808, 482261, 0.0808, sigma1=0.7, N=0.0117, q31=0.85)
-#: two skids per abrupt slope in linear mode (drawn from the wide box, another geometry)
-TWO_SKIDS = wide_box_plant(826634, 0.0164, 671254, 0.0218, e=0.0005632, ri=0.001137, q31=0.7877, rs=0.0004066,
-                           m=5.605e-07, J_C=3.708e-14, J_O=1.497e-10, R=0.01593, N=0.0109, sigma1=0.5402)
-#: a light load on a lightly damped axial layer: once skidding the hemisphere never sticks again
-SLIDER = wide_box_plant(645792, 0.0852, 361383, 0.0159, e=0.0006515, ri=0.0008318, q31=0.8608, rs=0.0007383,
-                        m=3.355e-06, J_C=7.316e-13, J_O=1.069e-09, R=0.01711, N=0.0243, sigma1=33.33)
 
 
 def mid_ramp_steps(params, mode, drive, n):
@@ -54,15 +36,16 @@ def test_default_set_steps_as_the_period_displacement_and_the_analytic_gain(mode
 
 
 @pytest.mark.parametrize("direction", [1, -1])
-def test_a_skid_outlasting_the_lull_is_still_a_reliable_step(direction):
+def test_a_skid_outlasting_the_lull_is_still_a_reliable_step(direction, wide_box):
+    late = wide_box.late
     d = Sawtooth(direction=direction)
-    m = measure_steps(LATE, "linear", d)
+    m = measure_steps(late, "linear", d)
     assert m.reliable, m.reason
     assert m.restick_time > 3 * d.lull  # sticks again some 10 us after the abrupt slope: past the lull
-    ref, _ = mid_ramp_steps(LATE, "linear", d, 6)
+    ref, _ = mid_ramp_steps(late, "linear", d, 6)
     if direction == 1:
         # forward, the skid runs across the period boundary: a run ending there ends sliding
-        end = simulate(LATE, d, "linear", 2 * d.period)
+        end = simulate(late, d, "linear", 2 * d.period)
         assert end.final_state.phase == 1
     # the the rest position between re-sticks is the step seen mid-ramp; the difference is the
     # residual ringing of the layer at mid-ramp (zeta 0.08: below 1e-4 of a step)
@@ -70,21 +53,23 @@ def test_a_skid_outlasting_the_lull_is_still_a_reliable_step(direction):
     assert np.sign(m.mean) == direction
 
 
-def test_two_skids_per_abrupt_slope_make_one_step():
-    m = measure_steps(TWO_SKIDS, "linear", Sawtooth())
+def test_two_skids_per_abrupt_slope_make_one_step(wide_box):
+    two = wide_box.two_skids
+    m = measure_steps(two, "linear", Sawtooth())
     assert m.reliable, m.reason
     assert np.all(m.skids[1:] == 2)
-    ref, _ = mid_ramp_steps(TWO_SKIDS, "linear", Sawtooth(), 6)
+    ref, _ = mid_ramp_steps(two, "linear", Sawtooth(), 6)
     np.testing.assert_allclose(m.all_steps[1:], ref[1:], rtol=1e-3)
 
 
-def test_a_hemisphere_that_never_sticks_again_is_not_steppable_and_says_so():
-    m = measure_steps(SLIDER, "linear", Sawtooth())
+def test_a_hemisphere_that_never_sticks_again_is_not_steppable_and_says_so(wide_box):
+    slider = wide_box.slider
+    m = measure_steps(slider, "linear", Sawtooth())
     assert not m.reliable
     assert m.reason.startswith("never re-sticks")
     assert np.all(np.isnan(m.steps))
     # independently: a long run shows one stick -> skid and then only reversals, no skid -> stick
-    r = simulate(SLIDER, Sawtooth(), "linear", 10 * Sawtooth().period, sample_time=Sawtooth().period)
+    r = simulate(slider, Sawtooth(), "linear", 10 * Sawtooth().period, sample_time=Sawtooth().period)
     assert np.count_nonzero(r.switch_kind == 1) == 1 and not np.any(r.switch_kind == 2)
     assert np.count_nonzero(r.switch_kind == 3) > 10
     assert str(int(m.reversals.sum())) in m.reason
@@ -99,21 +84,23 @@ def test_below_the_threshold_nothing_skids_and_bad_arguments_are_refused():
         measure_steps(Parameters.dynamic(), "linear", lambda t: 0.0)
 
 
-def test_a_plant_whose_skid_outlasts_the_lull_is_reachable():
-    r = reachability(LATE, "linear")
+def test_a_plant_whose_skid_outlasts_the_lull_is_reachable(wide_box):
+    late = wide_box.late
+    r = reachability(late, "linear")
     assert r.covered, r.message
     assert r.restick_time > Sawtooth().lull
     # the step curve grows with the amplitude and ends at the full step
     assert np.all(np.diff(r.step_sizes) > 0) and np.all(np.diff(r.step_amplitudes) > 0)
     assert abs(r.step_sizes[-1] / abs(r.full_step) - 1) < 0.01
     # the smallest reliable step is what measure_steps reads at its drive, both ways
-    fwd = measure_steps(LATE, "linear", r.smallest_step_drive)
+    fwd = measure_steps(late, "linear", r.smallest_step_drive)
     assert fwd.reliable and abs(fwd.mean) <= r.smallest_step * (1 + 1e-9)
     assert r.stick_travel >= r.smallest_step
 
 
-def test_a_plant_that_never_sticks_again_is_refused_in_those_words():
-    r = reachability(SLIDER, "angular")
+def test_a_plant_that_never_sticks_again_is_refused_in_those_words(wide_box):
+    slider = wide_box.slider
+    r = reachability(slider, "angular")
     assert not r.covered and r.threshold == np.inf
     assert "not steppable" in r.message and "never re-sticks" in r.message
     assert "reversals" in r.message and "lull 2 us" in r.message

@@ -261,3 +261,21 @@ def test_quasi_static_layer_is_refused_for_the_fine_loop():
     # Parameters.paper(): no layer damping, the 12 MHz stick ringing aliases into the loop
     with pytest.raises(ValueError, match="undamped mode .* aliases into the fine loop"):
         design_fine_loop(Parameters.paper(), "linear")
+
+
+def test_reaches_a_target_on_a_plant_whose_skid_outlasts_the_lull(wide_box):
+    # designed on a wide-box plant whose skid runs 10 us past the default lull, run on a copy
+    # perturbed in N, mu and q33: the drive, the skipped skid readings and the step curve are its own
+    c = PositioningController(wide_box.late)
+    for mode in ("linear", "angular"):
+        # the designed lull covers the model's skid; readings up to twice as long after it are skipped
+        assert c.drive_design[mode].clean and c.reach[mode].restick_time < c.drives[mode].lull
+        assert c.skid_time[mode] == pytest.approx(2 * c.reach[mode].restick_time)
+    plant = perturbed(wide_box.late, np.random.default_rng(4))
+    r = run_closed_loop(plant, c, target=(-2.1e-6, 0.37e-3), sensor=dataclasses.replace(c.sensor, seed=3))
+    assert_reaches(r, max_settling_time="budget")
+
+
+def test_controller_refuses_a_plant_that_never_sticks_again(wide_box):
+    with pytest.raises(ValueError, match="not steppable in linear mode.*never re-sticks"):
+        PositioningController(wide_box.slider)

@@ -1,0 +1,33 @@
+"""Shared fixtures: named plants drawn from the wide box of plausible devices."""
+
+import dataclasses
+from types import SimpleNamespace
+
+import pytest
+
+from stickskid_ctrl import Parameters
+from stickskid_ctrl.ident.experiment import with_layer_frequencies
+
+
+def _plant(f1, z1, f2, z2, **fields):
+    """Parameters.dynamic() with these fields and layer resonances (Hz, damping ratios)."""
+    return with_layer_frequencies(dataclasses.replace(Parameters.dynamic(), **fields), f1, z1, f2, z2)
+
+
+@pytest.fixture(scope="session")
+def wide_box():
+    """Plants of the wide box (layer f1 200 kHz-1.2 MHz, f2/f1 0.4-0.9, zeta 0.01-0.1, sigma1 0.3-300 s/m,
+    N 0.5-3x, q31 0.5-1, other geometries), each chosen for what it shows."""
+    return SimpleNamespace(
+        # the skid outlasts the 2 us lull by about 8 us, both directions
+        late=_plant(546970, 0.0808, 482261, 0.0808, sigma1=0.7, N=0.0117, q31=0.85),
+        # two skids per abrupt slope in linear mode
+        two_skids=_plant(826634, 0.0164, 671254, 0.0218, e=0.0005632, ri=0.001137, q31=0.7877, rs=0.0004066,
+                         m=5.605e-07, J_C=3.708e-14, J_O=1.497e-10, R=0.01593, N=0.0109, sigma1=0.5402),
+        # a light load on a lightly damped axial layer: once skidding it never sticks again
+        slider=_plant(645792, 0.0852, 361383, 0.0159, e=0.0006515, ri=0.0008318, q31=0.8608, rs=0.0007383,
+                      m=3.355e-06, J_C=7.316e-13, J_O=1.069e-09, R=0.01711, N=0.0243, sigma1=33.33),
+        # the default fall rings this layer for 26 us; a fall of whole mode periods does not
+        ringing=_plant(526939, 0.0439, 241955, 0.0532, e=0.0003961, ri=0.0008161, q31=0.9352, rs=0.0005012,
+                       m=1.05e-06, J_C=1.055e-13, J_O=2.214e-10, R=0.01402, N=0.03408, sigma1=1.825),
+    )
