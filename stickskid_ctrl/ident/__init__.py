@@ -1,13 +1,13 @@
 """Identification of the layer's coefficients from logged responses."""
 
 from .dataio import RecordFormatError, ResponseRecord, read_record, write_record
-from .experiment import Excitation, Experiment, simulate_experiment, with_layer_frequencies
+from .experiment import Excitation, Experiment, Sensor, simulate_experiment, with_layer_frequencies
 from .identify import PiezoIdentification, identify_piezo
 from .contact import (ContactIdentification, Identifiability, IdentifiabilityError, contact_identifiability,
                       identify_contact)
 from .stepdata import StepData, read_step_data
 
-__all__ = ["ResponseRecord", "RecordFormatError", "read_record", "write_record", "Excitation", "Experiment",
+__all__ = ["ResponseRecord", "RecordFormatError", "read_record", "write_record", "Excitation", "Experiment", "Sensor",
            "simulate_experiment", "with_layer_frequencies", "identify_piezo", "PiezoIdentification",
            "StepData", "read_step_data", "ContactIdentification", "Identifiability", "IdentifiabilityError",
            "contact_identifiability", "identify_contact"]

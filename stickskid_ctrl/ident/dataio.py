@@ -14,6 +14,10 @@ A record is two files side by side, ``NAME.csv`` and ``NAME.json``:
      "condition": {"kind": "free"},
      "excitation": {"kind": "multisine", ...},
      "sensor": {"noise_level": 0.01, ...},
+     "starts_at_rest": true,                           # optional, the lab's knowledge
+     "delay": {"dz": 4e-7},                            # optional, s
+     "sensor_bandwidth": {"dz": 2e6},                  # optional, Hz
+     "sensor_order": {"dz": 1},                        # optional, 1 or 2
      "truth": {...}}                                   # optional
 
   ``columns`` gives each column's unit (see :data:`UNITS`); ``samples`` the
@@ -24,7 +28,9 @@ A record is two files side by side, ``NAME.csv`` and ``NAME.json``:
   between samples (``"linear"``: the DAC interpolates, as the plant's
   :class:`~stickskid_ctrl.PiecewiseLinear` drive does; ``"zero"``: it holds);
   ``excitation`` and ``sensor`` are free-form descriptions kept with the
-  data; ``truth``, for synthetic data, the :class:`~stickskid_ctrl.Parameters`
+  data; ``starts_at_rest``, ``delay``, ``sensor_bandwidth`` and
+  ``sensor_order``, what the lab knows (identification takes them as
+  known); ``truth``, for synthetic data, the :class:`~stickskid_ctrl.Parameters`
   that made it.
 
 In memory a :class:`ResponseRecord` holds every signal in SI units. A file
@@ -85,6 +91,8 @@ UNITS = {
 #: Experiment conditions: "free" (away from the spindle) and "stick" (rolling on it).
 CONDITIONS = ("free", "stick")
 _HOLDS = ("linear", "zero")
+# what the lab knows of each signal, in the sidecar: key -> unit
+_LAB = {"delay": "s", "sensor_bandwidth": "Hz", "sensor_order": "-"}
 
 
 class RecordFormatError(ValueError):
@@ -162,6 +170,16 @@ class ResponseRecord:
         The CSV file it was read from.
     units : dict
         Units to write each column in (default SI).
+    starts_at_rest : bool or None
+        What the lab knows of the first sample: True (the actuator had
+        held U[0] long enough for its ringing to die out), False (it had
+        not), None (unknown: the fit detects it).
+    delay : dict of str -> float
+        Known delay (s, >= 0) of a signal behind the drive.
+    sensor_bandwidth : dict of str -> float
+        Known -3 dB bandwidth (Hz, > 0) of a signal's sensor.
+    sensor_order : dict of str -> int
+        Order (1 or 2, default 1) of that sensor's low-pass.
     """
 
     t: np.ndarray
@@ -175,6 +193,10 @@ class ResponseRecord:
     truth: Parameters | None = None
     source: str | None = None
     units: dict = field(default_factory=dict)
+    starts_at_rest: bool | None = None
+    delay: dict = field(default_factory=dict)
+    sensor_bandwidth: dict = field(default_factory=dict)
+    sensor_order: dict = field(default_factory=dict)
 
     def __post_init__(self):
         self.t = np.asarray(self.t, dtype=float)
@@ -210,6 +232,22 @@ class ResponseRecord:
                 raise ValueError(f"`{name}` has non-finite values")
         if not np.all(np.diff(self.t) > 0):
             raise ValueError("`t` must be strictly increasing")
+        self._check_lab()
+
+    def _check_lab(self):
+        if self.starts_at_rest not in (None, True, False):
+            raise ValueError(f"`starts_at_rest` = {self.starts_at_rest!r} breaks the rule: True, False or None")
+        for key, rule, ok in (("delay", "a delay in s, >= 0", lambda v: v >= 0),
+                              ("sensor_bandwidth", "a bandwidth in Hz, > 0", lambda v: v > 0),
+                              ("sensor_order", "a low-pass order, 1 or 2", lambda v: v in (1, 2))):
+            value = getattr(self, key)
+            if not isinstance(value, dict):
+                raise ValueError(f"`{key}` = {value!r} breaks the rule: a dict signal -> value")
+            for name, v in value.items():
+                if name not in self.signals or isinstance(v, bool) or not isinstance(v, (int, float)) \
+                        or not (math.isfinite(v) and ok(v)):
+                    raise ValueError(f"`{key}[{name!r}]` = {v!r} breaks the rule: {rule}, for a measured signal")
+            setattr(self, key, {k: (int(v) if key == "sensor_order" else float(v)) for k, v in value.items()})
 
     @property
     def signal_names(self) -> tuple:
@@ -228,7 +266,8 @@ class ResponseRecord:
             signals={k: v[start:stop] for k, v in self.signals.items()},
             sample_rate=self.sample_rate, condition=dict(self.condition), excitation=dict(self.excitation),
             sensor=dict(self.sensor), input_hold=self.input_hold, truth=self.truth, source=self.source,
-            units=dict(self.units),
+            units=dict(self.units), starts_at_rest=self.starts_at_rest if start == 0 else None,
+            delay=dict(self.delay), sensor_bandwidth=dict(self.sensor_bandwidth), sensor_order=dict(self.sensor_order),
         )
 
     def plot(self, fig=None):
@@ -307,6 +346,12 @@ def _read_sidecar(csv_path):
     for key in ("excitation", "sensor"):
         if not isinstance(meta.get(key, {}), dict):
             raise RecordFormatError(side, f"{key!r} is a JSON object", column=key)
+    if meta.get("starts_at_rest") not in (None, True, False):
+        raise RecordFormatError(side, "'starts_at_rest' is true, false or null", column="starts_at_rest",
+                                detail=f"found {meta['starts_at_rest']!r}")
+    for key in _LAB:
+        if not isinstance(meta.get(key, {}), dict):
+            raise RecordFormatError(side, f"{key!r} maps signal names to numbers", column=key)
     return side, meta
 
 
@@ -415,11 +460,17 @@ def read_record(path) -> ResponseRecord:
         except (TypeError, ValueError) as exc:
             raise RecordFormatError(side, "'truth' holds valid Parameters fields", column="truth",
                                     detail=str(exc)) from None
-    return ResponseRecord(
-        t=t, U=si["U"], signals={k: si[k] for k in measured}, sample_rate=float(meta["sample_rate"]),
-        condition=meta["condition"], excitation=meta.get("excitation", {}), sensor=meta.get("sensor", {}),
-        input_hold=meta.get("input_hold", "linear"), truth=truth, source=str(path), units=dict(cols),
-    )
+    lab = {key: meta.get(key, {}) for key in _LAB}
+    try:
+        return ResponseRecord(
+            t=t, U=si["U"], signals={k: si[k] for k in measured}, sample_rate=float(meta["sample_rate"]),
+            condition=meta["condition"], excitation=meta.get("excitation", {}), sensor=meta.get("sensor", {}),
+            input_hold=meta.get("input_hold", "linear"), truth=truth, source=str(path), units=dict(cols),
+            starts_at_rest=meta.get("starts_at_rest"), **lab,
+        )
+    except ValueError as exc:  # the lab fields: a value out of its domain or a signal not in the CSV
+        raise RecordFormatError(side, "'delay', 'sensor_bandwidth', 'sensor_order' give a valid value per "
+                                "measured signal", detail=str(exc)) from None
 
 
 # ------------------------------------------------------------------ writing
@@ -475,6 +526,9 @@ def write_record(record, path, *, units=None, digits=8):
         "excitation": record.excitation,
         "sensor": record.sensor,
     }
+    if record.starts_at_rest is not None:
+        meta["starts_at_rest"] = record.starts_at_rest
+    meta.update({key: getattr(record, key) for key in _LAB if getattr(record, key)})
     if record.truth is not None:
         meta["truth"] = record.truth.to_dict()
     _sidecar_path(path).write_text(json.dumps(meta, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")

@@ -32,8 +32,12 @@ linearly by the DAC (a :class:`~stickskid_ctrl.PiecewiseLinear` drive):
 * ``"multisine"``: cosines at every multiple of f_min up to f_max with random
   phases (seeded), scaled to a peak of `amplitude` about `offset`.
 
-Sensor noise: white, Gaussian, seeded, with standard deviation ``noise``
-times the amplitude (half the peak-to-peak) of each noise-free signal.
+Sensor noise: Gaussian, seeded, with standard deviation ``noise`` times
+the amplitude (half the peak-to-peak) of each noise-free signal; white, or
+AR(1) with a pole :attr:`Sensor.noise_pole`. A :class:`Sensor` also gives
+what a lab's sensor adds (:mod:`stickskid_ctrl.ident.nuisance`): a low-pass
+of a bandwidth and order, a delay, an offset and a drift; and
+``Experiment.log_start`` starts the log after the drive, away from rest.
 
 Examples
 --------
@@ -63,11 +67,13 @@ from ..model.plant import STICK
 from ..sim.drive import PiecewiseLinear
 from ..sim.simulate import simulate
 from .dataio import CONDITIONS, SIGNALS, ResponseRecord, allowed_signals, check_condition
+from .nuisance import Sensor, sensed
 
 __all__ = [
     "EXCITATIONS",
     "Excitation",
     "Experiment",
+    "Sensor",
     "plant_parameters",
     "simulate_experiment",
     "with_layer_frequencies",
@@ -81,6 +87,8 @@ EXCITATIONS = ("step", "chirp", "prbs", "multisine")
 _FREE_MASS_FRACTION = 1e-12
 
 
+# fine steps per sample when a sensor has dynamics or a delay (see nuisance.sensed)
+_OVERSAMPLE = 16
 
 @dataclass(frozen=True)
 class Excitation:
@@ -192,6 +200,12 @@ class Experiment:
     noise : float
         Sensor noise standard deviation as a fraction of each noise-free
         signal's amplitude (half its peak-to-peak), >= 0. Default 0.01.
+    sensor : Sensor or dict of str -> Sensor
+        The sensors' own effects (low-pass, delay, offset, drift, coloured
+        noise), one for every signal or one per signal; default none.
+    log_start : float
+        Time (s, >= 0) from the start of the drive, at rest, to the first
+        logged sample; the record then starts where the drive has left it.
     """
 
     condition: str = "free"
@@ -201,6 +215,8 @@ class Experiment:
     duration: float = 1.0e-3
     signals: tuple = ("dx_C", "dz")
     noise: float = 0.01
+    sensor: object = Sensor()
+    log_start: float = 0.0
 
     def __post_init__(self):
         if self.condition not in CONDITIONS:
@@ -221,6 +237,15 @@ class Experiment:
                 "experiment"
             )
         object.__setattr__(self, "signals", sig)
+        sensors = self.sensor if isinstance(self.sensor, dict) else {n: self.sensor for n in sig}
+        if set(sensors) - set(sig) or not all(isinstance(v, Sensor) for v in sensors.values()):
+            raise ValueError(f"`sensor` = {self.sensor!r} breaks the rule: a Sensor, or a dict signal -> Sensor "
+                             f"for signals among {sig}")
+        check_real("log_start", self.log_start, "non-negative", unit="s")
+
+    def sensor_of(self, name) -> Sensor:
+        """The Sensor of signal `name`."""
+        return self.sensor.get(name, Sensor()) if isinstance(self.sensor, dict) else self.sensor
 
     @property
     def condition_dict(self) -> dict:
@@ -228,9 +253,14 @@ class Experiment:
         return {"kind": "free"} if self.condition == "free" else {"kind": "stick", "mode": self.mode}
 
     def times(self):
-        """Sample times (s): ``k / sample_rate`` for k = 0 .. round(duration * sample_rate)."""
-        n = round(self.duration * self.sample_rate) + 1
+        """Sample times (s) of the drive from rest: ``k / sample_rate`` for k = 0 .. the last logged sample."""
+        n = round((self.duration + self.log_start) * self.sample_rate) + 1
         return np.arange(n) * (1.0 / self.sample_rate)
+
+    @property
+    def first_logged(self) -> int:
+        """Index in :meth:`times` of the first logged sample."""
+        return round(self.log_start * self.sample_rate)
 
 
 def plant_parameters(params, condition):
@@ -344,30 +374,30 @@ def simulate_experiment(params, experiment=None, *, seed=0, rtol=1e-9):
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"`seed` = {seed!r} breaks the rule: must be a non-negative integer")
     cond = experiment.condition_dict
-    plant_p, mode = plant_parameters(params, cond)
     t = experiment.times()
     U = experiment.excitation.samples(t)
     ts = 1.0 / experiment.sample_rate
-    r = simulate(plant_p, PiecewiseLinear(t, U), mode, float(t[-1]), initial=equilibrium_state(plant_p, mode, U[0]),
-                 sample_time=ts, stick_solver="rk", rtol=rtol)
-    if not r.success:
-        raise ValueError(f"the plant simulation of the experiment failed: {r.message}")
-    if np.any(r.phase != STICK) or r.n_switches:
-        t_skid = r.switch_t[0] if r.switch_t.size else r.t[np.argmax(r.phase != STICK)]
-        raise ValueError(
-            f"the hemisphere skidded at t = {t_skid:.4g} s: a stick experiment needs the friction demand below "
-            f"mu_s N = {params.mu_s * params.N:.3g} N; lower the excitation `amplitude` "
-            f"({experiment.excitation.amplitude!r} V)"
-        )
-    if r.t.size != t.size or not np.allclose(r.t, t, rtol=0, atol=1e-3 * ts):
-        raise ValueError("the plant's output grid does not match the sample times")  # guard, not expected
+    # a sensor with dynamics or a delay sees the signal between samples: run the plant on a finer grid
+    fine = 1 if all(experiment.sensor_of(n).bandwidth == math.inf and experiment.sensor_of(n).delay == 0
+                    for n in experiment.signals) else _OVERSAMPLE
+    r = _run_plant(params, cond, t, U, ts / fine, rtol, experiment.excitation.amplitude)
     clean = _measure(r, params, experiment.signals)
+    k0 = experiment.first_logged
+    logged = t[k0:]
+    for name in experiment.signals:
+        clean[name] = sensed(r.t, clean[name], logged, experiment.sensor_of(name))
     rng = np.random.default_rng(seed)
     noisy, std = {}, {}
     for name in experiment.signals:
-        y = clean[name]
-        std[name] = float(experiment.noise * 0.5 * (y.max() - y.min()))
-        noisy[name] = y + std[name] * rng.standard_normal(y.size)
+        y, sen = clean[name], experiment.sensor_of(name)
+        ptp = float(y.max() - y.min())
+        std[name] = float(experiment.noise * 0.5 * ptp)
+        w = rng.standard_normal(y.size)
+        if sen.noise_pole:  # AR(1) with the same stationary standard deviation
+            rho = sen.noise_pole
+            w[1:] *= math.sqrt(1 - rho * rho)
+            w = scipy.signal.lfilter([1.0], [1.0, -rho], w)
+        noisy[name] = y + std[name] * w + ptp * (sen.offset + sen.drift * (logged - logged.mean()) / np.ptp(logged))
     units = {"t": "us", "U": "V"}
     units.update({n: ("nm" if SIGNALS[n][1] == "m" else "urad") for n in experiment.signals})
     sensor = {
@@ -377,8 +407,35 @@ def simulate_experiment(params, experiment=None, *, seed=0, rtol=1e-9):
         "noise_seed": int(seed),
         "description": "synthetic: white Gaussian noise on every signal",
     }
+    lab = {n: experiment.sensor_of(n) for n in experiment.signals if not experiment.sensor_of(n).ideal}
+    if lab:
+        sensor["description"] = "synthetic: sensors with their own effects (see 'lab')"
+        sensor["lab"] = {n: {k: (None if v == math.inf else v) for k, v in dataclasses.asdict(sen).items()}
+                         for n, sen in lab.items()}
+    if k0:
+        sensor["log_start"] = experiment.log_start
+    t, U = logged, U[k0:]
     return ResponseRecord(
         t=t, U=U, signals=noisy, sample_rate=float(experiment.sample_rate), condition=cond,
         excitation=experiment.excitation.to_dict(), sensor=sensor, input_hold="linear", truth=params,
         units=units,
     )
+
+
+def _run_plant(params, cond, t, U, sample_time, rtol, amplitude):
+    """The hybrid plant driven by U (joined linearly) from rest at U[0], sampled every `sample_time`."""
+    plant_p, mode = plant_parameters(params, cond)
+    r = simulate(plant_p, PiecewiseLinear(t, U), mode, float(t[-1]), initial=equilibrium_state(plant_p, mode, U[0]),
+                 sample_time=sample_time, stick_solver="rk", rtol=rtol)
+    if not r.success:
+        raise ValueError(f"the plant simulation of the experiment failed: {r.message}")
+    if np.any(r.phase != STICK) or r.n_switches:
+        t_skid = r.switch_t[0] if r.switch_t.size else r.t[np.argmax(r.phase != STICK)]
+        raise ValueError(
+            f"the hemisphere skidded at t = {t_skid:.4g} s: a stick experiment needs the friction demand below "
+            f"mu_s N = {params.mu_s * params.N:.3g} N; lower the excitation `amplitude` ({amplitude!r} V)"
+        )
+    n = round((t[-1] - t[0]) / sample_time) + 1
+    if r.t.size != n or not np.allclose(r.t, t[0] + np.arange(n) * sample_time, rtol=0, atol=1e-3 * sample_time):
+        raise ValueError("the plant's output grid does not match the sample times")  # guard, not expected
+    return r

@@ -14,7 +14,8 @@ from stickskid_ctrl import Parameters
 from stickskid_ctrl.cli import main
 from stickskid_ctrl.ident.dataio import read_record, write_record
 from stickskid_ctrl.ident.experiment import Excitation, Experiment, simulate_experiment, with_layer_frequencies
-from stickskid_ctrl.ident.identify import identify_piezo, linear_model, simulate_model, steiglitz_mcbride
+from stickskid_ctrl.ident.identify import identify_piezo, linear_model, simulate_model
+from stickskid_ctrl.ident.linear_estimate import steiglitz_mcbride
 
 TRUTH = Parameters.dynamic()
 OTHER = with_layer_frequencies(TRUTH, 750e3, 0.01, 320e3, 0.008)
@@ -122,8 +123,8 @@ def test_steiglitz_mcbride_removes_the_noise_bias_of_arx(clean_free):
         s = s[s.imag > 0][0]
         return -s.real / abs(s)
 
-    a_sm, _ = steiglitz_mcbride(rec.U, rec.signals["dz"], 2)
-    a_arx, _ = steiglitz_mcbride(rec.U, rec.signals["dz"], 2, iterations=0)
+    a_sm = steiglitz_mcbride(rec.U, rec.signals["dz"], 2).a
+    a_arx = steiglitz_mcbride(rec.U, rec.signals["dz"], 2, iterations=0).a
     assert abs(damping(a_sm) / zeta - 1) < 0.05
     assert abs(damping(a_arx) / zeta - 1) > 0.3  # plain equation error: 1 % noise inflates the damping
 
@@ -193,7 +194,9 @@ def test_fit_percent_is_what_the_noise_leaves(clean_free):
 
 def test_wrong_model_shows_in_the_residuals(clean_free):
     wrong = dataclasses.replace(TRUTH, a1=TRUTH.a1 * 1.05)  # transversal mode 2.5 % off, not fitted
-    res = identify_piezo(_noisy(clean_free, 0.01, 0), wrong, fit=("a2", "b2"))
+    # (no nuisance terms: what a wrong layer leaves, no sensor or noise model is to take up)
+    res = identify_piezo(_noisy(clean_free, 0.01, 0), wrong, fit=("a2", "b2"), initial="rest", trend="none",
+                         delay="none", sensor="none", noise="white")
     assert not res.diagnostics["dx_C"].white
     assert res.diagnostics["dz"].white  # the axial channel does not see a1
     assert not res.success and "does not explain dx_C" in res.message
