@@ -10,7 +10,20 @@ standardised errors ln(estimate / truth) / se (mean 0, standard deviation 1
 when the intervals are right), the largest relative error of the layer's natural
 frequencies and damping ratios, and the wall time of one fit (mean, max).
 
-Run: ``python benchmarks/identification_coverage.py [--seeds 50]``.
+The lab part (``--part lab``) measures the fit on records with what a lab
+log adds, each nuisance alone and all together, drawn per run from the
+ranges a lab meets: an offset up to 10 % and a drift up to 5 % of the
+signal's range, a delay of 0.1-1 us, a first-order sensor of 2-5 times the
+fastest resonance, AR(1) noise with a pole of 0.9-0.98 at 1-5 %, and a log
+that starts 0.05-0.5 ms into the drive; on two layers tuned to nothing, from
+the paper prior with every nuisance left to detection. Printed per case:
+the largest error of f and zeta, the share of runs whose 95 % interval holds
+the true f1, zeta1, f2, zeta2, the share of fits that report success, and
+the fit time. The runs go through :func:`stickskid_ctrl.campaign.run_campaign`
+(``--workers``, ``--out`` CSV one row per run, ``--resume``).
+
+Run: ``python benchmarks/identification_coverage.py [--seeds 50] [--part clean|lab|all]
+[--workers N] [--out lab.csv] [--resume]``.
 """
 
 import argparse
@@ -19,8 +32,10 @@ import time
 import numpy as np
 
 from stickskid_ctrl import Parameters
+from stickskid_ctrl.campaign import run_campaign
 from stickskid_ctrl.ident.experiment import Excitation, Experiment, simulate_experiment, with_layer_frequencies
 from stickskid_ctrl.ident.identify import identify_piezo
+from stickskid_ctrl.ident.nuisance import Sensor
 
 NAMES = ("a1", "b1", "a2", "b2")
 
@@ -54,10 +69,82 @@ def campaign(label, truth, experiment, seeds):
           f"simulating the record: mean {np.mean(sim_times):.2f} s; fits flagged unsuccessful: {failed}")
 
 
+# two layers tuned to nothing (neither is a set the package ships)
+LAB_LAYERS = {
+    "640/410 kHz, zeta 0.03": (640e3, 0.03, 410e3, 0.03),
+    "870/280 kHz, zeta 0.012/0.02": (870e3, 0.012, 280e3, 0.02),
+}
+LAB_CASES = ("none", "start anywhere", "offset and drift", "delay", "sensor bandwidth", "AR(1) noise", "all")
+QUANTITIES = ("f1", "zeta1", "f2", "zeta2")
+
+
+def lab_experiment(case, f_fast, rng):
+    """The Experiment of one lab run: the nuisances of `case`, drawn from their ranges."""
+    every = case == "all"
+    sensor, exp = {}, {}
+    if every or case == "start anywhere":
+        exp["log_start"] = float(rng.uniform(0.05e-3, 0.5e-3))
+    if every or case == "offset and drift":
+        sensor.update(offset=float(rng.uniform(-0.1, 0.1)), drift=float(rng.uniform(-0.05, 0.05)))
+    if every or case == "delay":
+        sensor["delay"] = float(rng.uniform(0.1e-6, 1e-6))
+    if every or case == "sensor bandwidth":
+        sensor["bandwidth"] = float(rng.uniform(2, 5) * f_fast)
+    if every or case == "AR(1) noise":
+        sensor["noise_pole"] = float(rng.uniform(0.9, 0.98))
+        exp["noise"] = float(rng.uniform(0.01, 0.05))
+    return Experiment(sensor=Sensor(**sensor), **exp)
+
+
+def lab_run(item, rng):
+    """One lab run (a run_campaign task): simulate the record, fit it from the paper prior."""
+    layer, case = item
+    truth = with_layer_frequencies(Parameters.dynamic(), *LAB_LAYERS[layer])
+    truth_fz = np.ravel(truth.layer_frequencies())
+    exp = lab_experiment(case, max(truth_fz[0], truth_fz[2]), rng)
+    rec = simulate_experiment(truth, exp, seed=int(rng.integers(2**31)))
+    res = identify_piezo(rec, Parameters.paper())
+    cov = res.covers(truth)
+    est = np.ravel(res.params.layer_frequencies())
+    row = {"layer": layer, "case": case}
+    row.update({f"err_{k}": float(e / t - 1) for k, e, t in zip(QUANTITIES, est, truth_fz)})
+    row.update({f"cov_{k}": bool(cov[k]) for k in QUANTITIES})
+    row.update(success=bool(res.success), fit_time=float(res.fit_time),
+               model=";".join(f"{k}={v}" for k, v in res.model.items()), message=res.message[:120])
+    return row
+
+
+def lab_campaign(seeds, workers, out, resume):
+    items = [(layer, case) for layer in LAB_LAYERS for case in LAB_CASES for _ in range(seeds)]
+    rows = run_campaign(lab_run, items, seed=11, workers=workers, out=out, resume=resume)
+    print(f"\nlab records, {seeds} runs per case, paper prior, every nuisance left to detection")
+    print(f"{'layer':<30} {'case':<18} {'max |err| f1 f2 %':>18} {'zeta1 zeta2 %':>14} "
+          f"{'coverage f1 z1 f2 z2 %':>24} {'success %':>9} {'fit s (mean, max)':>18}")
+    for layer in LAB_LAYERS:
+        for case in LAB_CASES:
+            sel = [r for r in rows if r["layer"] == layer and r["case"] == case]
+            err = {k: 100 * max(abs(float(r[f"err_{k}"])) for r in sel) for k in QUANTITIES}
+            cov = {k: 100 * np.mean([str(r[f"cov_{k}"]) == "True" for r in sel]) for k in QUANTITIES}
+            ok = 100 * np.mean([str(r["success"]) == "True" for r in sel])
+            t = [float(r["fit_time"]) for r in sel]
+            print(f"{layer:<30} {case:<18} {err['f1']:8.3f} {err['f2']:8.3f} {err['zeta1']:6.2f} {err['zeta2']:6.2f}"
+                  f"  {cov['f1']:5.0f} {cov['zeta1']:4.0f} {cov['f2']:4.0f} {cov['zeta2']:4.0f}   {ok:7.0f}"
+                  f"   {np.mean(t):7.2f} {np.max(t):7.2f}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=50)
-    n = ap.parse_args().seeds
+    ap.add_argument("--part", choices=("clean", "lab", "all"), default="all")
+    ap.add_argument("--workers", type=int, default=None, help="worker processes of the lab part (default: every core)")
+    ap.add_argument("--out", default=None, help="CSV of the lab runs, one row per run")
+    ap.add_argument("--resume", action="store_true", help="keep the runs already in --out")
+    args = ap.parse_args()
+    n = args.seeds
+    if args.part in ("lab", "all"):
+        lab_campaign(n, args.workers, args.out, args.resume)
+    if args.part == "lab":
+        return
     dyn = Parameters.dynamic()
     other = with_layer_frequencies(dyn, 750e3, 0.01, 320e3, 0.008)
     free = Experiment()

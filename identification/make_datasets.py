@@ -11,10 +11,13 @@ Run: ``python identification/make_datasets.py``.
 
 from pathlib import Path
 
+import dataclasses
+
 from stickskid_ctrl import (
     Excitation,
     Experiment,
     Parameters,
+    Sensor,
     simulate_experiment,
     with_layer_frequencies,
     write_record,
@@ -26,6 +29,9 @@ DYNAMIC = Parameters.dynamic()
 # another plausible layer: 2 mm and 4.7 mm of PIC 151 (N1 = 1500 Hz m), a
 # lower mechanical quality factor (Qm = 50 and 62)
 OTHER = with_layer_frequencies(DYNAMIC, 750e3, 0.01, 320e3, 0.008)
+# a layer tuned to nothing, for the lab log
+LAB = with_layer_frequencies(DYNAMIC, 640e3, 0.03, 410e3, 0.03)
+LAB_SENSOR = Sensor(bandwidth=2.5e6, delay=0.5e-6, offset=0.05, drift=0.02, noise_pole=0.95)
 
 # 0.6 ms at 5 MHz: 3001 samples, 9 decay times of the 500 kHz mode
 DATASETS = {
@@ -49,13 +55,24 @@ DATASETS = {
         3,
         "actuator free of the spindle, 10 V PRBS clocked at 2.5 MHz, 5 % noise, a 750 kHz / 320 kHz layer",
     ),
+    "lab_multisine": (
+        LAB,
+        Experiment(duration=0.6e-3, log_start=0.2e-3, noise=0.02, sensor=LAB_SENSOR),
+        4,
+        "actuator free of the spindle, 10 V multisine 5 kHz..2 MHz, logged 0.2 ms into the drive; sensors of "
+        "2.5 MHz (first order), 0.5 us late, offset 5 % and drift 2 % of the range, AR(1) noise (pole 0.95) at 2 %",
+    ),
 }
 
 
 def main():
     for name, (truth, experiment, seed, text) in DATASETS.items():
         rec = simulate_experiment(truth, experiment, seed=seed)
-        rec.sensor["description"] = f"synthetic ({text}): white Gaussian noise on every signal"
+        if experiment.sensor == Sensor() and not experiment.log_start:
+            rec.sensor["description"] = f"synthetic ({text}): white Gaussian noise on every signal"
+        else:  # what the lab knows: the log did not start at rest; the rest is for the fit to find
+            rec.sensor["description"] = f"synthetic ({text})"
+            rec = dataclasses.replace(rec, starts_at_rest=False)
         path = HERE / f"{name}.csv"
         write_record(rec, path, digits=6)
         (f1, z1), (f2, z2) = truth.layer_frequencies()

@@ -12,7 +12,8 @@ NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
 # what each notebook's story must print (beyond running without error)
 EXPECTED_TEXT = {
     "linearisation.ipynb": [],
-    "identification.ipynb": ["refused: the estimation record lasts", "steps with the fitted set"],
+    "identification.ipynb": ["refused: the estimation record lasts", "steps with the fitted set",
+                             "the model explains the log: True", "as if clean: False"],
     "closed_loop_tuning.ipynb": [],
 }
 
