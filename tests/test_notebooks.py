@@ -13,7 +13,7 @@ NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
 EXPECTED_TEXT = {
     "linearisation.ipynb": [],
     "identification.ipynb": ["refused: the estimation record lasts", "steps with the fitted set",
-                             "the model explains the log: True", "as if clean: False"],
+                             "the model explains the log: True", "as if clean: refused", "lags the drive"],
     "closed_loop_tuning.ipynb": [],
 }
 
