@@ -75,7 +75,7 @@ def sensor_filter(tau, order):
 def ar_polynomial(reflection):
     """The noise model's polynomial ``[1, a_1, .., a_p]`` from its reflection coefficients.
 
-    Levinson's step-up recursion: |k_j| < 1 for every j gives a stable
+    Levinson's step-up recursion: abs(k_j) < 1 for every j gives a stable
     A(q) (all roots inside the unit circle), so whitening by A(q) is
     well posed for any values the fit tries. For p = 1, ``A = [1, -k_1]``:
     v_k = k_1 v_{k-1} + w_k, so k_1 is the AR(1) pole.
