@@ -124,7 +124,7 @@ def initial_state(initial, params, drive, mode):
     if initial.mode != mode:
         raise ValueError(f"`initial` is a state of mode {initial.mode!r}, not of `mode` = {mode!r}")
     check_state_values(initial)
-    if initial.params is not None and initial.params != params:
+    if initial.params is not None and initial.params is not params and initial.params != params:
         diff = [f"{f.name} = {getattr(initial.params, f.name)!r}, not {getattr(params, f.name)!r}"
                 for f in dataclasses.fields(params) if getattr(initial.params, f.name) != getattr(params, f.name)]
         raise ValueError(f"`initial` is a state of other Parameters ({'; '.join(diff[:3])}"

@@ -297,7 +297,7 @@ def _result(params, drive, mode, t_out, bounds, smp, end, ev_f, kinds, stats, li
         switch_kind=kinds,
         switch_T_before=ev_f[1],
         switch_T_after=ev_f[2],
-        n_switches=int(np.count_nonzero(np.isin(kinds, _SWITCHES))),
+        n_switches=int(np.count_nonzero((kinds == _SWITCHES[0]) | (kinds == _SWITCHES[1]))),  # np.isin: ~30 us
         stats={"nfev": int(stats[_engine.S_NFEV]), "naccept": int(stats[_engine.S_NACCEPT]),
                "nreject": int(stats[_engine.S_NREJECT]), "nroot": int(stats[_engine.S_NROOT]),
                "n_linear_checks": int(stats[_engine.S_NLIN]),
