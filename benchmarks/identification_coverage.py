@@ -27,6 +27,7 @@ Run: ``python benchmarks/identification_coverage.py [--seeds 50] [--part clean|l
 """
 
 import argparse
+import csv
 import time
 
 import numpy as np
@@ -115,14 +116,23 @@ def lab_run(item, rng):
 
 
 def lab_campaign(seeds, workers, out, resume):
-    items = [(layer, case) for layer in LAB_LAYERS for case in LAB_CASES for _ in range(seeds)]
+    # seed by seed, so that an interrupted campaign (--resume) has every case equally far
+    items = [(layer, case) for _ in range(seeds) for layer in LAB_LAYERS for case in LAB_CASES]
     rows = run_campaign(lab_run, items, seed=11, workers=workers, out=out, resume=resume)
-    print(f"\nlab records, {seeds} runs per case, paper prior, every nuisance left to detection")
+    lab_summary(rows, seeds)
+
+
+def lab_summary(rows, seeds):
+    """Print the lab table from the rows of lab_run (or of its CSV)."""
+    runs = len(rows) // max(1, len(LAB_LAYERS) * len(LAB_CASES))
+    print(f"\nlab records, {runs} of {seeds} runs per case, paper prior, every nuisance left to detection")
     print(f"{'layer':<30} {'case':<18} {'max |err| f1 f2 %':>18} {'zeta1 zeta2 %':>14} "
           f"{'coverage f1 z1 f2 z2 %':>24} {'success %':>9} {'fit s (mean, max)':>18}")
     for layer in LAB_LAYERS:
         for case in LAB_CASES:
             sel = [r for r in rows if r["layer"] == layer and r["case"] == case]
+            if not sel:
+                continue
             err = {k: 100 * max(abs(float(r[f"err_{k}"])) for r in sel) for k in QUANTITIES}
             cov = {k: 100 * np.mean([str(r[f"cov_{k}"]) == "True" for r in sel]) for k in QUANTITIES}
             ok = 100 * np.mean([str(r["success"]) == "True" for r in sel])
@@ -139,12 +149,21 @@ def main():
     ap.add_argument("--workers", type=int, default=None, help="worker processes of the lab part (default: every core)")
     ap.add_argument("--out", default=None, help="CSV of the lab runs, one row per run")
     ap.add_argument("--resume", action="store_true", help="keep the runs already in --out")
+    ap.add_argument("--summary", metavar="CSV", help="only print the lab table of a (partial) CSV of lab runs")
     args = ap.parse_args()
     n = args.seeds
+    if args.summary:
+        with open(args.summary, newline="") as fh:
+            lab_summary(list(csv.DictReader(fh)), n)
+        return
+    if args.part in ("clean", "all"):
+        clean_campaigns(n)
     if args.part in ("lab", "all"):
         lab_campaign(n, args.workers, args.out, args.resume)
-    if args.part == "lab":
-        return
+
+
+def clean_campaigns(n):
+    """The records as simulated (white noise, at rest, ideal sensors)."""
     dyn = Parameters.dynamic()
     other = with_layer_frequencies(dyn, 750e3, 0.01, 320e3, 0.008)
     free = Experiment()

@@ -65,15 +65,18 @@ DATASETS = {
 }
 
 
-def main():
+def main(out=HERE, names=None):
+    """Write the datasets `names` (default all) into the folder `out`."""
     for name, (truth, experiment, seed, text) in DATASETS.items():
+        if names is not None and name not in names:
+            continue
         rec = simulate_experiment(truth, experiment, seed=seed)
         if experiment.sensor == Sensor() and not experiment.log_start:
             rec.sensor["description"] = f"synthetic ({text}): white Gaussian noise on every signal"
         else:  # what the lab knows: the log did not start at rest; the rest is for the fit to find
             rec.sensor["description"] = f"synthetic ({text})"
             rec = dataclasses.replace(rec, starts_at_rest=False)
-        path = HERE / f"{name}.csv"
+        path = Path(out) / f"{name}.csv"
         write_record(rec, path, digits=6)
         (f1, z1), (f2, z2) = truth.layer_frequencies()
         print(f"{path.name}: {rec.t.size} samples of {', '.join(rec.signal_names)}; truth f1 {f1:.6g} Hz "

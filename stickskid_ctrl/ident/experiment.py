@@ -386,18 +386,7 @@ def simulate_experiment(params, experiment=None, *, seed=0, rtol=1e-9):
     logged = t[k0:]
     for name in experiment.signals:
         clean[name] = sensed(r.t, clean[name], logged, experiment.sensor_of(name))
-    rng = np.random.default_rng(seed)
-    noisy, std = {}, {}
-    for name in experiment.signals:
-        y, sen = clean[name], experiment.sensor_of(name)
-        ptp = float(y.max() - y.min())
-        std[name] = float(experiment.noise * 0.5 * ptp)
-        w = rng.standard_normal(y.size)
-        if sen.noise_pole:  # AR(1) with the same stationary standard deviation
-            rho = sen.noise_pole
-            w[1:] *= math.sqrt(1 - rho * rho)
-            w = scipy.signal.lfilter([1.0], [1.0, -rho], w)
-        noisy[name] = y + std[name] * w + ptp * (sen.offset + sen.drift * (logged - logged.mean()) / np.ptp(logged))
+    noisy, std = _add_noise(clean, experiment, logged, seed)
     units = {"t": "us", "U": "V"}
     units.update({n: ("nm" if SIGNALS[n][1] == "m" else "urad") for n in experiment.signals})
     sensor = {
@@ -420,6 +409,23 @@ def simulate_experiment(params, experiment=None, *, seed=0, rtol=1e-9):
         excitation=experiment.excitation.to_dict(), sensor=sensor, input_hold="linear", truth=params,
         units=units,
     )
+
+
+def _add_noise(clean, experiment, logged, seed):
+    """The logged signals: noise-free ones plus seeded noise (white or AR(1)), offset and drift."""
+    rng = np.random.default_rng(seed)
+    noisy, std = {}, {}
+    for name in experiment.signals:
+        y, sen = clean[name], experiment.sensor_of(name)
+        ptp = float(y.max() - y.min())
+        std[name] = float(experiment.noise * 0.5 * ptp)
+        w = rng.standard_normal(y.size)
+        if sen.noise_pole:  # AR(1) with the same stationary standard deviation
+            rho = sen.noise_pole
+            w[1:] *= math.sqrt(1 - rho * rho)
+            w = scipy.signal.lfilter([1.0], [1.0, -rho], w)
+        noisy[name] = y + std[name] * w + ptp * (sen.offset + sen.drift * (logged - logged.mean()) / np.ptp(logged))
+    return noisy, std
 
 
 def _run_plant(params, cond, t, U, sample_time, rtol, amplitude):

@@ -399,13 +399,13 @@ def identify_piezo(data, params=None, *, fit=None, gains=False, holdout=0.3, val
     TypeError
         For `data` or `validation` not a ResponseRecord, `params` not Parameters.
     """
+    # (past 80 lines only by its docstring, which documents every option; the body is the five steps)
     wall = time.perf_counter()
     params, holdout = check_arguments(data, params, validation, holdout, lags)
     opts = resolve_options(data, initial, trend, delay, sensor, noise)
     names, cond, fs = data.signal_names, data.condition, data.sample_rate
     fit = fit_names(fit, names, gains)
-    n_all = data.t.size
-    n_est = n_all - round(holdout * n_all)
+    n_est = data.t.size - round(holdout * data.t.size)
     est = data.segment(0, n_est)
     check_excitation(est)
     check_prior(params, fs, est.duration)
@@ -423,12 +423,12 @@ def identify_piezo(data, params=None, *, fit=None, gains=False, holdout=0.3, val
     prob, res, nfev = _fit_with_nuisances(est, n_est, fit, opts, spec, start, max_nfev, lags)
 
     # 5: uncertainty, fit, diagnostics
-    theta = res.x
-    p_fit = prob.params(theta)
-    cov, coef, cov_lin = _covariances(prob, res)
-    k = len(fit)
-    estimates = _layer_estimates(fit, theta[:k], cov[:k, :k], p_fit)
-    nuisances, x0 = _nuisance_estimates(prob, theta, cov, coef, cov_lin)
+    return _result(prob, res, nfev, data, est, validation, fit, p0, diagnosis, lags, wall)
+
+
+def _fits(prob, theta, data, est, validation):
+    """Predictions and NRMSE fits on the estimation part and on the validation data."""
+    names, n_est, n_all = data.signal_names, est.t.size, data.t.size
     pred = _predict(prob, theta, data, n_est, est.t)
     simulated = {n: pred[:, i] for i, n in enumerate(names)}
     inn = prob.innovations(theta)  # (the rows before a delayed start of an estimated state are not predicted)
@@ -441,10 +441,23 @@ def identify_piezo(data, params=None, *, fit=None, gains=False, holdout=0.3, val
         simulated_val = simulated
         fit_val = {n: (nrmse_fit(data.signals[n][n_est:], pred[n_est:, i]) if n_est < n_all - 2 else math.nan)
                    for i, n in enumerate(names)}
+    return simulated, simulated_val, fit_est, fit_val, inn
+
+
+def _result(prob, res, nfev, data, est, validation, fit, p0, diagnosis, lags, wall):
+    """Step 5 of the module docstring: the PiezoIdentification of the fit `res`."""
+    names, n_est = data.signal_names, est.t.size
+    theta = res.x
+    p_fit = prob.params(theta)
+    cov, coef, cov_lin = _covariances(prob, res)
+    k = len(fit)
+    estimates = _layer_estimates(fit, theta[:k], cov[:k, :k], p_fit)
+    nuisances, x0 = _nuisance_estimates(prob, theta, cov, coef, cov_lin)
+    simulated, simulated_val, fit_est, fit_val, inn = _fits(prob, theta, data, est, validation)
     diagnostics = {n: residual_diagnostics(n, inn[n][0], est.U[inn[n][2]:], lags) for n in names}
     noise_std = {n: float(np.std(inn[n][1][inn[n][2]:])) for n in names}
     unexplained = [n for n in names if diagnostics[n].p_value < _WHITE_P or not fit_est[n] > 50.0]
-    success, message = _verdict(res, np.sqrt(np.diag(cov)), unexplained, p_fit, fs, prob.spec)
+    success, message = _verdict(res, np.sqrt(np.diag(cov)), unexplained, p_fit, data.sample_rate, prob.spec)
     return PiezoIdentification(
         a1=p_fit.a1, b1=p_fit.b1, a2=p_fit.a2, b2=p_fit.b2, q31=p_fit.q31, q33=p_fit.q33,
         fitted=tuple(fit), estimates=estimates, covariance=cov[:k, :k], fit_estimation=fit_est,
