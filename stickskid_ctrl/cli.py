@@ -24,7 +24,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ._terminal import CtrlC, ProgressBar
-from .analysis.linear import linearize_stick, operating_point, stick_limit_amplitude, stick_limit_slope
+from .analysis.limits import stick_limit_amplitude, stick_limit_slope
+from .analysis.linear import linearize_stick, operating_point
 from .analysis.step_map import step_map
 from .ident.dataio import read_record
 from .ident.identify import identify_piezo

@@ -1,4 +1,4 @@
-"""The stick phase as a python-control system: operating points, linear models, stick limit.
+"""The stick phase as a python-control system: operating points and linear models.
 
 While the hemisphere rolls without sliding (stick, docs/model.md §4, §6 with
 tau = 0 and J the stick inertia) the microsystem is a smooth system driven
@@ -12,11 +12,10 @@ by the voltage U. This module makes it a python-control citizen:
 * :func:`operating_point` -- the analytic equilibrium of docs/model.md §11;
 * :func:`linearize_stick` -- a ``control.StateSpace`` from the analytic
   Jacobian at that equilibrium; :func:`discrete_stick_model` its zero-order
-  hold discretisation;
-* :func:`stick_limit_slope`, :func:`stick_limit_amplitude` -- the largest
-  drive that keeps the friction demand abs(T) below mu_s N (docs/model.md §8), from
-  the linear U -> T response; :func:`hybrid_skid_slope` finds the same limit
-  on the hybrid plant by bisection, for comparison.
+  hold discretisation.
+
+The stick limits built on these models (the largest drive that keeps the
+friction demand below mu_s N) are in :mod:`stickskid_ctrl.analysis.limits`.
 
 States are the *active* states of the stick phase, in ``STATE_NAMES`` order
 (:func:`stick_state_names`): ``("phi", "phi_dot")`` for a quasi-static
@@ -31,14 +30,12 @@ Examples
 --------
 >>> import control
 >>> from stickskid_ctrl import Parameters
->>> from stickskid_ctrl.analysis.linear import linearize_stick, stick_limit_slope
+>>> from stickskid_ctrl.analysis.linear import linearize_stick
 >>> G = linearize_stick(Parameters.dynamic(), "linear")
 >>> G.state_labels, G.input_labels, G.output_labels
 (['phi', 'phi_dot', 'dx_C', 'dx_C_dot'], ['U'], ['x', 'T'])
 >>> f"{control.dcgain(G)[0, 0] * 1e9:.4f} nm/V"    # rs q33 d33 / ri + q31 d31
 '0.0400 nm/V'
->>> f"{stick_limit_slope(Parameters.dynamic(), 'linear'):.3g} V/s"
-'6.16e+06 V/s'
 """
 
 from __future__ import annotations
@@ -65,8 +62,6 @@ __all__ = [
     "equilibrium_state",
     "linearize_stick",
     "discrete_stick_model",
-    "stick_limit_slope",
-    "stick_limit_amplitude",
 ]
 
 
@@ -457,136 +452,3 @@ def discrete_stick_model(params, mode, dt, U0=0.0, *, name=None):
     Ad, Bd, _ = ramp_hold(G.A, G.B[:, 0], dt)
     return control.ss(Ad, Bd.reshape(-1, 1), G.C, G.D, dt, inputs=G.input_labels, outputs=G.output_labels,
                       states=G.state_labels, name=name or f"stick_{mode}_zoh")
-
-
-# ----------------------------------------------------------------- stick limit
-def _ramp_force(params, mode, U0):
-    """T (N) per unit slope (V/s) after the slope of U changes at rest: (t, T/r).
-
-    The linear stick model from its equilibrium, driven by U - U0 = r t.
-    T = gain phi'' depends on (phi, phi_dot, U) only, and the transversal
-    effect does not feed back into phi (docs/model.md §6), so the phi block alone
-    gives it. Sampled exactly (zero-order hold of the constant slope) at 256
-    points per period of the phi mode, over 20 periods or 5 decay times,
-    whichever is shorter: a lightly damped second-order mode peaks in its
-    first half period, an undamped one repeats that peak.
-    """
-    G = linearize_stick(params, mode, U0)
-    iT = G.output_labels.index("T")
-    if np.any(G.A[:2, 2:] != 0) or np.any(G.C[iT, 2:] != 0):  # pragma: no cover - structure of §6
-        raise AssertionError("the phi block is expected to be decoupled from dx_C")
-    A, b = G.A[:2, :2], G.B[:2, 0]
-    lam = np.linalg.eigvals(A)
-    w = np.max(np.abs(lam))
-    decay = np.min(np.abs(lam.real))
-    horizon = 20 * 2 * math.pi / w
-    if decay > 0:
-        horizon = min(horizon, 5.0 / decay)
-    h = 2 * math.pi / w / 256
-    steps = math.ceil(horizon / h)
-    # x = (phi, phi_dot) under U - U0 = r t with r = 1 V/s: exact ramp sampling
-    Phi, Gamma0, Gamma1 = ramp_hold(A, b, h)
-    x = np.zeros(2)
-    X = np.zeros((steps + 1, 2))
-    for k in range(steps):
-        x = Phi @ x + Gamma0 * (k * h) + Gamma1
-        X[k + 1] = x
-    t = np.arange(steps + 1) * h
-    return t, X @ G.C[iT, :2] + G.D[iT, 0] * t
-
-
-def stick_limit_slope(params, mode, U0=0.0):
-    """Largest change of slope dU/dt (V/s) from rest that keeps abs(T) < mu_s N.
-
-    From the equilibrium at `U0`, a drive whose slope jumps by r (the start
-    of a ramp, or of an abrupt slope) makes the linear stick model's
-    friction demand T ring; its peak is r times the peak P of the ramp
-    response of U -> T. The hemisphere stays in stick (docs/model.md §8) while
-    abs(r) P < mu_s N, so the limit is mu_s N / P. A slope lasting shorter
-    than the time to that peak (about half a period of the phi mode) may
-    exceed it without a skid.
-
-    Parameters
-    ----------
-    params : Parameters
-    mode : {"linear", "angular"}
-    U0 : float
-        Operating voltage (V), default 0.
-
-    Returns
-    -------
-    float
-        The limit on abs(dU/dt) (V/s).
-
-    Raises
-    ------
-    ValueError
-        For an unknown `mode` or a `U0` with no equilibrium.
-
-    Examples
-    --------
-    >>> from stickskid_ctrl import Parameters, Sawtooth
-    >>> p, d = Parameters.paper(), Sawtooth()
-    >>> r_max = stick_limit_slope(p, "linear")
-    >>> f"{r_max:.3g} V/s"
-    '1.25e+07 V/s'
-    >>> bool(d.amplitude / d.ramp_time < r_max < d.amplitude / d.fall_time)  # ramp sticks, fall skids
-    True
-    """
-    params = check_params(params)
-    _, T = _ramp_force(params, check_mode(mode), U0)
-    return params.mu_s * params.N / float(np.max(np.abs(T)))
-
-
-def stick_limit_amplitude(params, mode, frequency, U0=0.0):
-    """Largest amplitude (V) of a steady sine drive about `U0` that keeps abs(T) < mu_s N.
-
-    In steady state the friction demand of U = U0 + A sin(2 pi f t) is
-    A abs(G_UT(j 2 pi f)), G_UT the linear U -> T transfer function, so the
-    limit is mu_s N / abs(G_UT(j 2 pi f)). Starting the sine adds a transient
-    (see :func:`stick_limit_slope`) that this does not cover.
-
-    Parameters
-    ----------
-    params : Parameters
-    mode : {"linear", "angular"}
-    frequency : float or array_like
-        Drive frequency f (Hz), positive and finite.
-    U0 : float
-        Operating voltage (V), default 0.
-
-    Returns
-    -------
-    float or ndarray
-        The amplitude limit (V), shaped like `frequency`; 0 at an undamped
-        resonance.
-
-    Raises
-    ------
-    ValueError
-        When a `frequency` is not positive and finite, for an unknown `mode`
-        or a `U0` with no equilibrium.
-
-    Examples
-    --------
-    >>> from stickskid_ctrl import Parameters
-    >>> f"{stick_limit_amplitude(Parameters.dynamic(), 'linear', 10e3):.3g} V"
-    '4.86e+03 V'
-    """
-    params = check_params(params)
-    f = np.asarray(frequency, dtype=float)
-    if f.size == 0 or not np.all(np.isfinite(f)) or not np.all(f > 0):
-        raise ValueError(f"`frequency` = {frequency!r} Hz breaks the rule: must be positive and finite")
-    G = linearize_stick(params, mode, U0)
-    iT = G.output_labels.index("T")
-    s = 2j * math.pi * f.ravel()
-    # G_UT(s) = c_T (sI - A)^-1 b + d_T, solved per frequency
-    n = G.nstates
-    mag = np.empty(s.size)
-    for i, si in enumerate(s):
-        xs = np.linalg.solve(si * np.eye(n) - G.A, G.B[:, 0])
-        mag[i] = abs(G.C[iT] @ xs + G.D[iT, 0])
-    with np.errstate(divide="ignore"):
-        amp = np.where(np.isfinite(mag) & (mag > 0), params.mu_s * params.N / mag, 0.0)
-    amp = amp.reshape(f.shape)
-    return float(amp) if amp.ndim == 0 else amp

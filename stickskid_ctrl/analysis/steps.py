@@ -3,7 +3,7 @@
 Analytic estimates of the step per volt and of the skid threshold amplitude
 of a sawtooth, the skid onset slope located on the hybrid plant by
 bisection (the independent counterpart of
-:func:`~stickskid_ctrl.analysis.linear.stick_limit_slope`), and the
+:func:`~stickskid_ctrl.analysis.limits.stick_limit_slope`), and the
 *reliable step* (:func:`measure_steps`): what a sawtooth makes the hybrid
 plant do, period after period, whatever instant of the period its skid ends.
 
@@ -32,7 +32,8 @@ from ..model.params import check_mode, check_params
 from ..model.plant import STICK, SwitchKind
 from ..sim.drive import PiecewiseLinear, Sawtooth
 from ..sim.simulate import PlantState, simulate
-from .linear import _ramp_force, equilibrium_state, operating_point, stick_limit_slope
+from .limits import _ramp_force, stick_limit_slope
+from .linear import equilibrium_state, operating_point
 
 __all__ = ["analytic_step_gain", "analytic_threshold", "hybrid_skid_slope", "StepMeasurement", "measure_steps"]
 
@@ -61,7 +62,7 @@ def analytic_threshold(params, mode, drive=None):
 
     At the top of the ramp the slope of U jumps from A / ramp_time to
     -A / fall_time; the friction demand of that jump exceeds mu_s N when the
-    jump exceeds :func:`stickskid_ctrl.analysis.linear.stick_limit_slope`, so
+    jump exceeds :func:`stickskid_ctrl.analysis.limits.stick_limit_slope`, so
     A_th = limit / (1 / fall_time + 1 / ramp_time). The bisection of
     :func:`stickskid_ctrl.analysis.reach.reachability` on the hybrid plant is
     the reference; this estimate is its starting bracket.

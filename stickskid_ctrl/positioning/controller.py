@@ -26,7 +26,7 @@ voltage alone (fine) and finally holds:
   voltage, clamped to ``u_range``) on the observer's estimate, designed on
   the linear stick model by :func:`design_fine_loop`; the voltage moves as
   a ramp between control instants, slower than the stick limit
-  (:func:`stickskid_ctrl.analysis.linear.stick_limit_slope`). Entered from U = 0
+  (:func:`stickskid_ctrl.analysis.limits.stick_limit_slope`). Entered from U = 0
   with the PI's memory set to the present error: bumpless. When the voltage
   sits at a bound while the error pushes past it, the residual is outside
   the fine window: the voltage ramps back to 0 and coarse mode resumes.

@@ -23,7 +23,8 @@ import control
 import numpy as np
 
 from .._validate import check_real
-from ..analysis.linear import discrete_stick_model, stick_limit_slope
+from ..analysis.limits import stick_limit_slope
+from ..analysis.linear import discrete_stick_model
 from ..analysis.reach import check_u_range
 from ..model.params import check_mode, check_params
 from ..sim.clock import first_sample

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..model.params import Parameters, check_mode
 from ..model.plant import NSTATE, STATE_NAMES, STICK, SwitchKind
+from .figure import plot_result
 
 __all__ = ["PlantState", "SimulationResult", "SWITCH_KINDS", "concatenate"]
 
@@ -217,8 +218,6 @@ class SimulationResult:
 
     def plot(self, fig=None):
         """Draw the Fig. 14 panels (U, phi, position, T with +-mu_s N); return the figure."""
-        from ..plotting import plot_result
-
         return plot_result(self, fig=fig)
 
 

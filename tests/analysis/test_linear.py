@@ -6,18 +6,18 @@ import math
 import control
 import numpy as np
 import pytest
+import scipy.signal
 
-from stickskid_ctrl import Parameters
+from stickskid_ctrl import Parameters, PiecewiseLinear, equilibrium_state, simulate
 from stickskid_ctrl.analysis.linear import (
     discrete_stick_model,
     linearize_stick,
     operating_point,
-    stick_limit_amplitude,
-    stick_limit_slope,
     stick_state_names,
     stick_system,
 )
-from stickskid_ctrl.model.plant import STICK, SwitchKind, rhs
+from stickskid_ctrl.cli import main
+from stickskid_ctrl.model.plant import STICK, rhs
 
 SETS = {"paper": Parameters.paper(), "dynamic": Parameters.dynamic()}
 MODES = ("linear", "angular")
@@ -154,23 +154,23 @@ def test_operating_voltage_enters_through_cos_phi0():
 
 
 # ---------------------------------------------------------------- errors
-def test_errors():
-    p = SETS["paper"]
-    U_max = p.ri / (p.q33 * p.d33)  # sin(phi0) = 1
-    with pytest.raises(ValueError, match=r"`U0`.*< 1"):
-        operating_point(p, "linear", U_max)
-    with pytest.raises(ValueError, match=r"`U0`"):
-        linearize_stick(p, "angular", -1.5 * U_max)
-    for f in (stick_system, lambda q, m: linearize_stick(q, m), lambda q, m: operating_point(q, m, 1.0)):
-        with pytest.raises(ValueError, match=r"`mode`"):
-            f(p, "radial")
-    for dt in (0.0, -1e-6, math.inf, math.nan):
-        with pytest.raises(ValueError, match=r"`dt`"):
-            discrete_stick_model(p, "linear", dt)
-    with pytest.raises(ValueError, match=r"`frequency`"):
-        stick_limit_amplitude(p, "linear", 0.0)
-    with pytest.raises(TypeError, match=r"`params`"):
-        stick_system({"a1": 0.0}, "linear")
+U_MAX = SETS["paper"].ri / (SETS["paper"].q33 * SETS["paper"].d33)  # V: sin(phi0) = 1
+
+
+@pytest.mark.parametrize("call, exc, match", [
+    (lambda p: operating_point(p, "linear", U_MAX), ValueError, r"`U0`.*< 1"),
+    (lambda p: linearize_stick(p, "angular", -1.5 * U_MAX), ValueError, r"`U0`"),
+    (lambda p: stick_system(p, "radial"), ValueError, r"`mode`"),
+    (lambda p: linearize_stick(p, "radial"), ValueError, r"`mode`"),
+    (lambda p: operating_point(p, "radial", 1.0), ValueError, r"`mode`"),
+    *[(lambda p, dt=dt: discrete_stick_model(p, "linear", dt), ValueError, r"`dt`")
+      for dt in (0.0, -1e-6, math.inf, math.nan)],
+    (lambda p: stick_system({"a1": 0.0}, "linear"), TypeError, r"`params`"),
+], ids=["U0 at sin 1", "U0 beyond", "mode system", "mode linearize", "mode operating point",
+        "dt 0", "dt negative", "dt inf", "dt nan", "params dict"])
+def test_bad_arguments_are_named(call, exc, match):
+    with pytest.raises(exc, match=match):
+        call(SETS["paper"])
 
 
 # ------------------------------------------------------- discrete model
@@ -185,8 +185,6 @@ def test_discrete_step_response_matches_continuous_at_samples(name, mode):
     k = np.arange(200)
     yd = control.step_response(Gd, T=k * dt).outputs[:, 0, :]
     # the continuous response from scipy's own solver (independent of the exponential used above)
-    import scipy.signal
-
     for i in range(2):
         lti = scipy.signal.StateSpace(G.A, G.B, G.C[i : i + 1], G.D[i : i + 1])
         _, yc = scipy.signal.step(lti, T=k * dt)
@@ -199,8 +197,6 @@ def test_discrete_step_response_matches_continuous_at_samples(name, mode):
 @pytest.mark.parametrize("name", SETS)
 @pytest.mark.parametrize("mode", MODES)
 def test_dc_gain_is_the_slope_of_a_slow_ramp_on_the_hybrid_plant(name, mode):
-    from stickskid_ctrl import PiecewiseLinear, simulate
-
     p = SETS[name]
     # 150 V in 1.5 ms (1e5 V/s): far below the stick limit (~1e7 V/s), so the plant stays in
     # stick; the ringing the ramp's start leaves (undamped in the paper set, docs/model.md §6) is
@@ -245,60 +241,8 @@ def test_poles_are_the_layer_resonances_when_the_hemisphere_is_weightless(seed, 
     assert poles[np.isreal(poles)].real == pytest.approx([-1 / q.b1], rel=1e-8)
 
 
-@pytest.mark.parametrize("name", SETS)
-@pytest.mark.parametrize("mode", MODES)
-@pytest.mark.parametrize("U0", [0.0, 100.0])
-def test_stick_limit_slope_is_where_the_hybrid_plant_first_skids(name, mode, U0):
-    from stickskid_ctrl import hybrid_skid_slope
-
-    p = SETS[name]
-    predicted = stick_limit_slope(p, mode, U0)
-    # bisect on the plant from an independent start (the default sawtooth's ramp slope,
-    # ~1.5e6 V/s, which sticks), to a 0.5 % bracket; at U0 = 100 V with the nonlinear
-    # Runge-Kutta stick phase (cos(phi0) and all)
-    observed = hybrid_skid_slope(p, mode, U0, rel_tol=0.005, guess=1.5e6,
-                                 stick_solver="rk" if U0 else "auto")
-    # margin 1 %: the 0.5 % bracket, plus the linear peak sampled at 256 points per period
-    # (< 1e-4 low) and the O(phi0^2) ~ 1e-8 nonlinearity
-    assert observed == pytest.approx(predicted, rel=0.01)
-
-
-def test_stick_limit_slope_of_the_undamped_paper_set_is_analytic():
-    # quasi-static layer: phi'' = -w^2 (phi - phi_qs(U)); a ramp r gives T = g (q33 d33 / ri) r w sin(w t)
-    p = SETS["paper"]
-    for mode in MODES:
-        w = np.abs(linearize_stick(p, mode).poles()).max()
-        peak = p.stick_force_gain(mode) * p.q33 * p.d33 / p.ri * w
-        assert stick_limit_slope(p, mode) == pytest.approx(p.mu_s * p.N / peak, rel=1e-4)
-
-
-@pytest.mark.parametrize("frequency", [1e5, 3e5])
-def test_stick_limit_amplitude_is_where_a_sine_drive_first_skids(frequency):
-    from stickskid_ctrl import simulate
-
-    p = SETS["dynamic"]
-    A_lim = stick_limit_amplitude(p, "linear", frequency)
-    n_env = 10  # periods of a raised-cosine envelope, so the start excites ~no resonance
-    t_env = n_env / frequency
-    t_end = t_env + 20 / frequency
-
-    def run(A):
-        def u(t):
-            return A * 0.5 * (1 - math.cos(math.pi * min(t, t_env) / t_env)) * math.sin(2 * math.pi * frequency * t)
-
-        return simulate(p, u, "linear", t_end, max_events=4, sample_time=1 / frequency / 64)
-
-    # +-3 %: the envelope's transient adds ~0.3 % to the steady peak of |T|
-    low, high = run(0.97 * A_lim), run(1.03 * A_lim)
-    assert low.n_switches == 0
-    assert np.max(np.abs(low.T)) > 0.95 * p.mu_s * p.N  # it did come close
-    assert np.any(high.switch_kind == SwitchKind.STICK_TO_SKID)
-
-
 # --------------------------------------------------------------------- CLI
 def test_cli_linearise_prints_gain_and_limits(capsys):
-    from stickskid_ctrl.cli import main
-
     assert main(["linearise", "--params", "dynamic", "--mode", "linear", "--frequency", "1e5"]) == 0
     out = capsys.readouterr().out
     # rs q33 d33 / ri + q31 d31 = (2.5 - 2.1) e-10 m/V
@@ -313,8 +257,6 @@ def test_cli_linearise_prints_gain_and_limits(capsys):
 @pytest.mark.parametrize("name", SETS)
 @pytest.mark.parametrize("mode", MODES)
 def test_equilibrium_state_is_a_rest_point_of_the_hybrid_plant(name, mode):
-    from stickskid_ctrl import PiecewiseLinear, equilibrium_state, simulate
-
     p = SETS[name]
     op = operating_point(p, mode, 120.0)
     start = equilibrium_state(p, mode, 120.0)
