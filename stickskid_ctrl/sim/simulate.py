@@ -1,4 +1,4 @@
-"""Simulate the hybrid plant: :func:`simulate` (its results: :mod:`.result`).
+"""Simulate the hybrid plant: :func:`simulate` (its results: :mod:`stickskid_ctrl.sim.result`).
 
 Examples
 --------
