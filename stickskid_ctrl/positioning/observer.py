@@ -67,7 +67,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from .._validate import check_real
 from ..analysis.steps import analytic_step_gain, analytic_threshold
@@ -76,6 +75,7 @@ from ..sim.clock import last_sample, on_grid
 from ..sim.drive import Sawtooth
 from . import _kalman, _reference
 from .drive_log import DriveLog, n_periods, steps_before
+from .filters import coarse_filter, fine_filter
 from .stick_model import FineModel, fine_model
 
 __all__ = ["FineModel", "fine_model", "AxisObserver"]
@@ -192,34 +192,9 @@ class AxisObserver:
         g0 = self.model.dc_gain
         self.g_model = g0
 
-        # coarse filter: x0, kappa, g; prior correlated through q33 (kappa and
-        # the rs q33 d33 / ri part of g both scale with q33)
-        dk_dq = self.kappa0  # per unit relative change of q33
-        dg_dq = analytic_step_gain(params, self.mode)
-        J = np.array([dk_dq, dg_dq])
-        Pkg = q33_uncertainty**2 * np.outer(J, J) + np.diag(
-            [(kappa_uncertainty * self.kappa0) ** 2, (gain_uncertainty * abs(g0)) ** 2])
-        ckf = KalmanFilter(dim_x=3, dim_z=1)
-        ckf.x = np.array([[0.0], [self.kappa0], [g0]])
-        ckf.P = np.zeros((3, 3))
-        ckf.P[0, 0] = x_std**2
-        ckf.P[1:, 1:] = Pkg
-        ckf.R = np.array([[self.R]])
-        self.coarse_kf = ckf
-
-        # fine filter: b and the stick states
-        n = self.model.Phi.shape[0]
-        fkf = KalmanFilter(dim_x=n + 1, dim_z=1, dim_u=2)
-        fkf.F = np.eye(n + 1)  # block diagonal: the bias b (a random walk), then the stick states
-        fkf.F[1:, 1:] = self.model.Phi
-        fkf.B = np.zeros((n + 1, 2))
-        fkf.B[1:, 0] = self.model.Gamma0
-        fkf.B[1:, 1] = self.model.Gamma1
-        fkf.x = np.zeros((n + 1, 1))
-        fkf.P = np.zeros((n + 1, n + 1))
-        fkf.P[0, 0] = x_std**2
-        fkf.R = np.array([[self.R]])
-        self.fine_kf = fkf
+        self.coarse_kf = coarse_filter(self.kappa0, g0, analytic_step_gain(params, self.mode), x_std, self.R,
+                                       q33_uncertainty, kappa_uncertainty, gain_uncertainty)
+        self.fine_kf = fine_filter(self.model, x_std, self.R)
         self._Qstick = self.amplifier_noise**2 * np.outer(self.model.Gamma0, self.model.Gamma0)
         self._set_scale(1.0)
 
