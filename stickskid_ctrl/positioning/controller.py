@@ -67,6 +67,9 @@ __all__ = ["SupervisorState", "FineLoopDesign", "design_fine_loop", "Positioning
 
 
 # ------------------------------------------------------------- supervisor
+#: Longest first coarse chunk of a move (periods): the plant's step may differ from the model's.
+FIRST_CHUNK = 16
+
 class SupervisorState(IntEnum):
     """Supervisor state of one mode, in the order a move goes through them."""
 
@@ -297,8 +300,12 @@ class _Axis:
         if abs(D) >= s_floor:
             n = math.ceil(abs(D) / s_max - 1e-9)
             A = min(max(self.obs.amplitude_for(abs(D) / (n * kappa)), floor), ctl.amplitude)
-            # long runs in one chunk; the last three periods one by one, re-planned
-            return (n - 3 if n > 4 else 1), A, sgn
+            # long runs in one chunk; the last three periods one by one, re-planned; the first chunk
+            # of a move at most FIRST_CHUNK periods, so the plant's own step is learnt before a long run
+            chunk = n - 3 if n > 4 else 1
+            if self.steps_commanded == 0:
+                chunk = min(chunk, FIRST_CHUNK)
+            return chunk, A, sgn
         if abs(abs(D) - s_floor) <= enter:
             return 1, floor, sgn
         return 1, floor, -sgn  # a step back; the next one lands
