@@ -12,7 +12,7 @@ from stickskid_ctrl import Parameters
 from stickskid_ctrl.analysis.reach import reachability
 from stickskid_ctrl.analysis.steps import analytic_step_gain
 from stickskid_ctrl.positioning.closed_loop import assert_reaches, perturbed, run_closed_loop
-from stickskid_ctrl.positioning.controller import PositioningController, SupervisorState, design_fine_loop
+from stickskid_ctrl.positioning.controller import FIRST_CHUNK, PositioningController, SupervisorState, design_fine_loop
 
 P = Parameters.dynamic()
 MODES = ("linear", "angular")
@@ -181,7 +181,11 @@ def test_coarse_plan_is_proportional_to_the_remaining_distance(ctl):
     ax = ctl.start((10e-6, 0.0)).axes["linear"]
     ax.obs = _StubObserver(0.0, 1e-9)
     n, A, sgn = ax.next_chunk(0.0)
-    # 10 um at 37.5 nm a period: 267 periods at 149.8 V, sent as 264 then three single ones
+    # 10 um at 37.5 nm a period: 267 periods at 149.8 V; the first chunk of a move is at most
+    # FIRST_CHUNK periods (the plant's step learnt first), then 264 at once, then three single ones
+    assert (n, sgn) == (FIRST_CHUNK, 1) and A == pytest.approx(10e-6 / (267 * 2.5e-10), rel=1e-12)
+    ax.steps_commanded = n
+    n, A, sgn = ax.next_chunk(0.0)
     assert (n, sgn) == (264, 1) and A == pytest.approx(10e-6 / (267 * 2.5e-10), rel=1e-12)
     ax.obs.x = 10e-6 - 30e-9  # 30 nm to go: one period at 30 / 0.25 = 120 V
     assert ax.next_chunk(0.0) == (1, pytest.approx(120.0), 1)
