@@ -43,7 +43,6 @@ errors and settling against the budget.
 
 import argparse
 import dataclasses
-import functools
 import time
 
 import numpy as np
@@ -75,10 +74,14 @@ def one_run(item, rng):
             "wall_time": float(r.wall_time), "t_end": float(r.t_end), "message": r.message}
 
 
-@functools.cache
+_CONTROLLERS = {}  # per process; a plain dict, not functools.cache: Dask ships this script's functions by value
+
+
 def _controller(model):
     """The controller designed on the model, once per process."""
-    return PositioningController(model)
+    if model not in _CONTROLLERS:
+        _CONTROLLERS[model] = PositioningController(model)
+    return _CONTROLLERS[model]
 
 
 def campaign(n, seed, verbose, **runner):
@@ -86,7 +89,8 @@ def campaign(n, seed, verbose, **runner):
     rng = np.random.default_rng(seed)
     targets = [(rng.uniform(-10e-6, 10e-6), rng.uniform(-1e-3, 1e-3)) for _ in range(n)]
     items = [(kind, target) for target in targets for kind in ("nominal", "perturbed")]
-    _controller(Parameters.dynamic())  # designed here once: forked workers inherit it
+    if runner.get("scheduler") is None:
+        _controller(Parameters.dynamic())  # designed here once: forked workers inherit it
     runs = run_campaign(one_run, items, seed=seed, **runner)
     rows = {"nominal": [], "perturbed": []}
     refused = []
