@@ -79,6 +79,14 @@ def stick_state_names(params):
     ``"dx_C_dot"`` when it is of second order (a1 > 0). The same ordering as
     :func:`stickskid_ctrl.model.plant.stick_matrices`.
 
+    Parameters
+    ----------
+    params : Parameters
+
+    Returns
+    -------
+    tuple of str
+
     Examples
     --------
     >>> from stickskid_ctrl import Parameters
@@ -90,6 +98,14 @@ def stick_state_names(params):
 
 def stick_output_names(mode):
     """``("x", "T")`` in linear mode, ``("theta", "T")`` in angular mode.
+
+    Parameters
+    ----------
+    mode : {"linear", "angular"}
+
+    Returns
+    -------
+    tuple of str
 
     Examples
     --------

@@ -47,6 +47,16 @@ def analytic_step_gain(params, mode):
     tenths of a percent of it at full amplitude (measured by
     :func:`stickskid_ctrl.analysis.reach.reachability`).
 
+    Parameters
+    ----------
+    params : Parameters
+    mode : {"linear", "angular"}
+
+    Returns
+    -------
+    float
+        m/V (linear) or rad/V (angular).
+
     Examples
     --------
     >>> from stickskid_ctrl import Parameters
@@ -66,6 +76,18 @@ def analytic_threshold(params, mode, drive=None):
     A_th = limit / (1 / fall_time + 1 / ramp_time). The bisection of
     :func:`stickskid_ctrl.analysis.reach.reachability` on the hybrid plant is
     the reference; this estimate is its starting bracket.
+
+    Parameters
+    ----------
+    params : Parameters
+    mode : {"linear", "angular"}
+    drive : Sawtooth, optional
+        Its ramp and fall times set the slope jump; default ``Sawtooth()``.
+
+    Returns
+    -------
+    float
+        The threshold amplitude (V).
 
     Examples
     --------

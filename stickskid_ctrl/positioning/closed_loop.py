@@ -110,6 +110,8 @@ class ClosedLoopResult:
         wall_time / t_end: how many times slower than real time.
     n_simulate : int
         Calls to :func:`stickskid_ctrl.simulate`.
+    params : Parameters
+        The plant's parameters (those of the run, not the controller's model).
     """
 
     target: tuple

@@ -180,7 +180,17 @@ class PiecewiseLinear:
 
 
 def as_drive(drive):
-    """Return `drive` if it is a drive object or a callable u(t) (V); else raise TypeError."""
+    """Return `drive` if it is a drive object or a callable u(t) (V); else raise TypeError.
+
+    Parameters
+    ----------
+    drive : Sawtooth, PiecewiseLinear or callable
+        A voltage U(t) (V, t in s).
+
+    Returns
+    -------
+    The same object.
+    """
     if hasattr(drive, "knots") or callable(drive):
         return drive
     raise TypeError(f"`drive` must be a Sawtooth, a PiecewiseLinear or a callable u(t) in volts, got {drive!r}")

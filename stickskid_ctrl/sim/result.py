@@ -156,6 +156,12 @@ class SimulationResult:
     message : str
     final_state : PlantState
         Pass as ``initial=`` to :func:`simulate` to continue the run.
+    mode : str
+        ``"linear"`` or ``"angular"``.
+    params : Parameters
+        The parameters of the run.
+    drive : Sawtooth, PiecewiseLinear or callable
+        The drive of the run.
     """
 
     t: np.ndarray
@@ -226,6 +232,15 @@ def concatenate(results):
 
     The first sample of each continued run repeats the last of the previous
     one and is dropped.
+
+    Parameters
+    ----------
+    results : iterable of SimulationResult
+        In time order, each continuing the previous one, of one mode.
+
+    Returns
+    -------
+    SimulationResult
     """
     results = list(results)
     if not results:
