@@ -45,10 +45,10 @@ html_static_path = []
 
 # --------------------------------------------------------------- API pages
 LAYERS = [
-    ("model", "Model", "The plant's physics (docs/model.md §2-§8)."),
-    ("sim", "Simulation", "Drives and the simulation of the hybrid plant (docs/model.md §8, §9)."),
+    ("model", "Model", "The plant's physics (:doc:`../model`, §2-§8)."),
+    ("sim", "Simulation", "Drives and the simulation of the hybrid plant (:doc:`../model`, §8, §9)."),
     ("analysis", "Analysis", "The stick phase as python-control systems, stepping and reachability "
-     "(docs/model.md §10, §11)."),
+     "(:doc:`../model`, §9-§11)."),
     ("ident", "Identification", "Records, experiments and the fit of the layer's coefficients."),
     ("positioning", "Positioning", "Sensor, observer, fine-loop design, supervisor and closed-loop runs."),
 ]
