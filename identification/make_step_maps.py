@@ -1,4 +1,4 @@
-"""Regenerate the synthetic step maps of this folder (and the hidden plant's layer record), with their truth.
+"""Regenerate the synthetic step maps in step_maps/ (and the hidden plant's layer record), with their truth.
 
 A step map (``NAME.csv`` + ``NAME.json``, the step-map format of README.md here) is
 :func:`stickskid_ctrl.step_map` of a known plant on the hybrid plant, measured with a seeded
@@ -17,7 +17,7 @@ import numpy as np
 from stickskid_ctrl import (Experiment, Parameters, StepData, simulate_experiment, step_map, with_layer_frequencies,
                             write_record)
 
-HERE = Path(__file__).resolve().parent
+HERE = Path(__file__).resolve().parent / "step_maps"
 
 DYNAMIC = Parameters.dynamic()
 # the plant notebooks/step_modelling.ipynb keeps hidden: a stiffer transversal effect (1.5 MHz, still a whole
