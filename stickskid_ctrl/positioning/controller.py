@@ -40,10 +40,12 @@ both together (the two modes are separate plants, docs/model.md §6).
 Examples
 --------
 >>> from stickskid_ctrl import Parameters
->>> from stickskid_ctrl.positioning.controller import design_fine_loop
->>> d = design_fine_loop(Parameters.dynamic(), "linear", bandwidth=300.0)
->>> bool(d.phase_margin > 45 and d.gain_margin > 2), round(d.crossover)
-(True, 300)
+>>> from stickskid_ctrl.positioning.controller import PositioningController
+>>> c = PositioningController(Parameters.dynamic())
+>>> c.drives["angular"].fall_time, c.drives["angular"].lull   # designed: the default drive is clean here
+(2e-06, 2e-06)
+>>> f"floor {c.floor['linear']:.1f} V, skids read as such up to {c.skid_time['linear'] * 1e6:.2f} us"
+'floor 21.4 V, skids read as such up to 0.99 us'
 """
 
 from __future__ import annotations
@@ -51,7 +53,6 @@ from __future__ import annotations
 import dataclasses
 import math
 from enum import IntEnum
-
 
 from .._validate import check_real
 from ..analysis.drive_design import design_drive
