@@ -46,23 +46,12 @@ def bias_q(q_drift, sigma_g, du):
 
 @njit(cache=True)
 def _mul(A, B, out, add):
-    """out <- A B (+ out if add), the sums in index order."""
+    """out <- A B (+ out if add), the sums in index order; B may be a transposed view (A B' for B.T)."""
     for i in range(A.shape[0]):
         for j in range(B.shape[1]):
             s = 0.0
             for k in range(A.shape[1]):
                 s += A[i, k] * B[k, j]
-            out[i, j] = s + out[i, j] if add else s
-
-
-@njit(cache=True)
-def _mul_t(A, B, out, add):
-    """out <- A B' (+ out if add), the sums in index order."""
-    for i in range(A.shape[0]):
-        for j in range(B.shape[0]):
-            s = 0.0
-            for k in range(A.shape[1]):
-                s += A[i, k] * B[j, k]
             out[i, j] = s + out[i, j] if add else s
 
 
@@ -79,7 +68,7 @@ def _predict(x, P, F, b, Q, wx, wP):
         x[i, 0] = wx[i]
     _mul(F, P, wP, False)
     P[:, :] = Q
-    _mul_t(wP, F, P, True)
+    _mul(wP, F.T, P, True)
 
 
 @njit(cache=True)
@@ -92,8 +81,8 @@ def _joseph(P, K, H, R, wA, wB, wKR):
             wA[i, j] = (1.0 if i == j else 0.0) - wA[i, j]
     _mul(wA, P, wB, False)
     _mul(K, R, wKR, False)
-    _mul_t(wKR, K, P, False)  # P is free once wB holds (I - K H) P
-    _mul_t(wB, wA, P, True)
+    _mul(wKR, K.T, P, False)  # P is free once wB holds (I - K H) P
+    _mul(wB, wA.T, P, True)
 
 
 @njit(cache=True)
@@ -108,7 +97,7 @@ def _update(x, P, H, z, R, wA, wB):
             s += H[k, j] * x[j, 0]
         y[k] = z[k] - s
     PHT = np.empty((n, m))
-    _mul_t(P, H, PHT, False)
+    _mul(P, H.T, PHT, False)
     S = R.copy()
     _mul(H, PHT, S, True)
     K = np.empty((n, m))
