@@ -54,7 +54,7 @@ def _worker():
         if kw.get("sample_time") == "period":
             kw["sample_time"] = d.period
         span = kw.pop("span", None)
-        t = time.perf_counter()
+        t = time.process_time()
         if span is None:
             r = simulate(p, d, mode, periods * d.period, **kw)
             disp = r.period_displacement
@@ -64,7 +64,7 @@ def _worker():
             while r.final_state.t < periods * d.period - 1e-12:
                 r = simulate(p, d, mode, min(r.final_state.t + span, periods * d.period), initial=r, **kw)
             disp = [r.x[-1] - start]
-        wall = time.perf_counter() - t
+        wall = time.process_time() - t
         assert r.success, r.message
         return wall, [float(v) for v in disp]
 

@@ -118,6 +118,18 @@ def pack(params, mode):
 
 
 @njit(cache=True, inline="always")
+def cos_sin(x):
+    """(cos x, sin x). For abs(x) < 2e-3 rad (the stick-skid angles are ~1e-4) by their Taylor
+    polynomials to x^6 and x^7, whose truncation (x^8/8!, x^9/9!: below 1e-26 relative) is far
+    under double rounding, at a fraction of the library calls' cost."""
+    if abs(x) < 2e-3:
+        x2 = x * x
+        return (1.0 - x2 * (0.5 - x2 * (1.0 / 24.0 - x2 * (1.0 / 720.0))),
+                x * (1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 * (1.0 / 5040.0)))))
+    return math.cos(x), math.sin(x)
+
+
+@njit(cache=True, inline="always")
 def derivs(y, U, phase, p, out, row):
     """Fill out[row] with the state derivative; return (T, dx_C, dx_C_dot) as outputs.
 
@@ -141,8 +153,8 @@ def derivs(y, U, phase, p, out, row):
         V = p[_RS] * w  # (26)
         T, adot = lugre_force(V, y[4], p[_N], p[_SIG0], p[_SIG1], p[_SIG2], p[_MUC], p[_MUS], p[_VS])
         tau = p[_RS] * T
-    c = math.cos(phi)
-    phidd = phi_ddot(U, c, math.sin(phi), w, tau, J, p[_Q33], p[_D33], p[_RI], p[_A2], p[_B2], p[_K0])
+    c, sn = cos_sin(phi)
+    phidd = phi_ddot(U, c, sn, w, tau, J, p[_Q33], p[_D33], p[_RI], p[_A2], p[_B2], p[_K0])
     if phase == _STICK:
         T = p[_TGAIN] * phidd
     sigma = layer_stress(-J * phidd - tau, c, p[_RI], p[_S])  # Gamma = -J phi'' - tau

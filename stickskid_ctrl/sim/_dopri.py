@@ -5,7 +5,10 @@ matrix are read from :class:`scipy.integrate.RK45` (global arrays are frozen
 into the compiled code as constants). The drive enters a step as the affine
 piece of the segment the step lies in (``u0 + r (t - ts)``: the integrator
 never steps over a kink, so the segment is known and nothing is searched),
-or, for a Python callable, through :func:`py_drive`.
+or, for a Python callable, through :func:`py_drive`. A step reads the
+voltages of its stages from an array filled before it (:func:`stage_voltages`,
+one Python call per step for a callable drive), so that the stepping itself
+has no object-mode call in it (that alone costs it a third of its speed).
 
 A callable drive is looked up on a per-thread stack (:data:`DRIVES`), so that
 simulations in several threads, or a drive that itself calls ``simulate``,
@@ -36,6 +39,11 @@ def _call_drive(t):
     return float(DRIVES.stack[-1](t))
 
 
+def _call_drive_stages(t, h):
+    u = DRIVES.stack[-1]
+    return np.array([float(u(t + c * h)) for c in _C[1:]])
+
+
 @njit
 def py_drive(t):
     """U (V) at t from the callable on top of this thread's drive stack."""
@@ -44,7 +52,7 @@ def py_drive(t):
     return u
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def drive_at(t, py, ts, u0, r):
     """U (V) at t: the affine segment ``u0 + r (t - ts)``, or the Python drive when `py`."""
     if py:
@@ -52,33 +60,62 @@ def drive_at(t, py, ts, u0, r):
     return u0 + r * (t - ts)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy")
+def stage_voltages(t, h, py, ts, u0, r, Us):
+    """Us[s] = U (V) at the stage time t + C[s] h of a step, s = 1..6."""
+    if py:
+        with objmode(v="float64[:]"):
+            v = _call_drive_stages(t, h)
+        for s in range(1, 7):
+            Us[s] = v[s - 1]
+    else:
+        for s in range(1, 7):
+            Us[s] = u0 + r * (t + _C[s] * h - ts)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def rhs_row(t, y, phase, p, py, ts, u0, r, K, row):
     """K[row] = f(t, y) in `phase`; returns T (N)."""
     T, _, _ = derivs(y, drive_at(t, py, ts, u0, r), phase, p, K, row)
     return T
 
 
-@njit(cache=True)
-def rk_step(t, y, h, phase, p, py, ts, u0, r, K, ynew, ys):
-    """One DOPRI5 step of size h from (t, y), K[0] = f(t, y) set: fills K[1:7] and ynew; returns T at t + h."""
+# The tableau's entries as scalars, so that each stage is one fused expression (the zero
+# entries of row 7, b2 = 0, drop out) instead of a loop over a row.
+(_A10,), (_A20, _A21), (_A30, _A31, _A32), (_A40, _A41, _A42, _A43), (_A50, _A51, _A52, _A53, _A54) = (
+    tuple(float(v) for v in _A[s, :s]) for s in range(1, 6))
+_B0, _B1, _B2, _B3, _B4, _B5 = (float(v) for v in _A[6, :6])
+_C1, _C2, _C3, _C4 = (float(v) for v in _C[1:5])
+assert _B1 == 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def rk_step(y, h, phase, p, Us, K, ynew, ys):
+    """One DOPRI5 step of size h from y, K[0] = f(t, y) set and the stage voltages in Us (see
+    :func:`stage_voltages`): fills K[1:7] and ynew; returns T at the end of the step."""
     n = y.shape[0]
-    for s in range(1, 6):
-        for i in range(n):
-            acc = 0.0
-            for j in range(s):
-                acc += _A[s, j] * K[j, i]
-            ys[i] = y[i] + h * acc
-        rhs_row(t + _C[s] * h, ys, phase, p, py, ts, u0, r, K, s)
     for i in range(n):
-        acc = 0.0
-        for j in range(6):
-            acc += _A[6, j] * K[j, i]
-        ynew[i] = y[i] + h * acc
-    return rhs_row(t + h, ynew, phase, p, py, ts, u0, r, K, 6)
+        ys[i] = y[i] + h * (_A10 * K[0, i])
+    derivs(ys, Us[1], phase, p, K, 1)
+    for i in range(n):
+        ys[i] = y[i] + h * (_A20 * K[0, i] + _A21 * K[1, i])
+    derivs(ys, Us[2], phase, p, K, 2)
+    for i in range(n):
+        ys[i] = y[i] + h * (_A30 * K[0, i] + _A31 * K[1, i] + _A32 * K[2, i])
+    derivs(ys, Us[3], phase, p, K, 3)
+    for i in range(n):
+        ys[i] = y[i] + h * (_A40 * K[0, i] + _A41 * K[1, i] + _A42 * K[2, i] + _A43 * K[3, i])
+    derivs(ys, Us[4], phase, p, K, 4)
+    for i in range(n):
+        ys[i] = y[i] + h * (_A50 * K[0, i] + _A51 * K[1, i] + _A52 * K[2, i] + _A53 * K[3, i] + _A54 * K[4, i])
+    derivs(ys, Us[5], phase, p, K, 5)
+    for i in range(n):
+        ynew[i] = y[i] + h * (_B0 * K[0, i] + _B2 * K[2, i] + _B3 * K[3, i] + _B4 * K[4, i] + _B5 * K[5, i])
+    T, _, _ = derivs(ynew, Us[6], phase, p, K, 6)
+    return T
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def error_ratio(y, ynew, K, h, rtol, atol):
     """Largest |local error| / (atol + rtol |y|) over the states; inf when the step is not finite."""
     err = 0.0
@@ -92,14 +129,14 @@ def error_ratio(y, ynew, K, h, rtol, atol):
     return err
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def dense_weights(theta, q):
     """The dense-output weights q[j](theta) of the step's stages (Shampine's quartic)."""
     for j in range(7):
         q[j] = theta * (_P[j, 0] + theta * (_P[j, 1] + theta * (_P[j, 2] + theta * _P[j, 3])))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def dense_state(theta, y, K, h, q, out):
     """out = the step's interpolant at t + theta h (all states)."""
     dense_weights(theta, q)
@@ -110,7 +147,7 @@ def dense_state(theta, y, K, h, q, out):
         out[i] = y[i] + h * acc
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def dense_component(theta, y, K, h, i, q):
     """State i of the step's interpolant at t + theta h."""
     dense_weights(theta, q)

@@ -18,7 +18,9 @@ with these additions:
   (``_stick``).
 
 A non-finite value (state, derivative or drive) ends the run with status
-:data:`NONFINITE` and the state and time where it appeared.
+:data:`NONFINITE` and the state and time where it appeared. The kernels are
+compiled with numba's numpy error model: a division by zero gives inf or nan
+(and so that status) instead of raising, and costs no test per division.
 """
 
 import math
@@ -29,7 +31,7 @@ from numba import njit
 
 from ..model.plant import NPACK, NSTATE, PACK_INDEX, STICK
 from . import _dopri
-from ._dopri import drive_at, error_ratio, rhs_row, rk_step, dense_state
+from ._dopri import dense_state, drive_at, error_ratio, rhs_row, rk_step, stage_voltages
 from ._events import apply_switch, event_value, first_nonfinite, locate_in_step, step_to_root
 from ._output import NROWS, grow, store
 from ._stick import state_at, stick_samples, stick_segment
@@ -69,8 +71,8 @@ class Modal(NamedTuple):
     V: np.ndarray
     Vinv: np.ndarray
     beta: np.ndarray
-    qT: np.ndarray
-    dT: float
+    Cout: np.ndarray  #: (3, na): T, dx_C, dx_C_dot = Re(Cout @ z) + Dout U
+    Dout: np.ndarray  #: (3,)
     act: np.ndarray
     dtmin: float
 
@@ -96,10 +98,10 @@ class Samples(NamedTuple):
 
 NO_MODAL = Modal(False, np.ones(1, dtype=np.complex128), np.ones((1, 1), dtype=np.complex128),
                  np.ones((1, 1), dtype=np.complex128), np.ones(1, dtype=np.complex128),
-                 np.ones(1, dtype=np.complex128), 0.0, np.zeros(1, dtype=np.int64), 1.0)
+                 np.ones((3, 1), dtype=np.complex128), np.zeros(3), np.zeros(1, dtype=np.int64), 1.0)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _segment(kt, ku, k, t):
     """Index of the drive segment holding t (from k on), its start, start voltage and slope."""
     nk = kt.shape[0]
@@ -110,7 +112,7 @@ def _segment(kt, ku, k, t):
     return k, kt[k], ku[k], r
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _first_bad(K, ynew):
     # the state whose rate (stage by stage) or whose new value first went non-finite
     for j in range(K.shape[0]):
@@ -120,7 +122,7 @@ def _first_bad(K, ynew):
     return max(first_nonfinite(ynew), 0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def integrate(pb, md, st, smp):  # noqa: C901 - the hybrid loop: one piece, its branches documented inline
     """Integrate the hybrid plant from st.t to pb.kt[-1].
 
@@ -142,6 +144,7 @@ def integrate(pb, md, st, smp):  # noqa: C901 - the hybrid loop: one piece, its 
     yint = np.zeros(n)
     dtmp = np.zeros((1, n))
     q = np.zeros(7)
+    Us = np.zeros(7)
     na = md.lam.shape[0]
     w = np.zeros(na, dtype=np.complex128)
     p0 = np.zeros(na, dtype=np.complex128)
@@ -188,8 +191,8 @@ def integrate(pb, md, st, smp):  # noqa: C901 - the hybrid loop: one piece, its 
             tau, switched, T_end = stick_segment(t, t_stop - t, y, U0, ku[k + 1], muN, md, w, p0, p1, zt, cnt)
             t_new = t + tau if switched else t_stop
             io0 = io
-            io = stick_samples(t, t_new, io, t_out, y, U0, r, md, w, p0, p1, e, E, zt, yint, phase, offset, p,
-                               cols, phases, dtmp)
+            io = stick_samples(t, t_new, io, t_out, y, U0, r, md, w, p0, p1, e, E, zt, phase, offset, p, cols,
+                               phases)
             nfev += io - io0
             state_at(t_new - t, md, w, p0, p1, zt, y)
             bad = first_nonfinite(y)
@@ -211,7 +214,8 @@ def integrate(pb, md, st, smp):  # noqa: C901 - the hybrid loop: one piece, its 
                 # shrinking onto a non-finite value is that value's fault, not the step size's
                 status = NONFINITE if n_bad_tries > 0 else STEP_TOO_SMALL
                 break
-            T_end = rk_step(t, y, h, phase, p, py, ts, u0, r, K, ynew, ys)
+            stage_voltages(t, h, py, ts, u0, r, Us)
+            T_end = rk_step(y, h, phase, p, Us, K, ynew, ys)
             nfev += 6
             err = error_ratio(y, ynew, K, h, rtol, atol)
             if err > 1.0:
@@ -236,8 +240,8 @@ def integrate(pb, md, st, smp):  # noqa: C901 - the hybrid loop: one piece, its 
                 switched = True
                 g0 = event_value(phase, T_cur, y[1], s_ref, muN)
                 th = locate_in_step(t, y, h, K, g0, g1, phase, p, py, ts, u0, r, s_ref, muN, q, yint, dtmp)
-                theta_ev, T_end, nst = step_to_root(t, y, h, th, g0, K, Kt, ynew, ys, phase, p, py, ts, u0, r,
-                                                    muN)
+                theta_ev, T_end, nst = step_to_root(t, y, h, th, g0, K, Kt, ynew, ys, Us, phase, p, py, ts, u0,
+                                                    r, muN)
                 nfev += 6 * nst
                 nroot += nst
                 h_next = min(h_next, max(h * theta_ev, 1e-3 * h))
@@ -310,8 +314,9 @@ def run(pb, md, st, smp, drive=None):
     _check("lam", md.lam, (na,), np.complex128)
     for name, a in (("V", md.V), ("Vinv", md.Vinv)):
         _check(name, a, (na, na), np.complex128)
-    for name, a in (("beta", md.beta), ("qT", md.qT)):
-        _check(name, a, (na,), np.complex128)
+    _check("beta", md.beta, (na,), np.complex128)
+    _check("Cout", md.Cout, (3, na), np.complex128)
+    _check("Dout", md.Dout, (3,), np.float64)
     _check("act", md.act, (na,), np.int64)
     if md.use and not (np.all((md.act >= 0) & (md.act < NSTATE)) and md.dtmin > 0):
         raise ValueError("kernel argument `act` must index states and `dtmin` be positive")

@@ -16,7 +16,7 @@ import math
 from numba import njit
 
 from ..model.plant import PACK_INDEX, SKID, STICK, SwitchKind, skid_bristle
-from ._dopri import dense_component, dense_state, rhs_row, rk_step
+from ._dopri import dense_component, dense_state, rhs_row, rk_step, stage_voltages
 
 _PGAIN = PACK_INDEX["P_gain"]
 # plain integers inside the kernels: the phases and the event kinds (plant.SwitchKind)
@@ -25,7 +25,7 @@ ONSET, RESTICK, REVERSAL = (int(k) for k in (SwitchKind.STICK_TO_SKID, SwitchKin
                                               SwitchKind.REVERSAL))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def illinois_point(lo, glo, hi, ghi):
     """Next point of the Illinois method in the bracket [lo, hi] (g(lo) > 0 >= g(hi))."""
     th = (lo * ghi - hi * glo) / (ghi - glo)
@@ -34,7 +34,7 @@ def illinois_point(lo, glo, hi, ghi):
     return th
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def illinois_update(lo, glo, hi, ghi, side, th, g):
     """The bracket after g(th) = g; halves the kept end's value on a repeated side (Illinois)."""
     if g <= 0.0:
@@ -46,7 +46,7 @@ def illinois_update(lo, glo, hi, ghi, side, th, g):
     return th, g, hi, ghi, 1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def event_value(phase, T, phi_dot, s_ref, muN):
     """g: > 0 while the phase goes on, <= 0 once its switching condition is met."""
     if phase == _STICK:
@@ -54,7 +54,7 @@ def event_value(phase, T, phi_dot, s_ref, muN):
     return s_ref * phi_dot
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _g_dense(theta, t, y, h, K, phase, p, py, ts, u0, r, s_ref, muN, q, yint, dtmp):
     if phase == _STICK:
         dense_state(theta, y, K, h, q, yint)
@@ -63,7 +63,7 @@ def _g_dense(theta, t, y, h, K, phase, p, py, ts, u0, r, s_ref, muN, q, yint, dt
     return s_ref * dense_component(theta, y, K, h, 1, q)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def locate_in_step(t, y, h, K, g0, g1, phase, p, py, ts, u0, r, s_ref, muN, q, yint, dtmp):
     """Fraction theta in (0, 1] of the step where g crosses zero, on the step's dense output.
 
@@ -80,8 +80,8 @@ def locate_in_step(t, y, h, K, g0, g1, phase, p, py, ts, u0, r, s_ref, muN, q, y
     return hi
 
 
-@njit(cache=True)
-def step_to_root(t, y, h, theta, g0, K, Kt, ynew, ys, phase, p, py, ts, u0, r, muN):
+@njit(cache=True, error_model="numpy")
+def step_to_root(t, y, h, theta, g0, K, Kt, ynew, ys, Us, phase, p, py, ts, u0, r, muN):
     """Fresh step from (t, y) to the root at t + theta h; returns (theta, T there, fresh steps taken).
 
     In stick the step is repeated with secant corrections of theta until
@@ -97,7 +97,8 @@ def step_to_root(t, y, h, theta, g0, K, Kt, ynew, ys, phase, p, py, ts, u0, r, m
     for it in range(5):
         for i in range(n):
             Kt[0, i] = K[0, i]
-        T = rk_step(t, y, theta * h, phase, p, py, ts, u0, r, Kt, ynew, ys)
+        stage_voltages(t, theta * h, py, ts, u0, r, Us)
+        T = rk_step(y, theta * h, phase, p, Us, Kt, ynew, ys)
         nsteps += 1
         if phase != _STICK:
             break
@@ -113,7 +114,7 @@ def step_to_root(t, y, h, theta, g0, K, Kt, ynew, ys, phase, p, py, ts, u0, r, m
     return theta, T, nsteps
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def apply_switch(t, y, T_end, phase, offset, p, py, ts, u0, r, muN, K, dtmp):
     """The switching rules of docs/model.md §8 at an event at (t, y).
 
@@ -144,12 +145,12 @@ def apply_switch(t, y, T_end, phase, offset, p, py, ts, u0, r, muN, K, dtmp):
     return kind, phase, offset, s_ref, T_after, nfev
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _sign(x):
     return 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def first_nonfinite(v):
     """Index of the first non-finite entry of v, or -1."""
     for i in range(v.shape[0]):

@@ -18,7 +18,7 @@ ROW_U, ROW_T, ROW_POS = NSTATE, NSTATE + 1, NSTATE + 2
 NROWS = len(ROWS)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def store(io, y, U, phase, offset, p, cols, phases, dtmp):
     """Sample io: the state y (algebraic components replaced by their values), U, T, position, phase."""
     T, dx, dxd = derivs(y, U, phase, p, dtmp, 0)
@@ -32,7 +32,7 @@ def store(io, y, U, phase, offset, p, cols, phases, dtmp):
     phases[io] = phase
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sample_grid(t0, t_end, sample_time, origin, period):
     """Sorted output times and period boundaries of a run over [t0, t_end] (s).
 
@@ -88,7 +88,7 @@ def sample_grid(t0, t_end, sample_time, origin, period):
     return out[:n], bounds
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def grow(ev_f, ev_k, cap):
     """The event buffers copied into ones of capacity cap."""
     f = np.empty((ev_f.shape[0], cap))

@@ -3,7 +3,8 @@
 Private. The caller supplies the modal form of the linear stick model
 (:func:`stickskid_ctrl.model.plant.stick_matrices`): eigenvalues ``lam``,
 eigenvectors ``V`` and ``Vinv``, the input in modal coordinates ``beta``, and
-T = Re(qT . z) + dT U. On a segment where U = U0 + r tau is affine, each
+the outputs T, dx_C, dx_C_dot = Re(Cout z) + Dout U (samples take them from
+the same linear model the phase is propagated with). On a segment where U = U0 + r tau is affine, each
 mode is z_m(tau) = w_m exp(lam_m tau) + p0_m + p1_m tau. A bound on |T| from
 the modal amplitudes lets whole ramps go by in one evaluation; only where
 the bound reaches mu_s N is T evaluated on a grid of ``dtmin`` (1/32 of the
@@ -20,28 +21,35 @@ import math
 
 from numba import njit
 
+from ..model.plant import position
 from ._events import illinois_point, illinois_update
-from ._output import store
+from ._output import ROW_POS, ROW_T, ROW_U
 
 REANCHOR = 64
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _modes(tau, w, p0, p1, lam, na, zt):
     for m in range(na):
         zt[m] = w[m] * cmath.exp(lam[m] * tau) + p0[m] + p1[m] * tau
 
 
-@njit(cache=True)
-def _T_at(tau, md, w, p0, p1, U0, r, na, zt):
-    _modes(tau, w, p0, p1, md.lam, na, zt)
+@njit(cache=True, inline="always", error_model="numpy")
+def _output(md, j, na, zt, U):
+    # output j (0: T, 1: dx_C, 2: dx_C_dot) at the modal state zt and voltage U
     acc = 0.0
     for m in range(na):
-        acc += (md.qT[m] * zt[m]).real
-    return acc + md.dT * (U0 + r * tau)
+        acc += (md.Cout[j, m] * zt[m]).real
+    return acc + md.Dout[j] * U
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy")
+def _T_at(tau, md, w, p0, p1, U0, r, na, zt):
+    _modes(tau, w, p0, p1, md.lam, na, zt)
+    return _output(md, 0, na, zt, U0 + r * tau)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _to_state(md, na, zt, y):
     for i in range(na):
         acc = 0.0
@@ -50,7 +58,7 @@ def _to_state(md, na, zt, y):
         y[md.act[i]] = acc
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def state_at(tau, md, w, p0, p1, zt, y):
     """The active states of y at tau on the segment (the others are left as they are)."""
     na = md.lam.shape[0]
@@ -58,7 +66,7 @@ def state_at(tau, md, w, p0, p1, zt, y):
     _to_state(md, na, zt, y)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def stick_segment(t, L, y, U0, U1, muN, md, w, p0, p1, zt, cnt):
     """Propagate the linear stick phase over [t, t + L] (U affine from U0 to U1).
 
@@ -67,7 +75,8 @@ def stick_segment(t, L, y, U0, U1, muN, md, w, p0, p1, zt, cnt):
     are left in w, p0, p1 for the samples; y is not touched. cnt[0] counts
     the bound checks and T evaluations.
     """
-    lam, beta, qT, dT = md.lam, md.beta, md.qT, md.dT
+    lam, beta = md.lam, md.beta
+    qT, dT = md.Cout[0], md.Dout[0]
     na = lam.shape[0]
     r = (U1 - U0) / L
     for m in range(na):
@@ -120,13 +129,11 @@ def stick_segment(t, L, y, U0, U1, muN, md, w, p0, p1, zt, cnt):
     return L, False, _T_at(L, md, w, p0, p1, U0, r, na, zt)
 
 
-@njit(cache=True)
-def stick_samples(t, t_new, io, t_out, y, U0, r, md, w, p0, p1, e, E, zt, yint,
-                  phase, offset, p, cols, phases, dtmp):
+@njit(cache=True, error_model="numpy")
+def stick_samples(t, t_new, io, t_out, y, U0, r, md, w, p0, p1, e, E, zt, phase, offset, p, cols, phases):
     """Write the samples t_out[io:] in (t, t_new] of the segment started at (t, y); returns the next io."""
     na = md.lam.shape[0]
     nout = t_out.shape[0]
-    n = y.shape[0]
     lam = md.lam
     d_prev = -1.0
     k = 0
@@ -146,10 +153,22 @@ def stick_samples(t, t_new, io, t_out, y, U0, r, md, w, p0, p1, e, E, zt, yint,
                 e[m] *= E[m]
         for m in range(na):
             zt[m] = e[m] + p0[m] + p1[m] * tau
-        for i in range(n):
-            yint[i] = y[i]
-        _to_state(md, na, zt, yint)
-        store(io, yint, U0 + r * tau, phase, offset, p, cols, phases, dtmp)
+        U = U0 + r * tau
+        phi = 0.0
+        phi_dot = 0.0
+        for m in range(na):
+            phi += (md.V[0, m] * zt[m]).real
+            phi_dot += (md.V[1, m] * zt[m]).real
+        dx = _output(md, 1, na, zt, U)
+        cols[0, io] = phi
+        cols[1, io] = phi_dot
+        cols[2, io] = dx
+        cols[3, io] = _output(md, 2, na, zt, U)
+        cols[4, io] = y[4]
+        cols[ROW_U, io] = U
+        cols[ROW_T, io] = _output(md, 0, na, zt, U)
+        cols[ROW_POS, io] = position(offset, phi, dx, phase, p)
+        phases[io] = phase
         prev = t_out[io]
         io += 1
         k += 1

@@ -22,16 +22,17 @@ import numpy as np
 from .._terminal import ProgressBar
 from .._validate import check_real
 from ..model.params import check_mode, check_params
-from ..model.plant import STATE_NAMES, Phase, pack, stick_matrices
-from . import _checks, _engine, _output
+from ..model.plant import STATE_NAMES, Phase
+from . import _checks, _engine, _output, _setup
 from .drive import as_drive
-from .lti import modal_form
 from .result import _SWITCHES, SWITCH_KINDS, PlantState, SimulationResult, concatenate
 
 __all__ = ["simulate", "simulate_pieces", "SimulationResult", "PlantState", "SWITCH_KINDS", "concatenate"]
 
+
+@functools.lru_cache(maxsize=256)
 def _default_atol(params, u_ref, rtol):
-    # Reference magnitudes of each state (docs/model.md §10 orders of magnitude),
+    # (Cached: Parameters is frozen, and the kernel only reads the array.) Reference magnitudes of each state (docs/model.md §10 orders of magnitude),
     # times rtol: phi, rates over a 1 us time scale, presliding deflection.
     phi_ref = params.q33 * params.d33 * u_ref / params.ri
     # dx_C's own scale, or (d31 = 0: no transversal effect) a thousandth of the rolling one, rs phi
@@ -42,52 +43,6 @@ def _default_atol(params, u_ref, rtol):
 
 #: Drive periods per piece of a long run with output="periods" (or progress=True).
 _CHUNK_PERIODS = 2000
-
-@functools.lru_cache(maxsize=256)
-def _setup(params, mode, u_ref, rtol, stick_solver, py):
-    # Everything a run needs that depends only on these (hashable) arguments, once:
-    # the packed parameters, the default absolute tolerances, the stick's modal form.
-    p = pack(params, mode)
-    return p, _default_atol(params, u_ref, rtol), _stick_modal(params, mode, u_ref, stick_solver, py)
-
-
-def _stick_modal(params, mode, u_ref, stick_solver, py):
-    """Modal form of the linear stick phase for the kernel, or _engine.NO_MODAL."""
-    if stick_solver not in ("auto", "linear", "rk"):
-        raise ValueError(f"`stick_solver` must be 'auto', 'linear' or 'rk', got {stick_solver!r}")
-    if stick_solver == "rk":
-        return _engine.NO_MODAL
-    if py:
-        if stick_solver == "linear":
-            raise ValueError("`stick_solver` = 'linear' needs a piecewise-linear drive (Sawtooth, PiecewiseLinear)")
-        return _engine.NO_MODAL
-    phi_peak = params.q33 * params.d33 * u_ref / params.ri
-    if stick_solver == "auto" and phi_peak > 1e-3:
-        return _engine.NO_MODAL
-    modal, cond = _modal_form(params, mode)
-    if modal is None:
-        if stick_solver == "linear":
-            raise ValueError(f"the linear stick model is not diagonalisable (cond {cond:.3g}); use 'rk'")
-        return _engine.NO_MODAL
-    return modal
-
-
-@functools.lru_cache(maxsize=64)
-def _modal_form(params, mode):
-    # Parameters is frozen and hashable: one eigen-decomposition per (params, mode).
-    A, B, c, d, _, _, act = stick_matrices(params, mode)
-    lam, V, Vinv, cond = modal_form(A)
-    if not np.all(np.abs(lam) > 0) or not cond < 1e6:
-        return None, cond
-    gain = params.stick_force_gain(mode)
-    beta = Vinv @ B
-    qT = gain * (c @ V)
-    w = np.max(np.abs(lam))
-    dtmin = 2 * math.pi / w / 32 if np.any(np.abs(lam.imag) > 0) else 1.0 / w / 32
-    modal = _engine.Modal(True, lam.astype(np.complex128), np.ascontiguousarray(V, dtype=np.complex128),
-                          np.ascontiguousarray(Vinv, dtype=np.complex128), beta.astype(np.complex128),
-                          qT.astype(np.complex128), float(gain * d), np.asarray(act, dtype=np.int64), float(dtmin))
-    return modal, cond
 
 
 def simulate(
@@ -214,9 +169,8 @@ def simulate(
         u_ref = float(np.max(np.abs(probe)))
     u_ref = max(u_ref, 1.0)
     py = not hasattr(drive, "knots")
-    p, atol_v, lin = _setup(params, mode, float(u_ref), float(rtol), stick_solver, py)
-    if atol is not None:
-        atol_v = atol
+    p, lin = _setup.setup(params, mode, float(u_ref), stick_solver, py)
+    atol_v = _default_atol(params, float(u_ref), float(rtol)) if atol is None else atol
 
     # drive knots (the kernel steps onto each), or the ends only for a callable
     if py:
