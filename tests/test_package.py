@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 
+import stickskid_ctrl
 import stickskid_ctrl.analysis.linear as new_linear
 from stickskid_ctrl import SKID, STICK, Parameters, Phase, PlantState, Sawtooth, SwitchKind, simulate
 from stickskid_ctrl.positioning.stick_model import fine_model
@@ -29,6 +30,12 @@ def test_old_module_paths_still_import_and_warn_where_they_went():
     assert old is new_linear
     with pytest.warns(DeprecationWarning, match="positioning.closed_loop"):
         from stickskid_ctrl.closed_loop import run_closed_loop  # noqa: F401
+    # names that moved out of a module: found where they were, with a warning saying where they went
+    with pytest.warns(DeprecationWarning, match="has moved to `stickskid_ctrl.analysis.limits`"):
+        from stickskid_ctrl.analysis.linear import stick_limit_slope
+    assert stick_limit_slope is stickskid_ctrl.stick_limit_slope
+    with pytest.raises(AttributeError, match="no attribute 'nothing'"):
+        new_linear.nothing  # noqa: B018
 
 
 @pytest.mark.parametrize("mode", ["linear", "angular"])

@@ -41,6 +41,8 @@ Examples
 from __future__ import annotations
 
 import math
+import sys
+import warnings
 from dataclasses import dataclass
 
 import control
@@ -468,3 +470,18 @@ def discrete_stick_model(params, mode, dt, U0=0.0, *, name=None):
     Ad, Bd, _ = ramp_hold(G.A, G.B[:, 0], dt)
     return control.ss(Ad, Bd.reshape(-1, 1), G.C, G.D, dt, inputs=G.input_labels, outputs=G.output_labels,
                       states=G.state_labels, name=name or f"stick_{mode}_zoh")
+
+
+# ------------------------------------------------------- names that moved
+_MOVED = {"stick_limit_slope": "limits", "stick_limit_amplitude": "limits"}
+
+
+def __getattr__(name):
+    # the stick limits live in analysis.limits now; found here still, with a DeprecationWarning
+    # (the package imports analysis.limits with analysis.linear, so it is in sys.modules)
+    if name in _MOVED:
+        new = f"{__package__}.{_MOVED[name]}"
+        warnings.warn(f"`{__name__}.{name}` has moved to `{new}`; import it from there or from `stickskid_ctrl`",
+                      DeprecationWarning, stacklevel=2)
+        return getattr(sys.modules[new], name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
