@@ -38,7 +38,7 @@ import numpy as np
 
 from .._validate import check_real
 from ..campaign import run_campaign
-from ..model.params import Parameters, check_mode
+from ..model.params import Parameters, check_mode, check_params
 from ..sim.drive import Sawtooth
 from .steps import measure_steps
 
@@ -424,8 +424,7 @@ def step_map(params, mode, amplitudes, frequencies=(9800.0,), loads=None, direct
     TypeError, ValueError
         For a bad argument, naming it, its value and the rule.
     """
-    if not isinstance(params, Parameters):
-        raise TypeError(f"`params` must be a stickskid_ctrl.Parameters, got {type(params).__name__}")
+    check_params(params)
     mode = check_mode(mode)
     amp = _check_grid("amplitudes", amplitudes, "V", positive=False)
     if not np.all(np.diff(amp) > 0):
