@@ -23,6 +23,7 @@ or on a Dask cluster) is a leaf any layer may use. Every public name is
 importable from the package itself.
 """
 
+from . import _jit  # noqa: F401  (first: where numba caches the kernels, before any is defined)
 from . import _compat
 from .analysis import *  # noqa: F401,F403
 from .analysis import __all__ as _analysis_all

@@ -1,0 +1,100 @@
+"""A read-only install with no writable home imports and runs: numba's cache goes where it can be written.
+
+The package is installed (not editable) into a temporary folder that is then
+made read-only: ``chmod a-w``, and, since root writes through that, a file
+named ``__pycache__`` in each of its folders, where numba would put its cache.
+HOME is a file, so no ``~/.cache`` can be made either.
+"""
+
+import os
+import shutil
+import stat
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+
+from stickskid_ctrl import _jit
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _make_read_only(tree):
+    for folder, dirs, files in os.walk(tree, topdown=False):
+        for d in dirs:
+            if d == "__pycache__":
+                shutil.rmtree(Path(folder) / d)
+        if Path(folder).name != "__pycache__" and any(f.endswith(".py") for f in files):
+            (Path(folder) / "__pycache__").write_text("")  # no cache folder can be made here, even by root
+    for folder, dirs, files in os.walk(tree):
+        for name in dirs + files:
+            p = Path(folder) / name
+            p.chmod(p.stat().st_mode & ~(stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH))
+    Path(tree).chmod(0o555)
+
+
+@pytest.fixture(scope="module")
+def read_only_site():
+    tmp = Path(tempfile.mkdtemp(prefix="stickskid-ro-"))
+    src = tmp / "src"
+    src.mkdir()
+    shutil.copy(ROOT / "pyproject.toml", src)
+    shutil.copy(ROOT / "README.md", src)
+    shutil.copytree(ROOT / "stickskid_ctrl", src / "stickskid_ctrl",
+                    ignore=shutil.ignore_patterns("__pycache__", "*.nbi", "*.nbc"))
+    site = tmp / "site"
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
+                    "--no-index", "--no-compile", "--target", str(site), str(src)],
+                   check=True, capture_output=True)
+    _make_read_only(site)
+    yield tmp, site
+    for folder, dirs, _ in os.walk(tmp):
+        for d in dirs:
+            (Path(folder) / d).chmod(0o755)
+    tmp.chmod(0o755)
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _env(tmp, site):
+    home = tmp / "home-is-a-file"
+    home.write_text("")
+    scratch = tmp / "scratch"
+    scratch.mkdir(exist_ok=True)
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "XDG_", "PYTHON"))}
+    env.update(HOME=str(home), PYTHONPATH=str(site), TMPDIR=str(scratch), MPLCONFIGDIR=str(scratch / "mpl"))
+    return env, scratch
+
+
+def test_read_only_install_imports_and_runs_the_demo(read_only_site):
+    tmp, site = read_only_site
+    env, scratch = _env(tmp, site)
+    figs = scratch / "figs"
+    cmd = [sys.executable, "-c", "import sys; from stickskid_ctrl.cli import main; sys.exit(main())"]
+    r = subprocess.run(cmd + ["--help"], env=env, cwd=scratch, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "demo" in r.stdout, r.stderr
+    r = subprocess.run(cmd + ["demo", "--out", str(figs)], env=env, cwd=scratch, capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "linear: steps [37." in r.stdout and (figs / "fig14_angular.png").stat().st_size > 10_000
+    # one line says what the first compile does and where its result goes: the private scratch folder
+    uid = os.getuid() if hasattr(os, "getuid") else "user"
+    cache = scratch / f"stickskid_ctrl-{uid}"
+    assert r.stderr.count("compiling the simulation kernels") == 1 and f"cached in {cache}" in r.stderr
+    assert list(cache.rglob("*.nbi")), "no kernel was cached"
+    assert not [p for p in site.rglob("*") if p.suffix in (".nbi", ".nbc", ".pyc")]  # the install is untouched
+
+
+def test_no_writable_place_turns_caching_off(tmp_path, monkeypatch):
+    # package folders, home and temporary directory all unwritable: caching off, not an import error
+    blocked = tmp_path / "blocked"
+    blocked.write_text("")  # a file: nothing can be made below it
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
+    monkeypatch.setenv("HOME", str(blocked))
+    monkeypatch.setattr(_jit, "_PACKAGE", blocked)
+    monkeypatch.setattr(tempfile, "tempdir", str(blocked))
+    assert _jit._choose() == ("off", None)
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))  # the user's choice always wins
+    assert _jit._choose() == ("user", str(tmp_path))
