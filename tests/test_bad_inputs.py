@@ -5,17 +5,21 @@ One table of (what is called, the exception expected, a fragment of its message)
 """
 
 import dataclasses
+import json
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 import types
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from stickskid_ctrl import Parameters, PlantState, PositioningController, PositionSensor, Sawtooth, simulate
 from stickskid_ctrl.cli import main
+from stickskid_ctrl.ident.dataio import RecordFormatError, ResponseRecord, read_record, write_record
 
 P = Parameters.dynamic()
 D = Sawtooth()
@@ -49,6 +53,42 @@ def _target(target):
     # the controller's check reads only the stated travel; no need to design a whole controller
     travel = types.SimpleNamespace(travel={"linear": 1e-3, "angular": 3.0})
     return lambda: PositioningController.check_target(travel, target)
+
+
+FS = 5e6  # Hz, the records' sampling
+
+
+def _record(t0=0.0, n=400, fs=FS, **kw):
+    t = t0 + np.arange(n) / FS
+    U = 50.0 * np.sin(2 * np.pi * 1e5 * (t - t0))
+    return ResponseRecord(t=t, U=U, signals={"dz": 1e-9 * U}, sample_rate=fs, **kw)
+
+
+def _written(tmp, **meta_changes):
+    path = tmp / "rec.csv"
+    write_record(_record(), path, units={"t": "us", "dz": "nm"})
+    side = path.with_suffix(".json")
+    meta = json.loads(side.read_text())
+    meta.update(meta_changes)
+    side.write_text(json.dumps(meta))
+    return path
+
+
+def _read_with(**meta_changes):
+    def call():
+        with tempfile.TemporaryDirectory() as tmp:
+            return read_record(_written(Path(tmp), **meta_changes))
+    return call
+
+
+def _read_swapped():
+    def call():
+        with tempfile.TemporaryDirectory() as tmp:
+            path = _written(Path(tmp))
+            lines = path.read_text().splitlines()
+            path.write_text("\n".join(["U,t,dz"] + lines[1:]) + "\n")
+            return read_record(path)
+    return call
 
 
 CASES = {
@@ -116,6 +156,17 @@ CASES = {
     "target as strings": (_target(("1e-6", "0")), TypeError, "`target x` must be a real number (m), got '1e-6'"),
     "target a string": (_target("1e-6,0"), TypeError, "`target` must be a pair"),
     "target NaN": (_target((float("nan"), 0.0)), ValueError, "`target x` = nan m breaks the rule"),
+    # --- identification records
+    "in-memory sample_rate half the t column's": (lambda: _record(fs=2.5e6), ValueError,
+                                                 "`sample_rate` disagrees with `t`: sample_rate = 2500000.0 Hz, "
+                                                 "but the t column is sampled at 5000000"),
+    "sidecar sample_rate 5.04e6 for 5 MHz data": (_read_with(sample_rate=5.04e6), RecordFormatError,
+                                                  "rec.json: column `sample_rate`"),
+    "stick condition without a mode": (lambda: _record(condition={"kind": "stick"}), ValueError,
+                                       "a stick condition names its 'mode'"),
+    "sidecar stick without a mode": (_read_with(condition={"kind": "stick"}), RecordFormatError,
+                                     "column `condition`"),
+    "t and U labels swapped": (_read_swapped(), RecordFormatError, "time is strictly increasing"),
     # --- continuation
     "other Parameters": (_continued(params=dataclasses.replace(P, N=0.03)), ValueError,
                          "`initial` is a state of other Parameters (N = 0.02, not 0.03); pass `initial=state.detach()`"),
@@ -146,6 +197,23 @@ def test_a_layer_without_transversal_effect_runs(mode):
     # dx_C is the only thing d31 changes and it is common to both ends of a period: steps
     # agree to the stress part of dx_C (e s13 sigma, < 1e-3 of the step)
     assert np.allclose(r.period_displacement, ref.period_displacement, rtol=1e-3)
+
+
+def test_a_record_starting_at_100_s_reads_back_as_written(tmp_path):
+    # 8 significant digits cannot tell 100.0000002 s from 100 s: t gets the digits its interval needs
+    rec = _record(t0=100.0)
+    write_record(rec, tmp_path / "late.csv")
+    back = read_record(tmp_path / "late.csv")
+    assert np.allclose(back.t - 100.0, rec.t - 100.0, rtol=0, atol=1e-4 / FS)  # 1e-4 of an interval
+    assert back.sample_rate == FS
+
+
+def test_a_byte_order_mark_is_not_part_of_the_header(tmp_path):
+    path = _written(tmp_path)
+    path.write_bytes(b"\xef\xbb\xbf" + path.read_bytes())
+    side = path.with_suffix(".json")
+    side.write_bytes(b"\xef\xbb\xbf" + side.read_bytes())
+    assert read_record(path).signal_names == ("dz",)
 
 
 def test_detach_continues_on_purpose():

@@ -57,43 +57,20 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ..model.params import MODES, Parameters
+from ..model.params import Parameters
+from .record import (_COLUMNS, _HOLDS, _LAB, CONDITIONS, SIGNALS, UNITS, ResponseRecord, allowed_signals,
+                     check_condition, check_sample_rate)
 
-__all__ = ["CONDITIONS", "SIGNALS", "UNITS", "RecordFormatError", "ResponseRecord", "read_record", "write_record"]
+# the record and its rules live in .record; these names stay importable from here
+__all__ = ["CONDITIONS", "SIGNALS", "UNITS", "RecordFormatError", "ResponseRecord", "read_record", "write_record",
+           "allowed_signals", "check_condition", "check_sample_rate"]
 
 FORMAT = "stickskid-ctrl response record"
 VERSION = 1
-
-#: Measured signals a record may hold: name -> (dimension, SI unit, meaning).
-SIGNALS = {
-    "dx_C": ("length", "m", "transversal displacement of C (5)"),
-    "phi": ("angle", "rad", "rotation of the hemisphere by the layer"),
-    "dz": ("length", "m", "axial displacement of the electrode surface, ri sin(phi) (6)"),
-    "x": ("length", "m", "alumina position along the spindle (46), stick in linear mode"),
-    "theta": ("angle", "rad", "alumina angle around the spindle (25), stick in angular mode"),
-}
-_BASE = {"t": ("time", "s", "time"), "U": ("voltage", "V", "drive voltage")}
-_COLUMNS = {**_BASE, **SIGNALS}
-
-#: Units accepted in the sidecar, by dimension: unit -> factor to SI.
-UNITS = {
-    "time": {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9},
-    "voltage": {"V": 1.0, "mV": 1e-3, "kV": 1e3},
-    "length": {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "nm": 1e-9, "pm": 1e-12},
-    "angle": {"rad": 1.0, "mrad": 1e-3, "urad": 1e-6, "µrad": 1e-6, "nrad": 1e-9},
-}
-
-#: Experiment conditions: "free" (away from the spindle) and "stick" (rolling on it).
-CONDITIONS = ("free", "stick")
-_HOLDS = ("linear", "zero")
-# what the lab knows of each signal, in the sidecar: key -> unit
-_LAB = {"delay": "s", "sensor_bandwidth": "Hz", "sensor_order": "-"}
-
 
 class RecordFormatError(ValueError):
     """A record file breaks a rule of the format.
@@ -121,174 +98,6 @@ class RecordFormatError(ValueError):
         super().__init__(f"{where}:{what}{detail} rule: {rule}")
 
 
-def check_condition(condition):
-    """Validate a condition dict ({"kind": "free"} or {"kind": "stick", "mode": ...}); return a clean copy."""
-    if not isinstance(condition, dict) or condition.get("kind") not in CONDITIONS:
-        raise ValueError(f"`condition` = {condition!r} breaks the rule: must be a dict with 'kind' in {CONDITIONS}")
-    if condition["kind"] == "stick":
-        mode = condition.get("mode", "linear")
-        if mode not in MODES:
-            raise ValueError(
-                f"`condition` = {condition!r} breaks the rule: a stick condition's 'mode' is one of {MODES}"
-            )
-        return {"kind": "stick", "mode": mode}
-    return {"kind": "free"}
-
-
-def allowed_signals(condition):
-    """Signal names that can be measured in `condition` (x, theta need the spindle)."""
-    if condition["kind"] == "free":
-        return ("dx_C", "phi", "dz")
-    return ("dx_C", "phi", "dz", "x" if condition["mode"] == "linear" else "theta")
-
-
-@dataclass
-class ResponseRecord:
-    """A sampled response of the microactuator to a voltage, in SI units.
-
-    Attributes
-    ----------
-    t : ndarray, shape (n,)
-        Sample times (s), uniform at `sample_rate`.
-    U : ndarray, shape (n,)
-        Drive voltage (V) at the samples.
-    signals : dict of str -> ndarray, shape (n,)
-        Measured signals by name (see :data:`SIGNALS`), SI units (m or rad).
-    sample_rate : float
-        Samples per second (Hz).
-    condition : dict
-        ``{"kind": "free"}`` or ``{"kind": "stick", "mode": "linear" | "angular"}``.
-    excitation : dict
-        Description of the drive (kind, amplitude, band, seed, ...).
-    sensor : dict
-        Description of the sensors (noise level and standard deviations, ...).
-    input_hold : {"linear", "zero"}
-        How U moves between samples.
-    truth : Parameters or None
-        The parameters that made a synthetic record.
-    source : str or None
-        The CSV file it was read from.
-    units : dict
-        Units to write each column in (default SI).
-    starts_at_rest : bool or None
-        What the lab knows of the first sample: True (the actuator had
-        held U[0] long enough for its ringing to die out), False (it had
-        not), None (unknown: the fit detects it).
-    delay : dict of str -> float
-        Known delay (s, >= 0) of a signal behind the drive.
-    sensor_bandwidth : dict of str -> float
-        Known -3 dB bandwidth (Hz, > 0) of a signal's sensor.
-    sensor_order : dict of str -> int
-        Order (1 or 2, default 1) of that sensor's low-pass.
-    """
-
-    t: np.ndarray
-    U: np.ndarray
-    signals: dict
-    sample_rate: float
-    condition: dict = field(default_factory=lambda: {"kind": "free"})
-    excitation: dict = field(default_factory=dict)
-    sensor: dict = field(default_factory=dict)
-    input_hold: str = "linear"
-    truth: Parameters | None = None
-    source: str | None = None
-    units: dict = field(default_factory=dict)
-    starts_at_rest: bool | None = None
-    delay: dict = field(default_factory=dict)
-    sensor_bandwidth: dict = field(default_factory=dict)
-    sensor_order: dict = field(default_factory=dict)
-
-    def __post_init__(self):
-        self.t = np.asarray(self.t, dtype=float)
-        self.U = np.asarray(self.U, dtype=float)
-        if self.t.ndim != 1 or self.t.size < 2:
-            raise ValueError(f"`t` must be a 1-D array of at least 2 samples, got shape {self.t.shape}")
-        if self.U.shape != self.t.shape:
-            raise ValueError(f"`U` must have the shape of `t` {self.t.shape}, got {self.U.shape}")
-        if not isinstance(self.signals, dict) or not self.signals:
-            raise ValueError(f"`signals` must be a non-empty dict of name -> array, got {self.signals!r}")
-        self.condition = check_condition(self.condition)
-        ok = allowed_signals(self.condition)
-        clean = {}
-        for name, y in self.signals.items():
-            if name not in ok:
-                raise ValueError(
-                    f"`signals` has {name!r}, which a {self.condition['kind']} experiment cannot measure; "
-                    f"allowed: {ok}"
-                )
-            y = np.asarray(y, dtype=float)
-            if y.shape != self.t.shape:
-                raise ValueError(f"`signals[{name!r}]` must have the shape of `t` {self.t.shape}, got {y.shape}")
-            clean[name] = y
-        self.signals = clean
-        fs = self.sample_rate
-        if isinstance(fs, bool) or not (isinstance(fs, (int, float)) and fs > 0 and math.isfinite(fs)):
-            raise ValueError(f"`sample_rate` = {self.sample_rate!r} Hz breaks the rule: must be positive and finite")
-        self.sample_rate = float(self.sample_rate)
-        if self.input_hold not in _HOLDS:
-            raise ValueError(f"`input_hold` = {self.input_hold!r} breaks the rule: must be one of {_HOLDS}")
-        for arr, name in [(self.t, "t"), (self.U, "U")] + [(v, k) for k, v in clean.items()]:
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"`{name}` has non-finite values")
-        if not np.all(np.diff(self.t) > 0):
-            raise ValueError("`t` must be strictly increasing")
-        self._check_lab()
-
-    def _check_lab(self):
-        if self.starts_at_rest not in (None, True, False):
-            raise ValueError(f"`starts_at_rest` = {self.starts_at_rest!r} breaks the rule: True, False or None")
-        for key, rule, ok in (("delay", "a delay in s, >= 0", lambda v: v >= 0),
-                              ("sensor_bandwidth", "a bandwidth in Hz, > 0", lambda v: v > 0),
-                              ("sensor_order", "a low-pass order, 1 or 2", lambda v: v in (1, 2))):
-            value = getattr(self, key)
-            if not isinstance(value, dict):
-                raise ValueError(f"`{key}` = {value!r} breaks the rule: a dict signal -> value")
-            for name, v in value.items():
-                if name not in self.signals or isinstance(v, bool) or not isinstance(v, (int, float)) \
-                        or not (math.isfinite(v) and ok(v)):
-                    raise ValueError(f"`{key}[{name!r}]` = {v!r} breaks the rule: {rule}, for a measured signal")
-            setattr(self, key, {k: (int(v) if key == "sensor_order" else float(v)) for k, v in value.items()})
-
-    @property
-    def signal_names(self) -> tuple:
-        """Names of the measured signals, in column order."""
-        return tuple(self.signals)
-
-    @property
-    def duration(self) -> float:
-        """t[-1] - t[0] (s)."""
-        return float(self.t[-1] - self.t[0])
-
-    def segment(self, start, stop):
-        """A record of the samples ``start:stop`` (indices), times kept."""
-        return ResponseRecord(
-            t=self.t[start:stop], U=self.U[start:stop],
-            signals={k: v[start:stop] for k, v in self.signals.items()},
-            sample_rate=self.sample_rate, condition=dict(self.condition), excitation=dict(self.excitation),
-            sensor=dict(self.sensor), input_hold=self.input_hold, truth=self.truth, source=self.source,
-            units=dict(self.units), starts_at_rest=self.starts_at_rest if start == 0 else None,
-            delay=dict(self.delay), sensor_bandwidth=dict(self.sensor_bandwidth), sensor_order=dict(self.sensor_order),
-        )
-
-    def plot(self, fig=None):
-        """Plot U and every measured signal against time (us); return the figure."""
-        import matplotlib.pyplot as plt
-
-        names = self.signal_names
-        if fig is None:
-            fig = plt.figure(figsize=(8, 1.8 * (1 + len(names))))
-        axes = fig.subplots(1 + len(names), 1, sharex=True, squeeze=False)[:, 0]
-        tu = (self.t - self.t[0]) * 1e6
-        axes[0].plot(tu, self.U, lw=0.6)
-        axes[0].set_ylabel("U (V)")
-        for ax, name in zip(axes[1:], names):
-            ax.plot(tu, self.signals[name], lw=0.6)
-            ax.set_ylabel(f"{name} ({SIGNALS[name][1]})")
-        axes[-1].set_xlabel("t (us)")
-        fig.tight_layout()
-        return fig
-
-
 # ------------------------------------------------------------------ reading
 def _sidecar_path(path):
     return Path(path).with_suffix(".json")
@@ -300,7 +109,7 @@ def _read_sidecar(csv_path):
         raise RecordFormatError(side, f"every record CSV has a JSON sidecar beside it, {side.name}",
                                 detail="file not found")
     try:
-        meta = json.loads(side.read_text(encoding="utf-8"))
+        meta = json.loads(side.read_text(encoding="utf-8-sig"))  # a byte-order mark is not part of the JSON
     except json.JSONDecodeError as exc:
         raise RecordFormatError(side, "the sidecar must be valid JSON", line=exc.lineno, detail=exc.msg) from None
     if not isinstance(meta, dict):
@@ -383,7 +192,7 @@ def read_record(path) -> ResponseRecord:
     path = Path(path)
     side, meta = _read_sidecar(path)
     cols = meta["columns"]
-    with open(path, encoding="utf-8", newline="") as fh:
+    with open(path, encoding="utf-8-sig", newline="") as fh:  # a byte-order mark is not part of the header
         lines = fh.read().splitlines()
     while lines and not lines[-1].strip():
         lines.pop()
@@ -453,6 +262,10 @@ def read_record(path) -> ResponseRecord:
         raise RecordFormatError(path, "samples are uniform at the sidecar's 'sample_rate' (interval within 1 %)",
                                 line=i + 3, column="t",
                                 detail=f"interval {float(dt[i])!r} s where 1/sample_rate = {ts!r} s")
+    wrong = check_sample_rate(t, float(meta["sample_rate"]))
+    if wrong:
+        raise RecordFormatError(side, "the sidecar's 'sample_rate' is the t column's", column="sample_rate",
+                                detail=wrong)
     truth = None
     if meta.get("truth") is not None:
         try:
@@ -486,7 +299,9 @@ def write_record(record, path, *, units=None, digits=8):
         Unit per column (see :data:`UNITS`), e.g. ``{"t": "us", "dz": "nm"}``;
         columns not named use ``record.units`` or SI.
     digits : int
-        Significant digits written (1..17; 17 is lossless for float64).
+        Significant digits written (1..17; 17 is lossless for float64); the
+        t column gets more when its interval needs them (a record that
+        starts late), up to 17.
 
     Raises
     ------
@@ -511,10 +326,15 @@ def write_record(record, path, *, units=None, digits=8):
     arrays = {"t": record.t, "U": record.U, **record.signals}
     data = np.column_stack([arrays[h] / UNITS[_COLUMNS[h][0]][cols[h]] for h in header])
     path = Path(path)
-    fmt = f"%.{digits}g"
+    # t gets the digits that resolve its interval to 1e-4 of itself where t is largest (a record starting
+    # at 100 s, sampled at 5 MHz, needs 13), so that the reader finds the times and the rate written
+    span = float(np.max(np.abs(data[:, 0])))
+    step = float(np.min(np.diff(data[:, 0])))
+    t_digits = min(17, max(digits, math.ceil(math.log10(max(span / step, 1.0))) + 4))
+    fmts = [f"%.{t_digits}g"] + [f"%.{digits}g"] * (len(header) - 1)
     with open(path, "w", encoding="utf-8", newline="") as fh:
         fh.write(",".join(header) + "\n")
-        fh.writelines(",".join(fmt % v for v in row) + "\n" for row in data)
+        fh.writelines(",".join(f % v for f, v in zip(fmts, row)) + "\n" for row in data)
     meta = {
         "format": FORMAT,
         "version": VERSION,
