@@ -72,7 +72,7 @@ SAMPLE_RATE_TOLERANCE = 1e-6
 def check_sample_rate(t, sample_rate):
     """'' if the t column's mean interval agrees with 1/sample_rate, else what is wrong, in words.
 
-    The allowance adds the column's own jitter over its span (2 max |dt - mean| / (n - 1)),
+    The allowance adds the column's own jitter over its span (2 max abs(dt - mean) / (n - 1)),
     so that times written with few digits are not refused for their rounding.
     """
     n = t.size
