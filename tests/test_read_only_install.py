@@ -1,5 +1,9 @@
 """A read-only install with no writable home imports and runs: numba's cache goes where it can be written.
 
+The demo itself, which compiles every kernel of the fresh install (30-40 s of
+CPU), runs with the slow tests (``pytest -m slow``); the default suite
+compiles one small function.
+
 The package is installed (not editable) into a temporary folder that is then
 made read-only: ``chmod a-w``, and, since root writes through that, a file
 named ``__pycache__`` in each of its folders, where numba would put its cache.
@@ -67,23 +71,46 @@ def _env(tmp, site):
     return env, scratch
 
 
-def test_read_only_install_imports_and_runs_the_demo(read_only_site):
-    tmp, site = read_only_site
-    env, scratch = _env(tmp, site)
-    figs = scratch / "figs"
-    cmd = [sys.executable, "-c", "import sys; from stickskid_ctrl.cli import main; sys.exit(main())"]
-    r = subprocess.run(cmd + ["--help"], env=env, cwd=scratch, capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0 and "demo" in r.stdout, r.stderr
-    r = subprocess.run(cmd + ["demo", "--out", str(figs)], env=env, cwd=scratch, capture_output=True, text=True,
-                       timeout=300)
-    assert r.returncode == 0, r.stderr
-    assert "linear: steps [37." in r.stdout and (figs / "fig14_angular.png").stat().st_size > 10_000
+CLI = "import sys; from stickskid_ctrl.cli import main; sys.exit(main())"
+# a compiled function of the package, small enough to compile in a second
+ONE_KERNEL = ("import stickskid_ctrl; from stickskid_ctrl.model.friction import stribeck; "
+              "print(stickskid_ctrl._jit.CACHE[0], stribeck(0.0, 0.2, 0.25, 1e-3)); "
+              "from stickskid_ctrl.cli import main; main(['--help'])")
+
+
+def _check_cached_in_scratch(r, scratch, site):
     # one line says what the first compile does and where its result goes: the private scratch folder
     uid = os.getuid() if hasattr(os, "getuid") else "user"
     cache = scratch / f"stickskid_ctrl-{uid}"
-    assert r.stderr.count("compiling the simulation kernels") == 1 and f"cached in {cache}" in r.stderr
-    assert list(cache.rglob("*.nbi")), "no kernel was cached"
+    assert r.stderr.count("compiling the simulation kernels") == 1 and f"cached in {cache}" in r.stderr, r.stderr
+    assert list(cache.rglob("*.nbi")), "nothing was cached"
     assert not [p for p in site.rglob("*") if p.suffix in (".nbi", ".nbc", ".pyc")]  # the install is untouched
+
+
+def test_read_only_install_imports_and_compiles(read_only_site):
+    tmp, site = read_only_site
+    env, scratch = _env(tmp, site)
+    r = subprocess.run([sys.executable, "-c", ONE_KERNEL], env=env, cwd=scratch, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split()[:2] == ["redirected", "0.25"], r.stdout  # g(0) = mu_s, compiled and cached
+    assert "stick-skid micropositioner toolkit" in r.stdout  # `stickskid --help`
+    _check_cached_in_scratch(r, scratch, site)
+
+
+@pytest.mark.slow  # compiles every kernel of a fresh install: 30-40 s of CPU
+def test_read_only_install_runs_the_demo(read_only_site):
+    tmp, site = read_only_site
+    env, scratch = _env(tmp, site)
+    scratch = scratch.parent / "scratch-demo"
+    scratch.mkdir()
+    env["TMPDIR"] = str(scratch)
+    figs = scratch / "figs"
+    r = subprocess.run([sys.executable, "-c", CLI, "demo", "--out", str(figs)], env=env, cwd=scratch,
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "linear: steps [37." in r.stdout and (figs / "fig14_angular.png").stat().st_size > 10_000
+    _check_cached_in_scratch(r, scratch, site)
 
 
 def test_no_writable_place_turns_caching_off(tmp_path, monkeypatch):
