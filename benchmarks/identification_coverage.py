@@ -104,10 +104,16 @@ def lab_run(item, rng):
     truth_fz = np.ravel(truth.layer_frequencies())
     exp = lab_experiment(case, max(truth_fz[0], truth_fz[2]), rng)
     rec = simulate_experiment(truth, exp, seed=int(rng.integers(2**31)))
-    res = identify_piezo(rec, Parameters.paper())
+    row = {"layer": layer, "case": case}
+    try:
+        res = identify_piezo(rec, Parameters.paper())
+    except ValueError as err:  # a refusal: counted as a failure, its reason kept
+        row.update({f"err_{k}": float("nan") for k in QUANTITIES})
+        row.update({f"cov_{k}": False for k in QUANTITIES})
+        row.update(success=False, fit_time=float("nan"), model="refused", message=str(err)[:120])
+        return row
     cov = res.covers(truth)
     est = np.ravel(res.params.layer_frequencies())
-    row = {"layer": layer, "case": case}
     row.update({f"err_{k}": float(e / t - 1) for k, e, t in zip(QUANTITIES, est, truth_fz)})
     row.update({f"cov_{k}": bool(cov[k]) for k in QUANTITIES})
     row.update(success=bool(res.success), fit_time=float(res.fit_time),
@@ -133,10 +139,11 @@ def lab_summary(rows, seeds):
             sel = [r for r in rows if r["layer"] == layer and r["case"] == case]
             if not sel:
                 continue
-            err = {k: 100 * max(abs(float(r[f"err_{k}"])) for r in sel) for k in QUANTITIES}
+            err = {k: 100 * max(abs(float(r[f"err_{k}"])) if r["model"] != "refused" else np.inf for r in sel)
+                   for k in QUANTITIES}
             cov = {k: 100 * np.mean([str(r[f"cov_{k}"]) == "True" for r in sel]) for k in QUANTITIES}
             ok = 100 * np.mean([str(r["success"]) == "True" for r in sel])
-            t = [float(r["fit_time"]) for r in sel]
+            t = [float(r["fit_time"]) for r in sel if r["model"] != "refused"] or [np.nan]
             print(f"{layer:<30} {case:<18} {err['f1']:8.3f} {err['f2']:8.3f} {err['zeta1']:6.2f} {err['zeta2']:6.2f}"
                   f"  {cov['f1']:5.0f} {cov['zeta1']:4.0f} {cov['f2']:4.0f} {cov['zeta2']:4.0f}   {ok:7.0f}"
                   f"   {np.mean(t):7.2f} {np.max(t):7.2f}")

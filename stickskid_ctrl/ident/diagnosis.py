@@ -2,8 +2,8 @@
 
 :func:`diagnose` asks of each measured signal what a lab log may hide:
 
-* **a delay** -- the linear first estimate
-  (:func:`~stickskid_ctrl.ident.linear_estimate.steiglitz_mcbride`) with its
+* **a delay** -- an ARX model
+  (:func:`~stickskid_ctrl.ident.linear_estimate.delay_scan`) with its
   numerator shifted by 0, 1, .. whole samples: a delayed signal is explained
   far better by a shifted numerator (an unshifted one would need poles
   above the Nyquist frequency to fake the phase);

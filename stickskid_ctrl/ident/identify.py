@@ -128,8 +128,12 @@ def _unexplained(prob, theta, lags):
     return out
 
 
-def _covariances(prob, res):
-    """Covariance of theta (marginal: the linear terms estimated) and of the linear terms (conditional)."""
+def _covariances(prob, res, determined_only=True):
+    """Covariance of theta (marginal: the linear terms estimated) and of the linear terms (conditional).
+
+    With `determined_only`, a direction the data do not determine makes the whole covariance
+    infinite (the result's rule); without, its pseudo-inverse (what the Wald tests of the
+    nuisances use, so that one undetermined direction does not drop them all)."""
     _, Bw, coef, _ = prob.solve(res.x)
     J = res.jac
     dof = max(J.shape[0] - J.shape[1] - coef.size, 1)
@@ -141,7 +145,7 @@ def _covariances(prob, res):
         lam, V = np.linalg.eigh(J.T @ J)
         good = lam > lam[-1] * 1e-14
         cov = (V[:, good] / lam[good]) @ V[:, good].T * s2
-        if not np.all(good):
+        if determined_only and not np.all(good):
             cov[:] = np.inf
     cov_lin = np.linalg.pinv(Bw.T @ Bw) * s2 if coef.size else np.zeros((0, 0))
     return cov, coef, cov_lin
@@ -162,7 +166,7 @@ def _keep(stat, dof):
 def _prune(prob, res, opts):
     """Drop each nuisance left to detection that its Wald test does not tell from zero."""
     spec = prob.spec
-    cov, coef, cov_lin = _covariances(prob, res)
+    cov, coef, cov_lin = _covariances(prob, res, determined_only=False)
     theta = res.x
     drop = {}
     n_x0 = coef.size - 2 * len(spec.trend)
@@ -416,7 +420,7 @@ def identify_piezo(data, params=None, *, fit=None, gains=False, holdout=0.3, val
     expanded = check_modes(mode_assignments(chan, names), fit, params, fs, est.duration)
     candidates = [candidate(params, cond, fit, gains, chan, names, pair, fs) for pair in expanded]
     spec = first_spec(opts, diagnosis, names)
-    p0 = best_start(est, n_est, fit, candidates, expanded, spec, diagnosis)
+    p0, spec = best_start(est, n_est, fit, candidates, expanded, spec, diagnosis, opts["delay_auto"])
 
     # 3-4: the fit, with the nuisances the data demand
     start = (p0, dict(diagnosis.delayed), {}, {})

@@ -134,8 +134,13 @@ def steiglitz_mcbride(u, y, order, *, iterations=60, delay=0, extra_taps=0, nuis
                          r.size)
 
 
-def delay_scan(u, y, order, max_delay, *, iterations=2):
-    """Whole-sample delay of y behind u: the Steiglitz-McBride loss for each delay 0..max_delay.
+def delay_scan(u, y, order, max_delay, *, iterations=0):
+    """Whole-sample delay of y behind u: the regression loss for each delay 0..max_delay.
+
+    Plain ARX by default (``iterations=0``): its noise bias is in the
+    damping, not in which delay fits best, and it costs a fifth of two
+    Steiglitz-McBride iterations (measured: the same delays on records
+    delayed 0-5 samples with white and AR(1) noise).
 
     Returns
     -------

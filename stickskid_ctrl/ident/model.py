@@ -257,7 +257,7 @@ class SampledResponse:
         p = self.c.shape[0] if self.modal else self.Cb.shape[0]
         delays = np.zeros(p) if delays is None else np.asarray(delays, dtype=float)
         states = self.n_states if states is None else states
-        out = np.zeros((n, p, self.n_states))
+        out = np.zeros((n, p, states))
         k = np.arange(n, dtype=float)
         if not self.modal:  # Phi^k by the loop, then the delay by expm(-A d)
             Phi = self._step(1.0, "zero")[0]
@@ -265,17 +265,15 @@ class SampledResponse:
             P[0] = np.eye(self.n_states)
             for i in range(1, n):
                 P[i] = Phi @ P[i - 1]
-        if self.modal:
-            E = np.exp(np.outer(k, self.lam))  # e^(lam (k - d)) = e^(lam k) e^(-lam d)
         for i, dly in enumerate(delays):
             ok = k >= dly
-            if self.modal:
-                M = (self.c[i] * np.exp(-self.lam * dly))[:, None] * self.to_modal
-                out[ok, i] = np.einsum("kj,jl->kl", E[ok], M).real
+            if self.modal:  # (k - d >= 0: no exponent of a fast sensor pole overflows)
+                E = np.exp(np.outer(k[ok] - dly, self.lam))
+                out[ok, i] = np.einsum("kj,jl->kl", E * self.c[i], self.to_modal[:, :states]).real
             else:
                 back = self.Cb[i] @ scipy.linalg.expm(-self.Ab * dly)
-                out[ok, i] = np.einsum("kjl,j->kl", P[ok], back)
-        return out[:, :, :states]
+                out[ok, i] = np.einsum("kjl,j->kl", P[ok], back)[:, :states]
+        return out
 
 
 def simulate_model(params, condition, signals, U, sample_rate, *, input_hold="linear", delay=None, sensor=None):

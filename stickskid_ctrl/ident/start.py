@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from .diagnosis import ALIAS_GUARD, alias_refusal, check_length, check_sampling, finite_freqs
-from .fit import Problem
+from .fit import Problem, least_squares_fit
 from .linear_estimate import aliases, dc_gain, modes, steiglitz_mcbride
 from .model import _phi_inertia_offset, simulate_model
 from .options import AXIAL, MIXED, TRANSVERSAL
@@ -116,16 +116,42 @@ def candidate(params, cond, fit, gains, chan, names, mode_pair, fs):
     return dataclasses.replace(params, **changes)
 
 
-def best_start(est, n_est, fit, candidates, expanded, spec, diagnosis):
-    """The candidate the model explains best, refusing one above the Nyquist frequency."""
+def _cost(est, n_est, fit, c, spec, scale, delays, refine):
+    prob = Problem(est, n_est, fit, c, spec, scale, est.t)
+    theta = prob.pack(c, delays)
+    if refine:  # a few model runs: the delays (and the layer) settle near the candidate
+        theta = least_squares_fit(prob, theta, 30, passes=1, jac="2-point")[0].x
+        prob.scale = scale  # (the fit re-weights; costs compare at the same weights)
+    return float(np.sum(prob.residual(theta) ** 2)), prob.delays(theta)
+
+
+def best_start(est, n_est, fit, candidates, expanded, spec, diagnosis, delay_free):
+    """The candidate the model explains best, refusing one above the Nyquist frequency.
+
+    Returns the candidate and the spec to fit. When an alias above Nyquist
+    explains best and the signals' delays may be estimated (`delay_free`,
+    the signals whose delay is neither known nor ruled out), the best alias and
+    the best candidate below Nyquist are compared again with a delay per signal
+    fitted to each: a delay's phase lag is what an alias fakes. If the one
+    below wins, the fit goes on with the delays; otherwise the refusal stands.
+    """
     fs = est.sample_rate
     scale = np.std(np.column_stack([est.signals[n] for n in est.signal_names]), axis=0)
-    costs = []
-    for c in candidates:
-        prob = Problem(est, n_est, fit, c, spec, scale, est.t)
-        costs.append(float(np.sum(prob.residual(prob.pack(c, diagnosis.delayed)) ** 2)))
+    costs = [_cost(est, n_est, fit, c, spec, scale, diagnosis.delayed, False)[0] for c in candidates]
     best = int(np.argmin(costs))
-    above = [m[0] / (2 * math.pi) for m in expanded[best] if m is not None and m[0] > math.pi * fs]
-    if above:
-        raise ValueError(alias_refusal(max(above), fs, diagnosis, 1.0 / fs))
-    return candidates[best]
+
+    def above(i):
+        return [m[0] / (2 * math.pi) for m in expanded[i] if m is not None and m[0] > math.pi * fs]
+
+    if not above(best):
+        return candidates[best], spec
+    inband = [i for i in range(len(candidates)) if not above(i)]
+    if inband and delay_free:
+        lagged = dataclasses.replace(spec, delay_fit=tuple(dict.fromkeys(spec.delay_fit + tuple(delay_free))))
+        start = {n: float(max(diagnosis.delay.get(n, 0), 0.5)) for n in delay_free}
+        i_in = min(inband, key=lambda i: costs[i])
+        c_alias, _ = _cost(est, n_est, fit, candidates[best], lagged, scale, start, True)
+        c_in, _ = _cost(est, n_est, fit, candidates[i_in], lagged, scale, start, True)
+        if c_in < c_alias:
+            return candidates[i_in], lagged
+    raise ValueError(alias_refusal(max(above(best)), fs, diagnosis, 1.0 / fs))

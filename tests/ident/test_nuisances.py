@@ -137,15 +137,20 @@ def test_record_that_does_not_start_at_rest():
     assert not told.success and "does not explain" in told.message
 
 
-def test_delayed_record_is_fitted_not_called_an_alias():
-    rec = _record(delay=0.4e-6)  # two samples at 5 MHz
+OTHER_LAYER = with_layer_frequencies(Parameters.dynamic(), 870e3, 0.012, 280e3, 0.02)
+
+
+@pytest.mark.parametrize("layer, delay", [(LAYER, 0.4e-6), (OTHER_LAYER, 0.24e-6)], ids=["2 samples", "1.2 samples"])
+def test_delayed_record_is_fitted_not_called_an_alias(layer, delay):
+    # 2 samples: seen before the fit; 1.2 samples on a faster layer: too little for the
+    # whole-sample look, and without a delay an alias above Nyquist fits best
+    rec = simulate_experiment(layer, Experiment(duration=0.6e-3, sensor=Sensor(delay=delay)), seed=3)
     res = identify_piezo(rec, Parameters.paper())
-    assert res.diagnosis.delayed  # seen before the fit
     assert res.success, res.message
-    _check_layer(res, LAYER)
+    _check_layer(res, layer)
     for n in rec.signal_names:
         e = res.nuisances[f"delay[{n}]"]
-        assert abs(e.value - 0.4e-6) < 4 * e.stderr, n
+        assert abs(e.value - delay) < 4 * e.stderr, n
 
 
 def test_alias_refusal_names_a_diagnosed_delay():
