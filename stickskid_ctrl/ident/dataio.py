@@ -192,13 +192,7 @@ def read_record(path) -> ResponseRecord:
     path = Path(path)
     side, meta = _read_sidecar(path)
     cols = meta["columns"]
-    with open(path, encoding="utf-8-sig", newline="") as fh:  # a byte-order mark is not part of the header
-        lines = fh.read().splitlines()
-    while lines and not lines[-1].strip():
-        lines.pop()
-    if not lines:
-        raise RecordFormatError(path, "the first line is a header naming the columns", line=1, detail="empty file")
-    header = [h.strip() for h in lines[0].split(",")]
+    header, body = read_csv_lines(path)
     for name in header:
         if name not in cols:
             raise RecordFormatError(path, "every CSV column has a unit in the sidecar's 'columns'", line=1,
@@ -221,28 +215,7 @@ def read_record(path) -> ResponseRecord:
         if name not in ok:
             raise RecordFormatError(path, f"a {meta['condition']['kind']} experiment measures only {ok}", line=1,
                                     column=name)
-    body = lines[1:]
-    n = meta["samples"]
-    if len(body) != n:
-        raise RecordFormatError(path, f"the CSV has as many data lines as the sidecar's 'samples' ({n})",
-                                line=len(body) + 1, detail=f"found {len(body)} data lines")
-    ncol = len(header)
-    data = np.empty((n, ncol))
-    for i, text in enumerate(body):
-        fields_ = text.split(",")
-        if len(fields_) != ncol:
-            raise RecordFormatError(path, f"every line has as many fields as the header ({ncol})", line=i + 2,
-                                    detail=f"found {len(fields_)} fields")
-        for j, s in enumerate(fields_):
-            try:
-                v = float(s)
-            except ValueError:
-                raise RecordFormatError(path, "every value is a finite number", line=i + 2, column=header[j],
-                                        detail=f"value {s.strip()!r}") from None
-            if not math.isfinite(v):
-                raise RecordFormatError(path, "every value is a finite number", line=i + 2, column=header[j],
-                                        detail=f"value {s.strip()!r}")
-            data[i, j] = v
+    data = parse_csv_body(path, header, body, meta["samples"], "samples")
     si = {}
     for j, name in enumerate(header):
         si[name] = data[:, j] * UNITS[_COLUMNS[name][0]][cols[name]]
@@ -352,3 +325,79 @@ def write_record(record, path, *, units=None, digits=8):
     if record.truth is not None:
         meta["truth"] = record.truth.to_dict()
     _sidecar_path(path).write_text(json.dumps(meta, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
+
+
+def read_csv_lines(path):
+    """The header (stripped names) and the data lines of a CSV file, trailing blank lines dropped.
+
+    Parameters
+    ----------
+    path : Path
+        The CSV file; a byte-order mark is not part of the header.
+
+    Returns
+    -------
+    header : list of str
+    body : list of str
+
+    Raises
+    ------
+    RecordFormatError
+        For an empty file.
+    """
+    with open(path, encoding="utf-8-sig", newline="") as fh:
+        lines = fh.read().splitlines()
+    while lines and not lines[-1].strip():
+        lines.pop()
+    if not lines:
+        raise RecordFormatError(path, "the first line is a header naming the columns", line=1, detail="empty file")
+    return [h.strip() for h in lines[0].split(",")], lines[1:]
+
+
+def parse_csv_body(path, header, body, n, key):
+    """The data lines as an (n, len(header)) array of finite numbers, in the file's units.
+
+    Parameters
+    ----------
+    path : Path
+        The CSV file (for the messages).
+    header : list of str
+        Column names.
+    body : list of str
+        The data lines.
+    n : int
+        Number of data lines the sidecar announces.
+    key : str
+        The sidecar key that announces it (for the message).
+
+    Returns
+    -------
+    numpy.ndarray
+
+    Raises
+    ------
+    RecordFormatError
+        Naming the line and column, for a count of lines other than `n`, a
+        line with the wrong number of fields, or a value that is not a
+        finite number (NaN included).
+    """
+    if len(body) != n:
+        raise RecordFormatError(path, f"the CSV has as many data lines as the sidecar's {key!r} ({n})",
+                                line=len(body) + 1, detail=f"found {len(body)} data lines")
+    ncol = len(header)
+    data = np.empty((n, ncol))
+    for i, text in enumerate(body):
+        fields_ = text.split(",")
+        if len(fields_) != ncol:
+            raise RecordFormatError(path, f"every line has as many fields as the header ({ncol})", line=i + 2,
+                                    detail=f"found {len(fields_)} fields")
+        for j, s in enumerate(fields_):
+            try:
+                v = float(s)
+            except ValueError:
+                v = math.nan
+            if not math.isfinite(v):
+                raise RecordFormatError(path, "every value is a finite number", line=i + 2, column=header[j],
+                                        detail=f"value {s.strip()!r}")
+            data[i, j] = v
+    return data

@@ -39,7 +39,7 @@ import numpy as np
 from ..analysis.step_map import STEP_MAP_FORMAT, STEP_MAP_VERSION, STEP_UNITS, TABLE_COLUMNS, write_step_table
 from ..model.params import MODES, Parameters
 from ..sim.drive import Sawtooth
-from .dataio import RecordFormatError
+from .dataio import RecordFormatError, parse_csv_body, read_csv_lines
 
 __all__ = ["StepData", "read_step_data"]
 
@@ -195,35 +195,11 @@ def _drive(side, meta):
 
 def _parse(path, side, meta):
     """The CSV's numbers by column (file units), checked field by field."""
-    with open(path, encoding="utf-8", newline="") as fh:
-        lines = fh.read().splitlines()
-    while lines and not lines[-1].strip():
-        lines.pop()
-    if not lines:
-        raise RecordFormatError(path, "the first line is a header naming the columns", line=1, detail="empty file")
-    header = [h.strip() for h in lines[0].split(",")]
+    header, body = read_csv_lines(path)
     if sorted(header) != sorted(meta["columns"]) or len(set(header)) != len(header):
         raise RecordFormatError(path, f"the header names the sidecar's columns once each ({side.name})", line=1,
                                 detail=f"header {header}, sidecar {list(meta['columns'])}")
-    body = lines[1:]
-    if len(body) != meta["rows"]:
-        raise RecordFormatError(path, f"the CSV has as many data lines as the sidecar's 'rows' ({meta['rows']})",
-                                line=len(body) + 1, detail=f"found {len(body)} data lines")
-    data = np.empty((len(body), len(header)))
-    for i, text in enumerate(body):
-        fields_ = text.split(",")
-        if len(fields_) != len(header):
-            raise RecordFormatError(path, f"every line has as many fields as the header ({len(header)})", line=i + 2,
-                                    detail=f"found {len(fields_)} fields")
-        for j, s in enumerate(fields_):
-            try:
-                v = float(s)
-            except ValueError:
-                v = math.nan
-            if not math.isfinite(v):
-                raise RecordFormatError(path, "every value is a finite number", line=i + 2, column=header[j],
-                                        detail=f"value {s.strip()!r}")
-            data[i, j] = v
+    data = parse_csv_body(path, header, body, meta["rows"], "rows")
     return {h: data[:, j] for j, h in enumerate(header)}
 
 
