@@ -293,6 +293,28 @@ def _check(name, a, shape, dtype):
                          f"got {got}")
 
 
+_CHECKED_MODALS = {}  # id -> the Modal itself (kept, so that its id is not reused)
+
+
+def _check_modal(md):
+    # A Modal comes from set-up's cache: check each one once, not on every short span.
+    if _CHECKED_MODALS.get(id(md)) is md:
+        return
+    na = md.lam.shape[0]
+    _check("lam", md.lam, (na,), np.complex128)
+    for name, a in (("V", md.V), ("Vinv", md.Vinv)):
+        _check(name, a, (na, na), np.complex128)
+    _check("beta", md.beta, (na,), np.complex128)
+    _check("Cout", md.Cout, (3, na), np.complex128)
+    _check("Dout", md.Dout, (3,), np.float64)
+    _check("act", md.act, (na,), np.int64)
+    if md.use and not (np.all((md.act >= 0) & (md.act < NSTATE)) and md.dtmin > 0):
+        raise ValueError("kernel argument `act` must index states and `dtmin` be positive")
+    if len(_CHECKED_MODALS) > 256:
+        _CHECKED_MODALS.clear()
+    _CHECKED_MODALS[id(md)] = md
+
+
 def run(pb, md, st, smp, drive=None):
     """Check every array the kernel reads against the sizes it assumes, then call :func:`integrate`.
 
@@ -310,16 +332,7 @@ def run(pb, md, st, smp, drive=None):
     _check("y", st.y, (NSTATE,), np.float64)
     if not (pb.kt[0] == st.t and np.all(np.diff(pb.kt) >= 0)):
         raise ValueError("kernel argument `kt` must start at the start time and be non-decreasing")
-    na = md.lam.shape[0]
-    _check("lam", md.lam, (na,), np.complex128)
-    for name, a in (("V", md.V), ("Vinv", md.Vinv)):
-        _check(name, a, (na, na), np.complex128)
-    _check("beta", md.beta, (na,), np.complex128)
-    _check("Cout", md.Cout, (3, na), np.complex128)
-    _check("Dout", md.Dout, (3,), np.float64)
-    _check("act", md.act, (na,), np.int64)
-    if md.use and not (np.all((md.act >= 0) & (md.act < NSTATE)) and md.dtmin > 0):
-        raise ValueError("kernel argument `act` must index states and `dtmin` be positive")
+    _check_modal(md)
     nout = smp.t.shape[0]
     _check("t_out", smp.t, (nout,), np.float64)
     _check("cols", smp.cols, (NROWS, nout), np.float64)
