@@ -7,6 +7,7 @@ import pytest
 
 from stickskid_ctrl import Parameters
 from stickskid_ctrl.ident.experiment import with_layer_frequencies
+from stickskid_ctrl.positioning.controller import PositioningController
 
 
 def _plant(f1, z1, f2, z2, **fields):
@@ -31,3 +32,9 @@ def wide_box():
         ringing=_plant(526939, 0.0439, 241955, 0.0532, e=0.0003961, ri=0.0008161, q31=0.9352, rs=0.0005012,
                        m=1.05e-06, J_C=1.055e-13, J_O=2.214e-10, R=0.01402, N=0.03408, sigma1=1.825),
     )
+
+
+@pytest.fixture(scope="session")
+def late_controller(wide_box):
+    """The default controller designed on the wide box's late-skid plant (a few seconds: designed once)."""
+    return PositioningController(wide_box.late)

@@ -38,6 +38,7 @@ from ..model.params import MODES, Parameters, check_params
 from ..sim.clock import on_grid
 from ..sim.drive import Sawtooth
 from ..sim.simulate import PlantState, simulate
+from . import fine_ticks
 from .controller import STATES, PositioningController
 from .sensor import PositionSensor
 
@@ -263,6 +264,7 @@ def run_closed_loop(params, controller, target=(0.0, 0.0), *, sensor=None, t_max
     t = 0.0
     success, message = False, ""
     while True:
+        t = fine_ticks.advance(session, loop, t, t_max)  # fine and hold ticks compiled, up to a mode change
         plan = session.plan(t)
         if plan is None:
             success, message = True, "both modes held their targets"

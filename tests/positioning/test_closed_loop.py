@@ -267,10 +267,10 @@ def test_quasi_static_layer_is_refused_for_the_fine_loop():
         design_fine_loop(Parameters.paper(), "linear")
 
 
-def test_reaches_a_target_on_a_plant_whose_skid_outlasts_the_lull(wide_box):
+def test_reaches_a_target_on_a_plant_whose_skid_outlasts_the_lull(wide_box, late_controller):
     # designed on a wide-box plant whose skid runs 10 us past the default lull, run on a copy
     # perturbed in N, mu and q33: the drive, the skipped skid readings and the step curve are its own
-    c = PositioningController(wide_box.late)
+    c = late_controller
     for mode in ("linear", "angular"):
         # the designed lull covers the model's skid; readings up to twice as long after it are skipped
         assert c.drive_design[mode].clean and c.reach[mode].restick_time < c.drives[mode].lull

@@ -1,0 +1,281 @@
+"""The compiled fine and hold ticks of the closed loop (private; :mod:`~stickskid_ctrl.positioning.fine_ticks` drives it).
+
+:func:`run_ticks` does, tick after tick, what the span-by-span loop does
+while no mode steps (every mode in fine or hold, at least one in fine):
+
+1. the supervisor's fine tick of each mode in fine (the observer's estimate,
+   the PI in velocity form, its slew and voltage limits, the saturation and
+   settling counts: :class:`~stickskid_ctrl.positioning.controller.PositioningController`);
+2. the plant of each mode over the tick under its voltage ramp, by the
+   simulator's exact linear stick solution (``sim._stick``: the functions,
+   arguments and sample grid :func:`stickskid_ctrl.simulate` uses for a
+   stick span, so the samples are the same numbers);
+3. the sensor's readings of the new samples (noise and dropout from draws
+   made in the stream's order, quantised);
+4. the readings whose latency has passed delivered to the fine Kalman filter
+   (``_kalman._fine_span``), with the voltage each sample saw.
+
+It stops *before* a tick that would change a mode's state (fine -> hold or
+exit), before a tick in which a plant leaves stick or goes non-finite, before
+a tick past t_max, when every mode holds, and when its buffers are full;
+nothing of a refused tick is kept, so the Python loop runs that tick itself.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..model.plant import PACK_INDEX, STICK
+from ..sim._events import first_nonfinite
+from ..sim._output import NROWS, ROW_POS, ROW_U, sample_grid
+from ..sim._stick import state_at, stick_samples, stick_segment
+from ._kalman import _fine_span
+from .drive_log import _interp
+
+_N, _MUS = PACK_INDEX["N"], PACK_INDEX["mu_s"]
+_STICK = int(STICK)
+FINE, HOLD = 2, 4  # SupervisorState values, as plain integers for the kernel
+
+# per-mode constants, fp[m, i]
+(F_TARGET, F_TOL, F_KP, F_KI, F_DC, F_SLEW, F_LO, F_HI, F_G, F_D, F_QB, F_SG, F_NOISE, F_LSB, F_DROP,
+ F_SKID_UNTIL, F_FINE_FROM, F_OFFSET, F_Q33D33, F_RI) = range(20)
+NF = 20
+# per-mode evolving floats, st[m, i]: voltage, PI memory (NaN: none), filter time, U at it, last position,
+# the plant's voltage at the end of the last tick
+S_U, S_E_PREV, S_OBS_T, S_U_THEN, S_LAST_POS, S_U_END = range(6)
+NS = 6
+# per-mode evolving integers, ist[m, i]: supervisor state, saturation and settle counts, filter sample,
+# next sensor sample, readings used / lost / skipped, records, log entries, pending readings
+(I_STATE, I_SAT, I_SETTLE, I_OBS_K, I_NEXT_K, I_UPD, I_LOST, I_SKIP, I_NREC, I_NLOG, I_NQ) = range(11)
+NI = 11
+# why the ticks stopped
+DONE, HOLDING, CHANGE, T_MAX, LEAVES_STICK, FULL = range(6)
+
+
+@njit(cache=True)
+def _estimate(m, xs, Ps, Hs, fp, st, U):
+    """The observer's fine estimate at voltage U and its standard deviation (AxisObserver.estimate, fine)."""
+    x, P, H = xs[m], Ps[m], Hs[m]
+    n = x.shape[0]
+    hx = 0.0
+    for j in range(n):
+        hx += H[0, j] * x[j, 0]
+    var = 0.0
+    for i in range(n):
+        r = 0.0
+        for j in range(n):
+            r += P[i, j] * H[0, j]
+        var += H[0, i] * r
+    g, u_then = fp[m, F_G], st[m, S_U_THEN]
+    x0 = hx + fp[m, F_D] * u_then - g * u_then
+    return x0 + g * U, math.sqrt(max(var, 0.0))
+
+
+@njit(cache=True)
+def _pi_tick(m, dt, xs, Ps, Hs, fp, st, ist):
+    """(u, e_prev, sat, settle, changes state) of the supervisor's fine tick over dt (s); nothing is stored."""
+    U = st[m, S_U]
+    x, s = _estimate(m, xs, Ps, Hs, fp, st, U)
+    e = fp[m, F_TARGET] - x
+    e_prev = st[m, S_E_PREV]
+    if math.isnan(e_prev):
+        e_prev = e  # bumpless entry
+    g, dc = fp[m, F_G], fp[m, F_DC]
+    k = dc / g if g * dc > 0 else 1.0
+    du = k * (fp[m, F_KP] * (e - e_prev) + fp[m, F_KI] * dt * e)
+    lim = fp[m, F_SLEW] * dt
+    du = min(max(du, -lim), lim)
+    lo, hi = fp[m, F_LO], fp[m, F_HI]
+    u = min(max(U + du, lo), hi)
+    push = (u >= hi and e * dc > 0) or (u <= lo and e * dc < 0)
+    tol = fp[m, F_TOL]
+    sat = ist[m, I_SAT] + 1 if (push and abs(e) > 2 * tol) else 0
+    settle = ist[m, I_SETTLE]
+    change = False
+    if sat >= 3:
+        change = True  # -> exit
+    elif abs(e) <= 0.25 * tol and s <= 0.25 * tol:
+        settle += 1
+        change = settle >= 2  # -> hold
+    else:
+        settle = 0
+    return u, e, sat, settle, change
+
+
+@njit(cache=True)
+def _plant_tick(t, t_next, dt_s, U0, U1, y, offset, p, md, cols, w, p0, p1, zt, e, E, cnt):
+    """The stick span [t, t_next] of one mode as simulate runs it; (t_out, ok). y is advanced when ok."""
+    t_out, _ = sample_grid(t, t_next, dt_s, 0.0, np.inf)
+    L = t_next - t
+    r = (U1 - U0) / L if L > 0 else 0.0
+    U0s = U0 + r * (t - t)
+    muN = p[_MUS] * p[_N]
+    yw = y.copy()
+    tau, switched, T_end = stick_segment(t, L, yw, U0s, U1, muN, md, w, p0, p1, zt, cnt)
+    if switched:
+        return t_out, False
+    phases = np.empty(t_out.shape[0], dtype=np.int64)
+    stick_samples(t, t_next, 1, t_out, yw, U0s, r, md, w, p0, p1, e, E, zt, _STICK, offset, p, cols, phases)
+    state_at(t_next - t, md, w, p0, p1, zt, yw)
+    if first_nonfinite(yw) >= 0 or not math.isfinite(T_end):
+        return t_out, False
+    y[:] = yw
+    return t_out, True
+
+
+@njit(cache=True)
+def _deliver(m, t, g, fp, st, ist, qt, qz, ugrid, kb, xs, Ps, Fs, Bs, Hs, Rs, Qss, log_t, log_x, log_s):
+    """Hand the fine filter of mode m the pending readings whose latency has passed by t."""
+    nq = ist[m, I_NQ]
+    lat = g[2]
+    j = 0
+    while j < nq and qt[m, j] + lat <= t + 1e-12:
+        j += 1
+    if j == 0:
+        return
+    dt = g[0]
+    tk = qt[m, :j].copy()
+    z = qz[m, :j].copy()
+    ks = np.empty(j, dtype=np.int64)
+    for i in range(j):
+        if tk[i] <= fp[m, F_SKID_UNTIL] + 1e-13:
+            z[i] = np.nan  # a skid reading: predicted through, counted as skipped, not lost
+            ist[m, I_SKIP] += 1
+            ist[m, I_LOST] -= 1
+        ks[i] = np.int64(np.rint(tk[i] / dt))
+    lx = np.empty(j)
+    lv = np.empty(j)
+    k, used, lost = _fine_span(xs[m], Ps[m], Fs[m], Bs[m], Hs[m], Rs[m], Qss[m], fp[m, F_QB], fp[m, F_SG], dt,
+                               fp[m, F_D], ugrid[m], kb[m], ist[m, I_OBS_K], ks, z, -1, lx, lv)
+    ist[m, I_OBS_K] = k
+    ist[m, I_UPD] += used
+    ist[m, I_LOST] += lost
+    nl = ist[m, I_NLOG]
+    for i in range(j):
+        log_t[m, nl + i] = tk[i]
+        log_x[m, nl + i] = lx[i]
+        log_s[m, nl + i] = math.sqrt(max(lv[i], 0.0))
+    ist[m, I_NLOG] = nl + j
+    st[m, S_OBS_T] = tk[j - 1]
+    st[m, S_U_THEN] = ugrid[m, ks[j - 1] - kb[m]]
+    for i in range(j, nq):
+        qt[m, i - j] = qt[m, i]
+        qz[m, i - j] = qz[m, i]
+    ist[m, I_NQ] = nq - j
+
+
+@njit(cache=True)
+def run_ticks(t, n_ticks, g, m_ratio, fp, st, ist, mds, pk, y, noise, drop, nxt0, ugrid, kb, xs, Ps, Fs, Bs, Hs,
+              Rs, Qss, qt, qz, rec, kn, log_t, log_x, log_s):  # noqa: C901 - one tick's steps in order, as the loop
+    """Up to n_ticks ticks from t (s); returns (t reached, why it stopped: DONE ... FULL, ticks run).
+
+    g = (sensor period, control period, latency, t_max); m_ratio: sensor samples per control period;
+    fp, st, ist: the per-mode tables above; mds: the two Modal forms; pk: packed parameters (2, NPACK);
+    y (2, 5): plant states; noise, drop (2, n): the sensor's draws for samples nxt0[m] on; ugrid (2, n):
+    U at samples kb[m] on, filled up to t's sample; xs ... Qss: the fine filters (x, P updated in place);
+    qt, qz (2, n): pending readings; rec (2, 4, n): t, position, reading, U of the samples read;
+    kn (3, n_ticks + 1): the ticks' instants and each mode's voltage there;
+    log_t, log_x, log_s (2, n): the filters' log.
+    """
+    dt_s, cp, t_max = g[0], g[1], g[3]
+    period = m_ratio * dt_s
+    nmax = noise.shape[1]
+    u_new = np.zeros(2)
+    e_new = np.zeros(2)
+    sat_new = np.zeros(2, dtype=np.int64)
+    settle_new = np.zeros(2, dtype=np.int64)
+    colss = (np.empty((NROWS, m_ratio + 2)), np.empty((NROWS, m_ratio + 2)))
+    outs = (np.empty(m_ratio + 2), np.empty(m_ratio + 2))
+    cnt = np.zeros(1)
+    kn[0, 0], kn[1, 0], kn[2, 0] = t, st[0, S_U], st[1, S_U]
+    for it in range(n_ticks):
+        if ist[0, I_STATE] == HOLD and ist[1, I_STATE] == HOLD:
+            return t, HOLDING, it
+        on_tick = abs(t / cp - np.rint(t / cp)) < 1e-6
+        t_next = (math.floor(t / period + 1e-9) + 1) * m_ratio * dt_s  # Session._tick_after
+        if t_next > t_max + 1e-12:
+            return t, T_MAX, it
+        dt = t_next - t
+        for m in range(2):
+            u_new[m], e_new[m] = st[m, S_U], st[m, S_E_PREV]
+            sat_new[m], settle_new[m] = ist[m, I_SAT], ist[m, I_SETTLE]
+            if ist[m, I_STATE] == FINE and on_tick and t >= fp[m, F_FINE_FROM] - 1e-12:
+                u, e, sat, settle, change = _pi_tick(m, dt, xs, Ps, Hs, fp, st, ist)
+                if change:
+                    return t, CHANGE, it
+                u_new[m], e_new[m], sat_new[m], settle_new[m] = u, e, sat, settle
+        # both plants over the tick; kept only if both stay in stick
+        ynew = y.copy()
+        n_out = 0
+        for m in range(2):
+            md = mds[m]
+            U0, U1 = st[m, S_U], u_new[m]
+            u_ref = max(max(abs(U0), abs(U1)), 1.0)
+            if fp[m, F_Q33D33] * u_ref / fp[m, F_RI] > 1e-3:
+                return t, LEAVES_STICK, it  # simulate would integrate this stick span by Runge-Kutta
+            na = md.lam.shape[0]
+            w = np.zeros(na, dtype=np.complex128)
+            p0 = np.zeros(na, dtype=np.complex128)
+            p1 = np.zeros(na, dtype=np.complex128)
+            zt = np.zeros(na, dtype=np.complex128)
+            ee = np.zeros(na, dtype=np.complex128)
+            EE = np.zeros(na, dtype=np.complex128)
+            tt, ok = _plant_tick(t, t_next, dt_s, U0, U1, ynew[m], fp[m, F_OFFSET], pk[m], md, colss[m], w, p0,
+                                 p1, zt, ee, EE, cnt)
+            if not ok:
+                return t, LEAVES_STICK, it
+            n_out = tt.shape[0]
+            outs[m][:n_out] = tt
+            # the readings need draws and room
+            k_last = np.int64(np.rint(tt[n_out - 1] / dt_s))
+            if k_last - nxt0[m] >= nmax or ist[m, I_NREC] + n_out > rec.shape[2] or \
+                    ist[m, I_NQ] + n_out > qt.shape[1] or k_last - kb[m] >= ugrid.shape[1]:
+                return t, FULL, it
+            if np.int64(np.rint(tt[0] / dt_s)) >= ist[m, I_NEXT_K] and tt[0] == np.rint(tt[0] / dt_s) * dt_s:
+                return t, LEAVES_STICK, it  # the span's first instant unread: simulate's own sample of it
+        # commit the tick
+        y[:, :] = ynew
+        for m in range(2):
+            U0, U1 = st[m, S_U], u_new[m]
+            st[m, S_U], st[m, S_E_PREV] = U1, e_new[m]
+            ist[m, I_SAT], ist[m, I_SETTLE] = sat_new[m], settle_new[m]
+            cols = colss[m]
+            tt = outs[m]
+            n = n_out
+            # U seen by the filter at the samples of (t, t_next] (DriveLog.voltage_grid, to the bit)
+            xp = np.array((t, t_next))
+            fpu = np.array((U0, U1))
+            for k in range(np.int64(math.floor(t / dt_s)) - 1, np.int64(math.floor(t_next / dt_s)) + 2):
+                tk = k * dt_s
+                if t - 1e-13 < tk <= t_next + 1e-13:  # the record's samples, with DriveLog's tolerance
+                    ugrid[m, k - kb[m]] = _interp(min(tk, t_next), xp, fpu)
+            for io in range(1, n):
+                k = np.int64(np.rint(tt[io] / dt_s))
+                if not (k >= ist[m, I_NEXT_K] and tt[io] == k * dt_s):
+                    continue
+                j = k - nxt0[m]
+                z = cols[ROW_POS, io] + fp[m, F_NOISE] * noise[m, j]
+                q = fp[m, F_LSB]
+                if q > 0:
+                    z = q * np.rint(z / q)
+                if drop[m, j] < fp[m, F_DROP]:
+                    z = np.nan
+                r = ist[m, I_NREC]
+                rec[m, 0, r] = tt[io]
+                rec[m, 1, r] = cols[ROW_POS, io]
+                rec[m, 2, r] = z
+                rec[m, 3, r] = cols[ROW_U, io]
+                ist[m, I_NREC] = r + 1
+                nq = ist[m, I_NQ]
+                qt[m, nq] = tt[io]
+                qz[m, nq] = z
+                ist[m, I_NQ] = nq + 1
+                ist[m, I_NEXT_K] = k + 1
+            st[m, S_LAST_POS] = cols[ROW_POS, n - 1]
+            st[m, S_U_END] = cols[ROW_U, n - 1]
+        t = t_next
+        kn[0, it + 1], kn[1, it + 1], kn[2, it + 1] = t, st[0, S_U], st[1, S_U]
+        for m in range(2):
+            _deliver(m, t, g, fp, st, ist, qt, qz, ugrid, kb, xs, Ps, Fs, Bs, Hs, Rs, Qss, log_t, log_x, log_s)
+    return t, DONE, n_ticks
