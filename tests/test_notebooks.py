@@ -1,5 +1,6 @@
 """Execute every workflow notebook from top to bottom (committed without outputs)."""
 
+import json
 from pathlib import Path
 
 import pytest
@@ -22,6 +23,16 @@ EXPECTED_TEXT = {
 
 def test_every_notebook_is_listed():
     assert sorted(p.name for p in NOTEBOOKS.glob("*.ipynb")) == sorted(EXPECTED_TEXT)
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED_TEXT))
+def test_notebook_is_valid_nbformat_with_cell_ids(name):
+    # nbformat 4.5: every cell has a unique id in the file (nbformat.read fills missing ones in memory,
+    # with a warning that will become an error)
+    raw = json.loads((NOTEBOOKS / name).read_text(encoding="utf-8"))
+    ids = [c.get("id") for c in raw["cells"]]
+    assert None not in ids and len(set(ids)) == len(ids)
+    nbformat.validate(nbformat.from_dict(raw))
 
 
 @pytest.mark.parametrize("name", sorted(EXPECTED_TEXT))

@@ -1,9 +1,11 @@
 """Fast end-to-end checks that the package imports, a default run behaves and its encodings agree."""
 
+import ast
 import dataclasses
 import importlib
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -75,3 +77,83 @@ def test_fine_models_are_values():
     with pytest.raises(ValueError, match="read-only"):
         m.Phi[0, 0] = 0.0
     assert m == m and m != dataclasses.replace(m)
+
+
+# ------------------------------------------------------------------ the package's shape
+PACKAGE = Path(stickskid_ctrl.__file__).parent
+SOURCES = {str(p.relative_to(PACKAGE)): p.read_text() for p in sorted(PACKAGE.rglob("*.py"))}
+OPTIONAL = {"dask", "distributed", "pandas", "matplotlib"}  # imported where used, so the package runs without them
+MAX_MODULE, MAX_FUNCTION = 500, 80  # lines
+
+
+def _functions(tree):
+    return [n for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]
+
+
+def _code_lines(fn):
+    """Lines of a function from its first statement after the docstring to its end."""
+    body = fn.body
+    if len(body) > 1 and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+        body = body[1:]
+    return fn.end_lineno - body[0].lineno + 1
+
+
+def long_modules(sources):
+    return [f"{name} ({n} lines)" for name, text in sources.items() if (n := len(text.splitlines())) > MAX_MODULE]
+
+
+def long_functions(sources):
+    """Functions whose code (the docstring aside: numpydoc documents every parameter) is over 80 lines
+    without a comment on the signature saying why it is one piece."""
+    long = []
+    for name, text in sources.items():
+        lines = text.splitlines()
+        for fn in _functions(ast.parse(text)):
+            signature = "\n".join(lines[fn.lineno - 1: fn.body[0].lineno - 1])
+            if _code_lines(fn) > MAX_FUNCTION and "one piece" not in signature:
+                long.append(f"{name}:{fn.lineno} {fn.name} ({_code_lines(fn)} lines)")
+    return long
+
+
+def imports_in_functions(sources):
+    """Imports inside functions of anything but an optional dependency."""
+    inside = []
+    for name, text in sources.items():
+        for fn in _functions(ast.parse(text)):
+            for node in ast.walk(fn):
+                if isinstance(node, ast.Import):
+                    modules = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom):
+                    modules = ["." * node.level + (node.module or "")]
+                else:
+                    continue
+                if any(m.split(".")[0] not in OPTIONAL for m in modules):
+                    inside.append(f"{name}:{node.lineno} in {fn.name}: {', '.join(modules)}")
+    return inside
+
+
+def test_no_module_is_over_500_lines():
+    assert not long_modules(SOURCES), f"split these modules: {long_modules(SOURCES)}"
+
+
+def test_long_functions_say_why_they_are_one_piece():
+    assert not long_functions(SOURCES), "split these or say why each is one piece:\n" + "\n".join(long_functions(SOURCES))
+
+
+def test_imports_inside_functions_are_of_optional_dependencies_only():
+    inside = imports_in_functions(SOURCES)
+    assert not inside, "import these at the top of the module:\n" + "\n".join(inside)
+
+
+def test_the_shape_scans_find_what_breaks_the_rules():
+    body = "    x = 1\n" * 80
+    src = {
+        "long.py": f"def f():\n    \'\'\'Doc.\'\'\'\n{body}    return x\n" + "y = 2\n" * 420,
+        "ok.py": f"def g():  # one piece: a loop and its branches\n{body}    return x\n"
+                 f"def h():\n    \'\'\'Doc.\'\'\'\n{body}\n",
+        "imports.py": "def p():\n    import matplotlib.pyplot as plt\n    from dask import delayed\n"
+                      "    return plt, delayed\ndef q():\n    from ..sim import simulate\n    import os\n",
+    }
+    assert long_modules(src) == ["long.py (503 lines)"]
+    assert long_functions(src) == ["long.py:1 f (81 lines)"]  # g says why; h is 80 lines of code
+    assert imports_in_functions(src) == ["imports.py:6 in q: ..sim", "imports.py:7 in q: os"]

@@ -103,30 +103,91 @@ def _sidecar_path(path):
     return Path(path).with_suffix(".json")
 
 
-def _read_sidecar(csv_path):
+def read_sidecar(csv_path, what, fmt, version, required):
+    """The JSON sidecar beside `csv_path`, checked for its format, version and required keys.
+
+    Parameters
+    ----------
+    csv_path : Path
+        The CSV file; the sidecar is the same name with suffix ``.json``
+        (a byte-order mark is not part of the JSON).
+    what : str
+        What the CSV holds, for the message (``"record"``, ``"step-map"``).
+    fmt : str
+        The sidecar's ``"format"``.
+    version : int
+        The sidecar's ``"version"``.
+    required : tuple of str
+        The keys the sidecar must give, ``"columns"`` among them (checked
+        to map each column name to a unit).
+
+    Returns
+    -------
+    side : Path
+        The sidecar.
+    meta : dict
+        Its content.
+
+    Raises
+    ------
+    RecordFormatError
+        For a missing sidecar, text that is not a JSON object, another
+        format or version, or a required key missing.
+    """
     side = _sidecar_path(csv_path)
     if not side.exists():
-        raise RecordFormatError(side, f"every record CSV has a JSON sidecar beside it, {side.name}",
+        raise RecordFormatError(side, f"every {what} CSV has a JSON sidecar beside it, {side.name}",
                                 detail="file not found")
     try:
-        meta = json.loads(side.read_text(encoding="utf-8-sig"))  # a byte-order mark is not part of the JSON
+        meta = json.loads(side.read_text(encoding="utf-8-sig"))
     except json.JSONDecodeError as exc:
         raise RecordFormatError(side, "the sidecar must be valid JSON", line=exc.lineno, detail=exc.msg) from None
     if not isinstance(meta, dict):
-        raise RecordFormatError(side, "the sidecar must be a JSON object")
-    if meta.get("format") != FORMAT:
-        raise RecordFormatError(side, f"'format' must be {FORMAT!r}", column="format",
+        raise RecordFormatError(side, "the sidecar must be a JSON object", detail=f"found {type(meta).__name__}")
+    if meta.get("format") != fmt:
+        raise RecordFormatError(side, f"'format' must be {fmt!r}", column="format",
                                 detail=f"found {meta.get('format')!r}")
-    if meta.get("version") != VERSION:
-        raise RecordFormatError(side, f"'version' must be {VERSION}", column="version",
+    if meta.get("version") != version:
+        raise RecordFormatError(side, f"'version' must be {version}", column="version",
                                 detail=f"found {meta.get('version')!r}")
-    for key in ("columns", "samples", "sample_rate", "condition"):
+    for key in required:
         if key not in meta:
             raise RecordFormatError(side, f"the sidecar must give {key!r}", column=key, detail="missing")
-    cols = meta["columns"]
-    if not isinstance(cols, dict):
+    if not isinstance(meta["columns"], dict):
         raise RecordFormatError(side, "'columns' maps each column name to its unit", column="columns")
-    for name, unit in cols.items():
+    return side, meta
+
+
+def sidecar_truth(side, meta):
+    """The sidecar's optional ``truth`` as :class:`~stickskid_ctrl.Parameters`, or None.
+
+    Parameters
+    ----------
+    side : Path
+        The sidecar (for the message).
+    meta : dict
+        Its content.
+
+    Returns
+    -------
+    Parameters or None
+
+    Raises
+    ------
+    RecordFormatError
+        When ``truth`` does not hold valid Parameters fields.
+    """
+    if meta.get("truth") is None:
+        return None
+    try:
+        return Parameters.from_dict(meta["truth"])
+    except (TypeError, ValueError) as exc:
+        raise RecordFormatError(side, "'truth' holds valid Parameters fields", column="truth", detail=str(exc)) from None
+
+
+def _read_sidecar(csv_path):
+    side, meta = read_sidecar(csv_path, "record", FORMAT, VERSION, ("columns", "samples", "sample_rate", "condition"))
+    for name, unit in meta["columns"].items():
         if name not in _COLUMNS:
             raise RecordFormatError(side, f"column names are among {sorted(_COLUMNS)}", column=name,
                                     detail="unknown column")
@@ -193,6 +254,28 @@ def read_record(path) -> ResponseRecord:
     side, meta = _read_sidecar(path)
     cols = meta["columns"]
     header, body = read_csv_lines(path)
+    measured = _check_header(path, side, meta, header)
+    data = parse_csv_body(path, header, body, meta["samples"], "samples")
+    si = {name: data[:, j] * UNITS[_COLUMNS[name][0]][cols[name]] for j, name in enumerate(header)}
+    t = si["t"]
+    _check_times(path, side, meta, data[:, header.index("t")], t)
+    truth = sidecar_truth(side, meta)
+    lab = {key: meta.get(key, {}) for key in _LAB}
+    try:
+        return ResponseRecord(
+            t=t, U=si["U"], signals={k: si[k] for k in measured}, sample_rate=float(meta["sample_rate"]),
+            condition=meta["condition"], excitation=meta.get("excitation", {}), sensor=meta.get("sensor", {}),
+            input_hold=meta.get("input_hold", "linear"), truth=truth, source=str(path), units=dict(cols),
+            starts_at_rest=meta.get("starts_at_rest"), **lab,
+        )
+    except ValueError as exc:  # the lab fields: a value out of its domain or a signal not in the CSV
+        raise RecordFormatError(side, "'delay', 'sensor_bandwidth', 'sensor_order' give a valid value per "
+                                "measured signal", detail=str(exc)) from None
+
+
+def _check_header(path, side, meta, header):
+    """The measured signals of a record's CSV header, checked against the sidecar's columns and condition."""
+    cols = meta["columns"]
     for name in header:
         if name not in cols:
             raise RecordFormatError(path, "every CSV column has a unit in the sidecar's 'columns'", line=1,
@@ -215,19 +298,19 @@ def read_record(path) -> ResponseRecord:
         if name not in ok:
             raise RecordFormatError(path, f"a {meta['condition']['kind']} experiment measures only {ok}", line=1,
                                     column=name)
-    data = parse_csv_body(path, header, body, meta["samples"], "samples")
-    si = {}
-    for j, name in enumerate(header):
-        si[name] = data[:, j] * UNITS[_COLUMNS[name][0]][cols[name]]
-    t = si["t"]
+    return measured
+
+
+def _check_times(path, side, meta, t_file, t):
+    """The time column (`t_file` in the file's unit, `t` in s): strictly increasing, uniform at the sample rate."""
     dt = np.diff(t)
     bad = np.flatnonzero(dt <= 0)
     if bad.size:
         i = int(bad[0])
         kind = "repeated" if dt[i] == 0 else "decreasing"
         raise RecordFormatError(path, "time is strictly increasing", line=i + 3, column="t",
-                                detail=f"{kind} time {float(data[i + 1, header.index('t')])!r} after "
-                                       f"{float(data[i, header.index('t')])!r} on line {i + 2}")
+                                detail=f"{kind} time {float(t_file[i + 1])!r} after {float(t_file[i])!r} on line "
+                                       f"{i + 2}")
     ts = 1.0 / float(meta["sample_rate"])
     off = np.flatnonzero(np.abs(dt - ts) > 0.01 * ts)
     if off.size:
@@ -239,24 +322,6 @@ def read_record(path) -> ResponseRecord:
     if wrong:
         raise RecordFormatError(side, "the sidecar's 'sample_rate' is the t column's", column="sample_rate",
                                 detail=wrong)
-    truth = None
-    if meta.get("truth") is not None:
-        try:
-            truth = Parameters.from_dict(meta["truth"])
-        except (TypeError, ValueError) as exc:
-            raise RecordFormatError(side, "'truth' holds valid Parameters fields", column="truth",
-                                    detail=str(exc)) from None
-    lab = {key: meta.get(key, {}) for key in _LAB}
-    try:
-        return ResponseRecord(
-            t=t, U=si["U"], signals={k: si[k] for k in measured}, sample_rate=float(meta["sample_rate"]),
-            condition=meta["condition"], excitation=meta.get("excitation", {}), sensor=meta.get("sensor", {}),
-            input_hold=meta.get("input_hold", "linear"), truth=truth, source=str(path), units=dict(cols),
-            starts_at_rest=meta.get("starts_at_rest"), **lab,
-        )
-    except ValueError as exc:  # the lab fields: a value out of its domain or a signal not in the CSV
-        raise RecordFormatError(side, "'delay', 'sensor_bandwidth', 'sensor_order' give a valid value per "
-                                "measured signal", detail=str(exc)) from None
 
 
 # ------------------------------------------------------------------ writing

@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 
+from ..model.params import layer_coefficients
 from .diagnosis import ALIAS_GUARD, alias_refusal, check_length, check_sampling, finite_freqs
 from .fit import Problem, least_squares_fit
 from .linear_estimate import aliases, dc_gain, modes, steiglitz_mcbride
@@ -107,12 +108,13 @@ def candidate(params, cond, fit, gains, chan, names, mode_pair, fs):
     base = dataclasses.replace(params, **changes)
     if any(f in fit for f in ("a2", "b2")):
         w, z = ax if ax is not None else (1.0 / math.sqrt(params.a2 + _phi_inertia_offset(params, cond)), 0.01)
-        delta = _phi_inertia_offset(base, cond)
-        a2 = max(1.0 / w**2 - delta, 1e-3 / w**2)  # the apparent a2 less the hemisphere's part
-        changes.update(a2=a2, b2=2 * max(z, 1e-4) / w)
+        a_seen, b2 = layer_coefficients(w / (2 * math.pi), max(z, 1e-4))
+        a2 = max(a_seen - _phi_inertia_offset(base, cond), 1e-3 * a_seen)  # the apparent a2 less the hemisphere's part
+        changes.update(a2=a2, b2=b2)
     if any(f in fit for f in ("a1", "b1")):
         w, z = tr if tr is not None else (1.0 / math.sqrt(params.a1), 0.01)
-        changes.update(a1=1.0 / w**2, b1=2 * max(z, 1e-4) / w)
+        a1, b1 = layer_coefficients(w / (2 * math.pi), max(z, 1e-4))
+        changes.update(a1=a1, b1=b1)
     return dataclasses.replace(params, **changes)
 
 

@@ -29,7 +29,6 @@ Examples
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,7 +38,7 @@ import numpy as np
 from ..analysis.step_map import STEP_MAP_FORMAT, STEP_MAP_VERSION, STEP_UNITS, TABLE_COLUMNS, write_step_table
 from ..model.params import MODES, Parameters
 from ..sim.drive import Sawtooth
-from .dataio import RecordFormatError, parse_csv_body, read_csv_lines
+from .dataio import RecordFormatError, parse_csv_body, read_csv_lines, read_sidecar, sidecar_truth
 
 __all__ = ["StepData", "read_step_data"]
 
@@ -140,29 +139,11 @@ class StepData:
 
 # ----------------------------------------------------------------- reading
 def _sidecar(path):
-    side = Path(path).with_suffix(".json")
-    if not side.exists():
-        raise RecordFormatError(side, f"every step-map CSV has a JSON sidecar beside it, {side.name}",
-                                detail="file not found")
-    try:
-        meta = json.loads(side.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise RecordFormatError(side, "the sidecar must be valid JSON", line=exc.lineno, detail=exc.msg) from None
-    if not isinstance(meta, dict) or meta.get("format") != STEP_MAP_FORMAT:
-        raise RecordFormatError(side, f"'format' must be {STEP_MAP_FORMAT!r}", column="format",
-                                detail=f"found {meta.get('format') if isinstance(meta, dict) else meta!r}")
-    if meta.get("version") != STEP_MAP_VERSION:
-        raise RecordFormatError(side, f"'version' must be {STEP_MAP_VERSION}", column="version",
-                                detail=f"found {meta.get('version')!r}")
-    for key in ("mode", "columns", "rows"):
-        if key not in meta:
-            raise RecordFormatError(side, f"the sidecar must give {key!r}", column=key, detail="missing")
+    side, meta = read_sidecar(path, "step-map", STEP_MAP_FORMAT, STEP_MAP_VERSION, ("mode", "columns", "rows"))
     mode = meta["mode"]
     if mode not in MODES:
         raise RecordFormatError(side, f"'mode' is one of {MODES}", column="mode", detail=f"found {mode!r}")
     cols = meta["columns"]
-    if not isinstance(cols, dict):
-        raise RecordFormatError(side, "'columns' maps each column name to its unit", column="columns")
     for name, unit in cols.items():
         if name not in TABLE_COLUMNS:
             raise RecordFormatError(side, f"column names are among {list(TABLE_COLUMNS)}", column=name,
@@ -273,13 +254,7 @@ def read_step_data(path) -> StepData:
         raise RecordFormatError(path, "a row that steps moves in its direction (the step's sign is the direction's)",
                                 line=i + 2, column="step", detail=f"step {c['step'][i]!r} with direction {direction[i]}")
     periods = c["periods"].astype(int) if "periods" in c else np.full(step.size, 1)
-    truth = None
-    if meta.get("truth") is not None:
-        try:
-            truth = Parameters.from_dict(meta["truth"])
-        except (TypeError, ValueError) as exc:
-            raise RecordFormatError(side, "'truth' holds valid Parameters fields", column="truth",
-                                    detail=str(exc)) from None
+    truth = sidecar_truth(side, meta)
     skip = meta.get("skip", 1)
     if isinstance(skip, bool) or not isinstance(skip, int) or skip < 0:
         raise RecordFormatError(side, "'skip' is a whole number >= 0", column="skip", detail=f"found {skip!r}")
