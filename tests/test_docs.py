@@ -58,6 +58,17 @@ def test_corrections_table_names_tests_that_exist():
         assert re.search(rf"^def {name}\(", source.read_text(), flags=re.M), f"{path} has no {name}"
 
 
+def test_layer_table_lists_every_public_module():
+    table = MODEL.read_text().split("## The package, layer by layer")[1]
+    for package in ("model", "sim", "analysis", "ident", "positioning"):
+        row = re.search(rf"^\| `stickskid_ctrl\.{package}` \| ([^|]*) \|", table, flags=re.M)
+        assert row, f"the layer table has no row for {package}"
+        listed = set(re.findall(r"`(\w+)`", row.group(1)))
+        modules = {m.name for m in pkgutil.iter_modules(importlib.import_module(f"stickskid_ctrl.{package}").__path__)
+                   if not m.name.startswith("_")}
+        assert listed == modules, f"{package}: the table lists {sorted(listed)}, the package has {sorted(modules)}"
+
+
 def test_readme_lists_every_command():
     readme = (ROOT / "README.md").read_text()
     section = readme.split("## Command line")[1].split("\n## ")[0]
