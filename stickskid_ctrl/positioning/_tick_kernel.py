@@ -167,7 +167,7 @@ def _deliver(m, t, g, fp, st, ist, qt, qz, ugrid, kb, xs, Ps, Fs, Bs, Hs, Rs, Qs
 
 @njit(cache=True)
 def run_ticks(t, n_ticks, g, m_ratio, fp, st, ist, mds, pk, y, noise, drop, nxt0, ugrid, kb, xs, Ps, Fs, Bs, Hs,
-              Rs, Qss, qt, qz, rec, kn, log_t, log_x, log_s):  # noqa: C901 - one tick's steps in order, as the loop
+              Rs, Qss, qt, qz, rec, kn, log_t, log_x, log_s):  # noqa: C901 - one piece: a tick's steps in order
     """Up to n_ticks ticks from t (s); returns (t reached, why it stopped: DONE ... FULL, ticks run).
 
     g = (sensor period, control period, latency, t_max); m_ratio: sensor samples per control period;
