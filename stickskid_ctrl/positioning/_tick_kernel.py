@@ -1,11 +1,12 @@
 """The compiled fine and hold ticks of the closed loop (private; :mod:`~stickskid_ctrl.positioning.fine_ticks` drives it).
 
 :func:`run_ticks` does, tick after tick, what the span-by-span loop does
-while no mode steps (every mode in fine or hold, at least one in fine):
+while no mode steps (every mode in fine or hold):
 
 1. the supervisor's fine tick of each mode in fine (the observer's estimate,
    the PI in velocity form, its slew and voltage limits, the saturation and
-   settling counts: :class:`~stickskid_ctrl.positioning.controller.PositioningController`);
+   settling counts: :class:`~stickskid_ctrl.positioning.controller.PositioningController`),
+   or, both holding, its hold check and end test over a quarter of the hold time;
 2. the plant of each mode over the tick under its voltage ramp, by the
    simulator's exact linear stick solution (``sim._stick``: the functions,
    arguments and sample grid :func:`stickskid_ctrl.simulate` uses for a
@@ -16,8 +17,8 @@ while no mode steps (every mode in fine or hold, at least one in fine):
    (``_kalman._fine_span``), with the voltage each sample saw.
 
 It stops *before* a tick that would change a mode's state (fine -> hold or
-exit), before a tick in which a plant leaves stick or goes non-finite, before
-a tick past t_max, when every mode holds, and when its buffers are full;
+exit, hold -> fine) or end the run, before a tick in which a plant leaves
+stick or goes non-finite, before a tick past t_max, and when its buffers are full;
 nothing of a refused tick is kept, so the Python loop runs that tick itself.
 """
 
@@ -26,9 +27,9 @@ import math
 import numpy as np
 from numba import njit
 
-from ..model.plant import PACK_INDEX, STICK
+from ..model.plant import NSTATE, PACK_INDEX, STICK
 from ..sim._events import first_nonfinite
-from ..sim._output import NROWS, ROW_POS, ROW_U, sample_grid
+from ..sim._output import NROWS, ROW_POS, ROW_U, sample_grid, store
 from ..sim._stick import state_at, stick_samples, stick_segment
 from ._kalman import _fine_span
 from .drive_log import _interp
@@ -39,8 +40,10 @@ FINE, HOLD = 2, 4  # SupervisorState values, as plain integers for the kernel
 
 # per-mode constants, fp[m, i]
 (F_TARGET, F_TOL, F_KP, F_KI, F_DC, F_SLEW, F_LO, F_HI, F_G, F_D, F_QB, F_SG, F_NOISE, F_LSB, F_DROP,
- F_SKID_UNTIL, F_FINE_FROM, F_OFFSET, F_Q33D33, F_RI) = range(20)
-NF = 20
+ F_SKID_UNTIL, F_FINE_FROM, F_OFFSET, F_Q33D33, F_RI, F_HOLD_SINCE) = range(21)
+NF = 21
+# globals, g[i]
+G_DT, G_CP, G_LATENCY, G_T_MAX, G_HOLD_TIME, G_VERIFY, G_HOLD_SPAN = range(7)
 # per-mode evolving floats, st[m, i]: voltage, PI memory (NaN: none), filter time, U at it, last position,
 # the plant's voltage at the end of the last tick
 S_U, S_E_PREV, S_OBS_T, S_U_THEN, S_LAST_POS, S_U_END = range(6)
@@ -104,8 +107,34 @@ def _pi_tick(m, dt, xs, Ps, Hs, fp, st, ist):
 
 
 @njit(cache=True)
-def _plant_tick(t, t_next, dt_s, U0, U1, y, offset, p, md, cols, w, p0, p1, zt, e, E, cnt):
-    """The stick span [t, t_next] of one mode as simulate runs it; (t_out, ok). y is advanced when ok."""
+def _hold_ends(t, g, xs, Ps, Hs, fp, st):
+    """Session._finished with both modes in hold: a mode's estimate leaves its band, or the run is over."""
+    since = -np.inf
+    certain = True
+    for m in range(2):
+        x, s = _estimate(m, xs, Ps, Hs, fp, st, st[m, S_U])
+        if abs(fp[m, F_TARGET] - x) > 0.25 * fp[m, F_TOL]:
+            return True  # back to fine
+        since = max(since, fp[m, F_HOLD_SINCE])
+        certain = certain and s <= g[G_VERIFY] * fp[m, F_TOL]
+    return t - since >= g[G_HOLD_TIME] - 1e-12 and certain
+
+
+@njit(cache=True)
+def plant_tick(t, t_next, dt_s, U0, U1, y, offset, p, md, cols):
+    """The stick span [t, t_next] of one mode as simulate runs it (samples in cols); (t_out, ok).
+
+    y is advanced to t_next when ok; not ok: the plant reaches the skid condition in the span, or a
+    value goes non-finite (simulate's general path takes the span).
+    """
+    na = md.lam.shape[0]
+    w = np.zeros(na, dtype=np.complex128)
+    p0 = np.zeros(na, dtype=np.complex128)
+    p1 = np.zeros(na, dtype=np.complex128)
+    zt = np.zeros(na, dtype=np.complex128)
+    e = np.zeros(na, dtype=np.complex128)
+    E = np.zeros(na, dtype=np.complex128)
+    cnt = np.zeros(1)
     t_out, _ = sample_grid(t, t_next, dt_s, 0.0, np.inf)
     L = t_next - t
     r = (U1 - U0) / L if L > 0 else 0.0
@@ -116,6 +145,7 @@ def _plant_tick(t, t_next, dt_s, U0, U1, y, offset, p, md, cols, w, p0, p1, zt, 
     if switched:
         return t_out, False
     phases = np.empty(t_out.shape[0], dtype=np.int64)
+    store(0, y, U0s, _STICK, offset, p, cols, phases, np.zeros((1, NSTATE)))  # the start, as integrate
     stick_samples(t, t_next, 1, t_out, yw, U0s, r, md, w, p0, p1, e, E, zt, _STICK, offset, p, cols, phases)
     state_at(t_next - t, md, w, p0, p1, zt, yw)
     if first_nonfinite(yw) >= 0 or not math.isfinite(T_end):
@@ -128,13 +158,13 @@ def _plant_tick(t, t_next, dt_s, U0, U1, y, offset, p, md, cols, w, p0, p1, zt, 
 def _deliver(m, t, g, fp, st, ist, qt, qz, ugrid, kb, xs, Ps, Fs, Bs, Hs, Rs, Qss, log_t, log_x, log_s):
     """Hand the fine filter of mode m the pending readings whose latency has passed by t."""
     nq = ist[m, I_NQ]
-    lat = g[2]
+    lat = g[G_LATENCY]
     j = 0
     while j < nq and qt[m, j] + lat <= t + 1e-12:
         j += 1
     if j == 0:
         return
-    dt = g[0]
+    dt = g[G_DT]
     tk = qt[m, :j].copy()
     z = qz[m, :j].copy()
     ks = np.empty(j, dtype=np.int64)
@@ -170,7 +200,7 @@ def run_ticks(t, n_ticks, g, m_ratio, fp, st, ist, mds, pk, y, noise, drop, nxt0
               Rs, Qss, qt, qz, rec, kn, log_t, log_x, log_s):  # noqa: C901 - one piece: a tick's steps in order
     """Up to n_ticks ticks from t (s); returns (t reached, why it stopped: DONE ... FULL, ticks run).
 
-    g = (sensor period, control period, latency, t_max); m_ratio: sensor samples per control period;
+    g: the globals G_*; m_ratio: sensor samples per control period;
     fp, st, ist: the per-mode tables above; mds: the two Modal forms; pk: packed parameters (2, NPACK);
     y (2, 5): plant states; noise, drop (2, n): the sensor's draws for samples nxt0[m] on; ugrid (2, n):
     U at samples kb[m] on, filled up to t's sample; xs ... Qss: the fine filters (x, P updated in place);
@@ -178,22 +208,26 @@ def run_ticks(t, n_ticks, g, m_ratio, fp, st, ist, mds, pk, y, noise, drop, nxt0
     kn (3, n_ticks + 1): the ticks' instants and each mode's voltage there;
     log_t, log_x, log_s (2, n): the filters' log.
     """
-    dt_s, cp, t_max = g[0], g[1], g[3]
+    dt_s, cp, t_max = g[G_DT], g[G_CP], g[G_T_MAX]
     period = m_ratio * dt_s
     nmax = noise.shape[1]
+    n_span = int(g[G_HOLD_SPAN] / dt_s) + m_ratio + 3  # samples of the longest span
     u_new = np.zeros(2)
     e_new = np.zeros(2)
     sat_new = np.zeros(2, dtype=np.int64)
     settle_new = np.zeros(2, dtype=np.int64)
-    colss = (np.empty((NROWS, m_ratio + 2)), np.empty((NROWS, m_ratio + 2)))
-    outs = (np.empty(m_ratio + 2), np.empty(m_ratio + 2))
-    cnt = np.zeros(1)
+    colss = (np.empty((NROWS, n_span)), np.empty((NROWS, n_span)))
+    outs = (np.empty(n_span), np.empty(n_span))
     kn[0, 0], kn[1, 0], kn[2, 0] = t, st[0, S_U], st[1, S_U]
     for it in range(n_ticks):
-        if ist[0, I_STATE] == HOLD and ist[1, I_STATE] == HOLD:
-            return t, HOLDING, it
+        holding = ist[0, I_STATE] == HOLD and ist[1, I_STATE] == HOLD
+        if holding:
+            if _hold_ends(t, g, xs, Ps, Hs, fp, st):
+                return t, HOLDING, it  # a mode leaves hold, or the run ends: the supervisor's
         on_tick = abs(t / cp - np.rint(t / cp)) < 1e-6
-        t_next = (math.floor(t / period + 1e-9) + 1) * m_ratio * dt_s  # Session._tick_after
+        # Session._tick_after: the next control instant (past a quarter of the hold time when holding)
+        t_from = t + g[G_HOLD_SPAN] - cp if holding else t
+        t_next = (math.floor(t_from / period + 1e-9) + 1) * m_ratio * dt_s
         if t_next > t_max + 1e-12:
             return t, T_MAX, it
         dt = t_next - t
@@ -214,15 +248,7 @@ def run_ticks(t, n_ticks, g, m_ratio, fp, st, ist, mds, pk, y, noise, drop, nxt0
             u_ref = max(max(abs(U0), abs(U1)), 1.0)
             if fp[m, F_Q33D33] * u_ref / fp[m, F_RI] > 1e-3:
                 return t, LEAVES_STICK, it  # simulate would integrate this stick span by Runge-Kutta
-            na = md.lam.shape[0]
-            w = np.zeros(na, dtype=np.complex128)
-            p0 = np.zeros(na, dtype=np.complex128)
-            p1 = np.zeros(na, dtype=np.complex128)
-            zt = np.zeros(na, dtype=np.complex128)
-            ee = np.zeros(na, dtype=np.complex128)
-            EE = np.zeros(na, dtype=np.complex128)
-            tt, ok = _plant_tick(t, t_next, dt_s, U0, U1, ynew[m], fp[m, F_OFFSET], pk[m], md, colss[m], w, p0,
-                                 p1, zt, ee, EE, cnt)
+            tt, ok = plant_tick(t, t_next, dt_s, U0, U1, ynew[m], fp[m, F_OFFSET], pk[m], md, colss[m])
             if not ok:
                 return t, LEAVES_STICK, it
             n_out = tt.shape[0]
@@ -232,8 +258,6 @@ def run_ticks(t, n_ticks, g, m_ratio, fp, st, ist, mds, pk, y, noise, drop, nxt0
             if k_last - nxt0[m] >= nmax or ist[m, I_NREC] + n_out > rec.shape[2] or \
                     ist[m, I_NQ] + n_out > qt.shape[1] or k_last - kb[m] >= ugrid.shape[1]:
                 return t, FULL, it
-            if np.int64(np.rint(tt[0] / dt_s)) >= ist[m, I_NEXT_K] and tt[0] == np.rint(tt[0] / dt_s) * dt_s:
-                return t, LEAVES_STICK, it  # the span's first instant unread: simulate's own sample of it
         # commit the tick
         y[:, :] = ynew
         for m in range(2):
@@ -250,7 +274,7 @@ def run_ticks(t, n_ticks, g, m_ratio, fp, st, ist, mds, pk, y, noise, drop, nxt0
                 tk = k * dt_s
                 if t - 1e-13 < tk <= t_next + 1e-13:  # the record's samples, with DriveLog's tolerance
                     ugrid[m, k - kb[m]] = _interp(min(tk, t_next), xp, fpu)
-            for io in range(1, n):
+            for io in range(n):
                 k = np.int64(np.rint(tt[io] / dt_s))
                 if not (k >= ist[m, I_NEXT_K] and tt[io] == k * dt_s):
                     continue

@@ -311,8 +311,10 @@ class _Loop:
         """Simulate both modes to t_next under their drives; sample and record. Returns a failure or ''."""
         dt_s = self.sensor.period
         for m in MODES:
-            r = simulate(self.params, drives[m], m, t_next, initial=self.states[m], sample_time=dt_s)
-            self.n_sim += 1
+            r = fine_ticks.stick_span(self.params, drives[m], m, t_next, self.states[m], dt_s)
+            if r is None:  # not a stick span (or it leaves stick): the simulator's general path
+                r = simulate(self.params, drives[m], m, t_next, initial=self.states[m], sample_time=dt_s)
+                self.n_sim += 1
             if not r.success:
                 return f"{m} plant: {r.message}"
             self.states[m] = r.final_state

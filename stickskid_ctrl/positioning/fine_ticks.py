@@ -1,34 +1,39 @@
 """The closed loop's fine and hold ticks in one compiled call, with the supervisor deciding at mode changes.
 
-While no mode steps (every mode in fine or hold, at least one in fine), a
-tick of :func:`~stickskid_ctrl.positioning.closed_loop.run_closed_loop` is a
-100 us span: the supervisor's PI, a stick span of each plant through
-:func:`stickskid_ctrl.simulate`, the sensor's readings, the fine Kalman
-filters. :func:`advance` runs those ticks in one compiled call
-(:mod:`~stickskid_ctrl.positioning._tick_kernel`): the same formulas, the
-simulator's own exact stick solution, the sensor's draws in its order. It
-hands back before a tick that would change a mode's state, before a tick in
-which a plant could leave stick, at ``t_max`` and when every mode holds;
-the Python loop then runs that tick itself. The run is the span-by-span one
-to rounding (its final errors agree to 1e-12).
+While no mode steps (every mode in fine or hold), a tick of
+:func:`~stickskid_ctrl.positioning.closed_loop.run_closed_loop` is a span
+of 100 us (0.5 ms when both hold): the supervisor's PI or hold check, a
+stick span of each plant through :func:`stickskid_ctrl.simulate`, the
+sensor's readings, the fine Kalman filters. :func:`advance` runs those ticks
+in one compiled call (:mod:`~stickskid_ctrl.positioning._tick_kernel`): the
+same formulas, the simulator's own exact stick solution, the sensor's draws
+in its order. It hands back before a tick that would change a mode's state
+(or end the run), before a tick in which a plant could leave stick, and at
+``t_max``; the Python loop then runs that tick itself. :func:`stick_span` is
+the lean path of the stick spans the Python loop still runs (the held mode
+while the other steps). The run is the span-by-span one to rounding (its
+final errors agree to 1e-12; the same to the bit on the tested runs).
 
-``ENABLED = False`` runs every tick through Python (the reference).
+``ENABLED = False`` runs every span through Python and :func:`stickskid_ctrl.simulate`
+(the reference).
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 
 from ..model.params import MODES
 from ..model.plant import STICK
-from ..sim import _setup
+from ..sim import _output, _setup
 from ..sim.drive import PiecewiseLinear
 from ..sim.result import PlantState
 from . import _tick_kernel as K
 from .controller import SupervisorState
 from .drive_log import _COARSE
 
-__all__ = ["ENABLED", "advance"]
+__all__ = ["ENABLED", "advance", "StickSpan", "stick_span"]
 
 #: Run the fine and hold ticks compiled (False: through the Python loop, tick by tick).
 ENABLED = True
@@ -52,6 +57,8 @@ def advance(session, loop, t, t_max):
         t_new, why, n = K.run_ticks(t, *run.args)
         if n:
             _write_back(session, loop, run, t, t_new, n)
+        else:
+            _rewind(run, ())
         if why != K.FULL or not n:
             return t_new
         t = t_new
@@ -70,7 +77,7 @@ class _Run:
 
 def _eligible(session, loop):
     axes = [session.axes[m] for m in MODES]
-    if not all(a.state in _STATES for a in axes) or all(a.state == SupervisorState.HOLD for a in axes):
+    if not all(a.state in _STATES for a in axes):
         return None
     for m, a in zip(MODES, axes):
         obs = a.obs
@@ -154,7 +161,8 @@ def _prepare(session, loop, t, t_max):  # noqa: C901 - one table per mode, fille
         for lst, v in ((Fs, kf.F), (Bs, kf.B), (Hs, kf.H), (Rs, kf.R), (Qss, obs._Qstick)):
             lst.append(np.ascontiguousarray(v, dtype=np.float64))
     n_log = n_smp + max(len(qq) for qq in qt)
-    g = np.array([dt_s, ctl.control_period, sensor.latency, float(t_max)])
+    g = np.array([dt_s, ctl.control_period, sensor.latency, float(t_max), ctl.hold_time, ctl.verify_std,
+                  max(ctl.hold_time / 4, ctl.control_period)])
     rec = np.zeros((2, 4, n_smp))
     kn = np.zeros((3, n_ticks + 1))
     logs = tuple(np.zeros((2, n_log)) for _ in range(3))
@@ -176,6 +184,7 @@ def _floats(a, obs, d, sensor, m, ps, params):
     row[K.F_NOISE], row[K.F_LSB], row[K.F_DROP] = sensor.noise(m), sensor.lsb(m), sensor.dropout
     row[K.F_SKID_UNTIL], row[K.F_FINE_FROM] = obs._skid_until, a.fine_from
     row[K.F_OFFSET] = ps.offset
+    row[K.F_HOLD_SINCE] = np.nan if a.hold_since is None else a.hold_since
     row[K.F_Q33D33], row[K.F_RI] = params.q33 * params.d33, params.ri  # simulate's peak-phi test, its order
     return row
 
@@ -186,6 +195,54 @@ def _stack(rows):
     for i, r in enumerate(rows):
         out[i, :r.size] = r
     return out
+
+
+class StickSpan(NamedTuple):
+    """What the closed loop reads of a stick span: samples (s, m or rad, V) and the end state."""
+
+    t: np.ndarray
+    position: np.ndarray
+    U: np.ndarray
+    final_state: PlantState
+    success: bool = True
+    message: str = ""
+
+
+def stick_span(params, drive, mode, t_end, state, sample_time):
+    """``simulate(params, drive, mode, t_end, initial=state, sample_time=sample_time)`` for a stick span, lean.
+
+    For a voltage ramp (a two-knot PiecewiseLinear from ``state.t`` to
+    `t_end`) on a plant in stick that stays in stick, the simulator's own
+    exact stick solution on its sample grid, without the public checks (the
+    loop's states continue its own spans) or the result's other fields: the
+    same samples and end state. None when the span is not that (a skid could
+    start, another drive, the stick phase integrated by Runge-Kutta): then
+    :func:`stickskid_ctrl.simulate` is the path.
+    """
+    if (not ENABLED or type(drive) is not PiecewiseLinear or len(drive.t) != 2 or state.phase != STICK
+            or drive.t[0] != state.t or drive.t[1] != t_end):
+        return None
+    U0, U1 = drive.U
+    u_ref = max(drive.u_max, 1.0)
+    p, md = _setup.setup(params, mode, float(u_ref), "auto", False)
+    if not md.use:
+        return None
+    y = np.array(state.y, dtype=np.float64)
+    cols = np.empty((_output.NROWS, int((t_end - state.t) / sample_time) + 3))
+    t_out, ok = K.plant_tick(float(state.t), float(t_end), float(sample_time), float(U0), float(U1), y,
+                             float(state.offset), p, md, cols)
+    if not ok:
+        return None
+    n = t_out.size
+    U = cols[_output.ROW_U, :n]
+    final = PlantState(float(t_end), y, STICK, state.offset, _step_proposal(state, t_end), state.s_ref, mode,
+                       state.gain, state.params, float(U[-1]))
+    return StickSpan(t_out, cols[_output.ROW_POS, :n], U, final)
+
+
+def _step_proposal(state, t_end):
+    # simulate's first step proposal when the state has none, carried unchanged through a stick span
+    return state.h if np.isfinite(state.h) else min(1e-8, (t_end - state.t) / 10)
 
 
 def _write_back(session, loop, run, t0, t1, n_ticks):
@@ -210,12 +267,6 @@ def _write_back(session, loop, run, t0, t1, n_ticks):
         obs.log_s.extend(log_s[i, :nl].tolist())
         # the voltage of the ticks: one record of their knots
         obs.add_drive(t0, t1, PiecewiseLinear(kn[0, :n_ticks + 1], kn[1 + i, :n_ticks + 1]))
-        # sensor stream and generators: as if it had drawn for the samples read
-        used = int(ist[i, K.I_NEXT_K]) - int(nxt0[i])
-        (gn, gd), (sn, sd) = run.draws[i]
-        gn.bit_generator.state, gd.bit_generator.state = sn, sd
-        gn.standard_normal(used)
-        gd.random(used)
         loop.stream._next[m] = int(ist[i, K.I_NEXT_K])
         loop.next_k[m] = int(ist[i, K.I_NEXT_K])
         nq = int(ist[i, K.I_NQ])
@@ -227,7 +278,18 @@ def _write_back(session, loop, run, t0, t1, n_ticks):
         R["s"].append(np.full(n, int(a.state)))
         loop.last_pos[m] = float(st[i, K.S_LAST_POS])
         ps = loop.states[m]
-        loop.states[m] = PlantState(float(t1), y[i].copy(), STICK, ps.offset, ps.h, ps.s_ref, m, ps.gain,
-                                    ps.params, float(st[i, K.S_U_END]))
+        loop.states[m] = PlantState(float(t1), y[i].copy(), STICK, ps.offset, _step_proposal(ps, kn[0, 1]),
+                                    ps.s_ref, m, ps.gain, ps.params, float(st[i, K.S_U_END]))
+    # sensor stream and generators: as if it had drawn for the samples read
+    _rewind(run, [int(ist[i, K.I_NEXT_K]) - int(nxt0[i]) for i in range(2)])
+
+
+def _rewind(run, used):
+    """Put the sensor's generators back as they were before the call's draws, then draw `used` of each."""
+    for i, ((gn, gd), (sn, sd)) in enumerate(run.draws):
+        gn.bit_generator.state, gd.bit_generator.state = sn, sd
+        if used:
+            gn.standard_normal(used[i])
+            gd.random(used[i])
     run.draws = None
 
