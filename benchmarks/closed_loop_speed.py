@@ -2,21 +2,23 @@
 
 For each move (default (10 um, 1 mrad) and (1 um, 0.1 mrad) on
 ``Parameters.dynamic()`` with the default controller) a child process of
-this code and one of the base checkout (``--base``, a checkout of the code
-to compare with) take turns, ``--rounds`` times each; every child runs
-each move once to compile and warm up, then ``--repeats`` times. Printed
-per move and code: the simulated time, min / median wall time, the
-real-time factor (min wall / simulated time; below 1 is faster than the
-device; also from the process's CPU time, the figure an idle core gives on a
-shared machine), the `simulate` calls, the final errors, and the ratios base / this
-code with the difference of the final errors.
+this code and one of each base checkout (``--base``, a checkout of the code
+to compare with; may be given more than once) take turns, ``--rounds``
+times each; every child runs each move once to compile and warm up, then
+``--repeats`` times. Printed per move and code: the simulated time, min /
+median wall time and CPU time, the real-time factors (time / simulated
+time; below 1 is faster than the device; the CPU-time figure is the one an
+idle core gives on a shared machine), the `simulate` calls, the final
+errors, and the ratios base / this code with the difference of the final
+errors. The load average is printed with the figures.
 
 With ``--campaign N``: N moves of random targets (x in +-10 um, theta in
 +-1 mrad) through :func:`stickskid_ctrl.campaign.run_campaign` on 1 and on
-2 local workers (this code only): wall times, their ratio, and whether the
+2 local workers and, with dask installed, on a 2-worker Dask
+``LocalCluster`` (this code only): wall times, their ratios, and whether the
 results are the same bit for bit.
 
-    python benchmarks/closed_loop_speed.py [--base /path/to/checkout] [--rounds 2] [--repeats 5]
+    python benchmarks/closed_loop_speed.py [--base /path/to/checkout ...] [--rounds 2] [--repeats 5]
         [--campaign 16]
 """
 
@@ -90,13 +92,23 @@ def merge(runs):
     return moves
 
 
-def speed_table(base, rounds, repeats):
-    codes = {"this code": HERE, **({"base": Path(base).resolve()} if base else {})}
+def load():
+    """The 1-minute load average (NaN where the platform has none)."""
+    try:
+        return os.getloadavg()[0]
+    except OSError:
+        return float("nan")
+
+
+def speed_table(bases, rounds, repeats):
+    codes = {"this code": HERE, **{f"base {i + 1}": Path(b).resolve() for i, b in enumerate(bases)}}
+    print(f"load average before: {load():.2f}")
     runs = {name: [] for name in codes}
     for _ in range(rounds):  # take turns, so that the load of the machine falls on both
         for name, path in codes.items():
             runs[name].append(run_child(path, repeats))
     merged = {name: merge(r) for name, r in runs.items()}
+    print(f"load average after: {load():.2f}")
     for name, r in runs.items():
         print(f"{name}: {r[0]['package']}")
     for i, target in enumerate(MOVES):
@@ -104,21 +116,26 @@ def speed_table(base, rounds, repeats):
         for name in codes:
             m = merged[name][i]
             w, c = m["walls"], m["cpus"]
-            print(f"  {name:9s}: {m['t_end'] * 1e3:6.2f} ms simulated, wall min {min(w) * 1e3:7.1f} ms / median "
-                  f"{statistics.median(w) * 1e3:7.1f} ms, real-time factor {min(w) / m['t_end']:6.3f} "
-                  f"(median {statistics.median(w) / m['t_end']:.3f}; CPU time {min(c) / m['t_end']:.3f}), "
-                  f"{m['n_simulate']} simulate calls, final error "
+            print(f"  {name:9s}: {m['t_end'] * 1e3:6.2f} ms simulated, {len(w)} runs; wall min / median "
+                  f"{min(w) * 1e3:6.1f} / {statistics.median(w) * 1e3:6.1f} ms, CPU min / median "
+                  f"{min(c) * 1e3:6.1f} / {statistics.median(c) * 1e3:6.1f} ms; real-time factor wall "
+                  f"{min(w) / m['t_end']:.3f} / {statistics.median(w) / m['t_end']:.3f}, CPU "
+                  f"{min(c) / m['t_end']:.3f} / {statistics.median(c) / m['t_end']:.3f}; "
+                  f"{m['n_simulate']} simulate calls; final error "
                   f"{m['final_error'][0]:+.6e} m {m['final_error'][1]:+.6e} rad{'' if m['success'] else ' FAILED'}")
             if "final_error_filterpy" in m:
                 de = [abs(x - y) for x, y in zip(m["final_error"], m["final_error_filterpy"])]
                 print(f"  {'':9s}  final errors with the filterpy reference observer differ by {de[0]:.2e} m, "
                       f"{de[1]:.2e} rad")
-        if base:
-            b, t = merged["base"][i], merged["this code"][i]
+        for name in codes:
+            if name == "this code":
+                continue
+            b, t = merged[name][i], merged["this code"][i]
             de = [abs(x - y) for x, y in zip(b["final_error"], t["final_error"])]
-            print(f"  ratio base / this code: wall min {min(b['walls']) / min(t['walls']):.2f}x, median "
-                  f"{statistics.median(b['walls']) / statistics.median(t['walls']):.2f}x, CPU time min "
-                  f"{min(b['cpus']) / min(t['cpus']):.2f}x; final errors differ by "
+            print(f"  ratio {name} / this code: wall min {min(b['walls']) / min(t['walls']):.2f}x, median "
+                  f"{statistics.median(b['walls']) / statistics.median(t['walls']):.2f}x; CPU min "
+                  f"{min(b['cpus']) / min(t['cpus']):.2f}x, median "
+                  f"{statistics.median(b['cpus']) / statistics.median(t['cpus']):.2f}x; final errors differ by "
                   f"{de[0]:.2e} m, {de[1]:.2e} rad")
 
 
@@ -141,28 +158,49 @@ def campaign(n, seed):
     targets = [(rng.uniform(-10e-6, 10e-6), rng.uniform(-1e-3, 1e-3)) for _ in range(n)]
     _controller()
     _move(targets[0], None)  # compile and warm up before the clock, and before forking
-    walls, rows = {}, {}
-    for workers in (1, 2):
+    walls, rows, loads = {}, {}, {}
+    engines = {"1 worker": dict(workers=1), "2 workers": dict(workers=2)}
+    cluster = _local_cluster()
+    if cluster is not None:
+        cluster.run(_move, targets[0], None)  # each worker compiles, designs its controller and warms up
+        engines["Dask LocalCluster, 2 workers"] = dict(scheduler=cluster)
+    for name, kw in engines.items():
+        loads[name] = load()
         start = time.perf_counter()
-        rows[workers] = run_campaign(_move, targets, seed=seed, workers=workers, progress=False)
-        walls[workers] = time.perf_counter() - start
+        rows[name] = run_campaign(_move, targets, seed=seed, progress=False, **kw)
+        walls[name] = time.perf_counter() - start
+    if cluster is not None:
+        local = cluster.cluster
+        cluster.close()
+        local.close()
 
     def bits(rs):  # the results without the CPU time each took
         return [[v.hex() if isinstance(v, float) else v for k, v in r.items() if k != "cpu"] for r in rs]
 
-    same = bits(rows[1]) == bits(rows[2])
+    same = all(bits(r) == bits(rows["1 worker"]) for r in rows.values())
     print(f"\ncampaign of {n} moves ({available_cores()} cores), results {'identical' if same else 'DIFFERENT'} "
-          "bit for bit on 1 and 2 workers:")
-    for workers in (1, 2):
-        cpu = sum(r["cpu"] for r in rows[workers])
-        print(f"  {workers} worker{'s' if workers > 1 else ' '}: wall {walls[workers]:.2f} s, CPU of the runs "
-              f"{cpu:.2f} s, cores obtained {cpu / walls[workers]:.2f}")
-    print(f"  ratio 1 worker / 2 workers: {walls[1] / walls[2]:.2f}x in wall time")
+          f"bit for bit on {', '.join(engines)}:")
+    for name in engines:
+        cpu = sum(r["cpu"] for r in rows[name])
+        print(f"  {name}: wall {walls[name]:.2f} s, CPU of the runs {cpu:.2f} s, cores obtained "
+              f"{cpu / walls[name]:.2f} (load average {loads[name]:.2f} before)")
+    for name in list(engines)[1:]:
+        print(f"  ratio 1 worker / {name}: {walls['1 worker'] / walls[name]:.2f}x in wall time")
+
+
+def _local_cluster():
+    """A Dask client on a 2-worker LocalCluster (one thread each), or None without dask."""
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        return None
+    return Client(LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None))
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--base", default=None, help="a checkout of the code to compare with (its root)")
+    ap.add_argument("--base", action="append", default=[],
+                    help="a checkout of the code to compare with (its root); may be repeated")
     ap.add_argument("--rounds", type=int, default=2, help="turns of each code")
     ap.add_argument("--repeats", type=int, default=5, help="runs of each move per turn")
     ap.add_argument("--campaign", type=int, default=0, help="moves of the 1- against 2-worker campaign (0: none)")

@@ -38,7 +38,7 @@ __all__ = ["ENABLED", "advance", "StickSpan", "stick_span"]
 #: Run the fine and hold ticks compiled (False: through the Python loop, tick by tick).
 ENABLED = True
 #: Ticks per compiled call (its buffers are sized for them).
-CHUNK = 512
+CHUNK = 128
 
 _STATES = (SupervisorState.FINE, SupervisorState.HOLD)
 

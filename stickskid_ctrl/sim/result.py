@@ -208,7 +208,11 @@ class SimulationResult:
         if self.period_t.size == 0:
             return np.zeros(0, dtype=int)
         edges = np.append(self.period_t, self.period_t[-1] + self.drive.period)
-        return np.histogram(self.switch_t[np.isin(self.switch_kind, kinds)], bins=edges)[0]
+        t = self.switch_t[np.isin(self.switch_kind, kinds) if len(kinds) > 1 else self.switch_kind == kinds[0]]
+        # np.histogram's bins (the last one closed), counted without its checks: a fifth of the time
+        i = np.searchsorted(edges, t, side="right") - 1
+        i[t == edges[-1]] = edges.size - 2
+        return np.bincount(i[(i >= 0) & (i < edges.size - 1)], minlength=edges.size - 1)
 
     def switches_per_period(self) -> np.ndarray:
         """Stick <-> skid switches (STICK_TO_SKID and SKID_TO_STICK) in each whole period of ``period_t``."""
