@@ -33,7 +33,7 @@ from . import _tick_kernel as K
 from .controller import SupervisorState
 from .drive_log import _COARSE
 
-__all__ = ["ENABLED", "advance", "StickSpan", "stick_span"]
+__all__ = ["ENABLED", "advance", "stick_span"]
 
 #: Run the fine and hold ticks compiled (False: through the Python loop, tick by tick).
 ENABLED = True
