@@ -159,7 +159,9 @@ def fine_span(kf, Qs, qb, sg, dt, d, u, k0, k, ks, z, k_end, log_x, log_v):
     ----------
     kf : filterpy.kalman.KalmanFilter
         The filter: ``x`` (n, 1) and ``P`` (n, n) updated in place; ``F``,
-        ``B`` (n, 2, for U and dU/dt), ``H`` (1, n), ``R`` (1, 1) read.
+        ``B`` (n, 2, for U and dU/dt), ``H`` (1, n), ``R`` (1, 1) read; the
+        last state is the fine-gain error, whose column of ``H`` is set to
+        each reading's U.
     Qs : ndarray (n - 1, n - 1)
         Process noise of the stick states; the bias's is :func:`bias_q` per sample.
     qb, sg, dt : float
@@ -212,6 +214,7 @@ def _fine_span(x, P, F, B, H, R, Qs, qb, sg, dt, d, u, k0, k, ks, z, k_end, log_
         if i == ks.shape[0]:
             break
         uk = u[ks[i] - k0]
+        H[0, n - 1] = uk  # the fine-gain error dg, the last state, is read through U
         if math.isfinite(z[i]):
             _update_scalar(x, P, H, z[i] - d * uk, R, K, wA, wB, wKR)
             used += 1

@@ -61,6 +61,7 @@ def fine_span(kf, Qs, qb, sg, dt, d, u, k0, k, ks, z, k_end, log_x, log_v):
         if i == len(ks):
             break
         uk = u[ks[i] - k0]
+        kf.H[0, -1] = uk  # the fine-gain error, the last state, is read through U
         if math.isfinite(z[i]):
             kf.update(np.array([[z[i] - d * uk]]))
             used += 1

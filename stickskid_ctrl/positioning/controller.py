@@ -206,10 +206,18 @@ class PositioningController:
                 raise ValueError(f"the model is not reachable in {mode} mode: {r.message}")
             self.reach[mode] = r
             # readings up to twice the model's re-stick time after an abrupt slope are skid readings
-            self.skid_time[mode] = min(2.0 * r.restick_time, 0.5 * self.drives[mode].period)
+            # (the plant's may be later); up to the whole period: no reading in skid is a stick reading
+            d = self.drives[mode]
+            self.skid_time[mode] = min(2.0 * r.restick_time, d.period - d.fall_time)
             self.late_skid[mode] = max(self.skid_time[mode] - self.drives[mode].lull, 0.0)
             self.kappa[mode] = r.full_step / self.amplitude
-            self.floor[mode] = min(self.amplitude, r.threshold * (1.0 + self.threshold_margin))
+            floor = min(self.amplitude, r.threshold * (1.0 + self.threshold_margin))
+            if r.step_at(floor) > 0.5 * r.stick_travel:
+                # a step at the floor must fit in half the stick travel, or a short distance has no
+                # landing: lower, to the model's threshold plus reachability's margin at least; a plant
+                # that does not skid there raises it (the supervisor sees its steps missing)
+                floor = max(r.amplitude_for(0.5 * r.stick_travel), min(1.1 * r.threshold, self.amplitude))
+            self.floor[mode] = floor
             self.fine[mode] = design_fine_loop(params, mode, bandwidth=bandwidth, dt=self.control_period,
                                                latency=self.sensor.latency, u_range=self.u_range)
             obs = self.new_observer(mode)
@@ -266,6 +274,8 @@ class _Axis:
         self.hold_since = None
         self.fine_from = -math.inf  # no fine voltage before this time (a skid may still run)
         self.steps_commanded = 0
+        self.floor = ctl.floor[mode]  # raised when steps near it go missing on the plant
+        self._sequence = None  # (estimate before, move planned, largest amplitude) of the coarse chunks since
         self.history = []  # (t, state)
 
     def set_state(self, t, state):
@@ -290,17 +300,37 @@ class _Axis:
         half = 0.5 * abs(g) * (hi - lo)
         D = self.target - x - g * 0.5 * (lo + hi)  # aim at the middle of the fine window
         enter = 0.5 * half  # hysteresis: fine mode leaves only when its voltage saturates
+        if self.obs.kind == "fine":
+            self._learn_floor(x)
         if abs(D) <= enter:
             return None
-        sgn = 1 if D > 0 else -1
+        chunk = self._plan(abs(D), 1 if D > 0 else -1, enter)
+        n, A, sgn = chunk
+        x0, planned, a_max = self._sequence
+        self._sequence = (x0, planned + n * sgn * kappa * self.obs.effective_amplitude(A), max(a_max, A))
+        return chunk
+
+    def _learn_floor(self, x):
+        """From an estimate in stick: the coarse chunks since the last one moved it by under half the
+        steps planned, all below the full amplitude: the plant does not skid there, raise the floor."""
+        if self._sequence is not None:
+            x0, planned, a_max = self._sequence
+            if a_max < self.ctl.amplitude and abs(x - x0) < 0.5 * abs(planned):
+                self.floor = min(self.ctl.amplitude, 1.15 * max(self.floor, a_max))
+        self._sequence = (x, 0.0, 0.0)
+
+    def _plan(self, dist, sgn, enter):
+        """(n, A, direction) of the chunk towards a distance `dist` away in direction `sgn`."""
+        ctl = self.ctl
+        kappa = self.obs.kappa
+        D = sgn * dist
         # steps on the model's step curve, scaled by the learnt kappa: kappa * a(A)
         a_of = self.obs.effective_amplitude
         s_max = kappa * a_of(ctl.amplitude)
-        floor = ctl.floor[self.mode]
+        floor = self.floor
         s_floor = kappa * a_of(floor)
         if abs(D) >= s_floor:
-            n = math.ceil(abs(D) / s_max - 1e-9)
-            A = min(max(self.obs.amplitude_for(abs(D) / (n * kappa)), floor), ctl.amplitude)
+            n, A = self._landing(abs(D), s_floor, s_max)
             # long runs in one chunk; the last three periods one by one, re-planned; the first chunk
             # of a move at most FIRST_CHUNK periods, so the plant's own step is learnt before a long run
             chunk = n - 3 if n > 4 else 1
@@ -309,7 +339,25 @@ class _Axis:
             return chunk, A, sgn
         if abs(abs(D) - s_floor) <= enter:
             return 1, floor, sgn
-        return 1, floor, -sgn  # a step back; the next one lands
+        # a step back, sized so that two steps at the floor land: 2 s_floor - |D| (> s_floor)
+        back = min(2.0 * s_floor - abs(D), s_max)
+        return 1, min(max(self.obs.amplitude_for(back / kappa), floor), ctl.amplitude), -sgn
+
+    def _landing(self, dist, s_floor, s_max):
+        """(n, amplitude V) of the n steps, each in [s_floor, s_max], whose sum comes nearest `dist`.
+
+        n = ceil(dist / s_max) steps land exactly when they can each be at
+        least s_floor; when they cannot (dist between n - 1 steps at full
+        amplitude and n at the floor), the nearer of the two.
+        """
+        ctl = self.ctl
+        n = math.ceil(dist / s_max - 1e-9)
+        if n * s_floor <= dist * (1 + 1e-9) or n == 1:
+            A = self.obs.amplitude_for(dist / (n * self.obs.kappa))
+            return n, min(max(A, self.floor), ctl.amplitude)
+        if dist - (n - 1) * s_max <= n * s_floor - dist:
+            return n - 1, ctl.amplitude
+        return n, self.floor
 
     # ---------------------------------------------------------------- fine
     def fine_tick(self, t, dt):
@@ -328,7 +376,8 @@ class _Axis:
         lo, hi = d.u_range
         u = min(max(self.U + du, lo), hi)
         push = (u >= hi and e * d.dc_gain > 0) or (u <= lo and e * d.dc_gain < 0)
-        self.sat = self.sat + 1 if (push and abs(e) > 2 * self.tol) else 0
+        # pushing at a bound with the error outside the tolerance: the target is beyond the window
+        self.sat = self.sat + 1 if (push and abs(e) > self.tol + 2 * s) else 0
         if self.sat >= 3:
             self.set_state(t, SupervisorState.EXIT)
         elif abs(e) <= 0.25 * self.tol and s <= 0.25 * self.tol:

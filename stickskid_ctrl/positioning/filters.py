@@ -51,7 +51,11 @@ def coarse_filter(kappa0, g0, dg_dq, x_std, R, q33_uncertainty, kappa_uncertaint
 
 
 def fine_filter(model, x_std, R):
-    """The fine filter, state (b, stick states), at rest with b known to `x_std`.
+    """The fine filter, state (b, stick states, dg), at rest with b known to `x_std`.
+
+    The last state, dg (m/V or rad/V), is the error of the fine gain the
+    filter's stick rows are scaled to: a constant, read through the voltage
+    of each reading (its column of ``H`` is U, set reading by reading).
 
     Parameters
     ----------
@@ -65,18 +69,19 @@ def fine_filter(model, x_std, R):
     Returns
     -------
     filterpy.kalman.KalmanFilter
-        ``F`` block diagonal (b a random walk, then ``model.Phi``), ``B``
-        for (U, dU/dt), ``H`` set by the observer (it scales the stick rows).
+        ``F`` block diagonal (b a random walk, then ``model.Phi``, then dg
+        constant), ``B`` for (U, dU/dt), ``H`` set by the observer (it
+        scales the stick rows).
     """
     n = model.Phi.shape[0]
-    kf = KalmanFilter(dim_x=n + 1, dim_z=1, dim_u=2)
-    kf.F = np.eye(n + 1)
-    kf.F[1:, 1:] = model.Phi
-    kf.B = np.zeros((n + 1, 2))
-    kf.B[1:, 0] = model.Gamma0
-    kf.B[1:, 1] = model.Gamma1
-    kf.x = np.zeros((n + 1, 1))
-    kf.P = np.zeros((n + 1, n + 1))
+    kf = KalmanFilter(dim_x=n + 2, dim_z=1, dim_u=2)
+    kf.F = np.eye(n + 2)
+    kf.F[1:n + 1, 1:n + 1] = model.Phi
+    kf.B = np.zeros((n + 2, 2))
+    kf.B[1:n + 1, 0] = model.Gamma0
+    kf.B[1:n + 1, 1] = model.Gamma1
+    kf.x = np.zeros((n + 2, 1))
+    kf.P = np.zeros((n + 2, n + 2))
     kf.P[0, 0] = x_std**2
     kf.R = np.array([[R]])
     return kf

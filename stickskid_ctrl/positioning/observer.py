@@ -31,18 +31,24 @@ sampled at the sensor period for a piecewise-linear U
 the controller sends, and equal to
 :func:`stickskid_ctrl.analysis.linear.discrete_stick_model` for a held U), plus a
 bias state: the contact-centre position (the alumina position at U = 0),
+and the error dg of the fine gain it is scaled to,
 
-    [b, phi, phi_dot, dx_C, dx_C_dot],   z = b + s * (c @ x_s + d U),
+    [b, phi, phi_dot, dx_C, dx_C_dot, dg],   z = b + s * (c @ x_s + d U) + dg U,
 
-with ``s = g_hat / g_model`` the fine gain learnt by the coarse filter.
+with ``s = g_hat / g_model``, g_hat the fine gain learnt in stick so far
+(dg is folded into it when a coarse drive starts; its prior is the coarse
+filter's). A gain error is one constant for every reading: as a state,
+read through U, it is learnt from the readings at the voltages the loop
+applies, and the estimate's variance carries it (a random walk of b per
+voltage change would count it as independent per sample, a far smaller
+error than a gain that is off by a few tens of percent makes).
 
 **Noise matrices**, each a physical statement:
 
 * R = noise^2 + LSB^2 / 12: the sensor (see :class:`~stickskid_ctrl.positioning.sensor.PositionSensor`);
 * b: a random walk of intensity ``drift`` (m/sqrt(s)): thermal drift and
-  creep of the rest position; plus ``(sigma_g * dU)^2`` per sample, the
-  position error of a voltage change dU made with a fine gain known to
-  sigma_g;
+  creep of the rest position;
+* dg: none (a constant);
 * stick states: the amplifier's voltage noise ``amplifier_noise`` (V rms,
   white over a sample) through the zero-order-hold input matrix;
 * a step: ``(kappa A (repeatability + nonlinearity (A_th / A)^2))^2``: the
@@ -59,7 +65,7 @@ Examples
 >>> f"{obs.kappa * 1e9:.3f} nm/V, {obs.fine_gain * 1e9:.4f} nm/V"   # priors
 '0.250 nm/V, 0.0400 nm/V'
 >>> obs.fine_kf.dim_x, obs.coarse_kf.dim_x
-(5, 3)
+(6, 3)
 """
 
 from __future__ import annotations
@@ -195,7 +201,13 @@ class AxisObserver:
         self.coarse_kf = coarse_filter(self.kappa0, g0, analytic_step_gain(params, self.mode), x_std, self.R,
                                        q33_uncertainty, kappa_uncertainty, gain_uncertainty)
         self.fine_kf = fine_filter(self.model, x_std, self.R)
-        self._Qstick = self.amplifier_noise**2 * np.outer(self.model.Gamma0, self.model.Gamma0)
+        n = self.model.Phi.shape[0]
+        self._Qstick = np.zeros((n + 1, n + 1))  # the stick states' noise; none for the gain error dg
+        self._Qstick[:n, :n] = self.amplifier_noise**2 * np.outer(self.model.Gamma0, self.model.Gamma0)
+        # the fine gain learnt in stick (fine and hold), apart from the coarse filter's: readings taken
+        # on a ramp after a skid (ringing, a period that did not step) can pull that one far off
+        self._gf, self._gf_var = float(self.coarse_kf.x[2, 0]), float(self.coarse_kf.P[2, 2])
+        self.fine_kf.P[-1, -1] = self._gf_var
         self._set_scale(1.0)
 
         self.kind = "fine"
@@ -217,7 +229,7 @@ class AxisObserver:
     # ------------------------------------------------------------ matrices
     def _set_scale(self, s):
         self.scale = float(s)
-        self.fine_kf.H = np.concatenate(([1.0], s * self.model.c)).reshape(1, -1)
+        self.fine_kf.H = np.concatenate(([1.0], s * self.model.c, [0.0])).reshape(1, -1)  # dg's column: U
         self._d = s * self.model.d
 
     def fine_matrices(self):
@@ -225,13 +237,15 @@ class AxisObserver:
 
         x[k+1] = F x[k] + G w[k], z[k] = H x[k] + v[k], with w = (drift
         increment of b, amplifier voltage noise), E[w w'] = Qw and E[v v'] = R.
+        The fine-gain error dg is left out: at a held U it only adds to b.
         """
         n = self.model.Phi.shape[0]
         G = np.zeros((n + 1, 2))
         G[0, 0] = 1.0
         G[1:, 1] = self.model.Gamma0
         Qw = np.diag([self.drift**2 * self.dt, self.amplifier_noise**2])
-        return self.fine_kf.F.copy(), G, self.fine_kf.H.copy(), Qw, np.array([[self.R]])
+        return (self.fine_kf.F[:-1, :-1].copy(), G, self.fine_kf.H[:, :-1].copy(), Qw,
+                np.array([[self.R]]))
 
     def steady_state_std(self) -> float:
         """Standard deviation (m or rad) of the held position estimate once the filter has settled.
@@ -254,12 +268,19 @@ class AxisObserver:
 
     @property
     def fine_gain(self) -> float:
-        """Learnt position per volt in stick (m/V or rad/V)."""
+        """Learnt position per volt in stick (m/V or rad/V).
+
+        In fine mode the fine filter's (learnt from the readings at the
+        voltages it applied); in coarse mode the coarse filter's.
+        """
+        if self.kind == "fine":
+            return self._gf + float(self.fine_kf.x[-1, 0])
         return float(self.coarse_kf.x[2, 0])
 
     @property
     def fine_gain_std(self) -> float:
-        return math.sqrt(max(self.coarse_kf.P[2, 2], 0.0))
+        """Standard deviation (m/V or rad/V) of :attr:`fine_gain`."""
+        return math.sqrt(max(self.fine_kf.P[-1, -1] if self.kind == "fine" else self.coarse_kf.P[2, 2], 0.0))
 
     def effective_amplitude(self, amplitude) -> float:
         """a(A) (V): the step at `amplitude` (V) on the model's step curve over the prior kappa (A without one)."""
@@ -291,13 +312,24 @@ class AxisObserver:
     # ------------------------------------------------------------ handovers
     def _to_coarse(self, rec):
         f = self.fine_kf
-        H = f.H
+        H = f.H.copy()
+        H[0, -1] = 0.0
         c = self.coarse_kf
         # a coarse drive starts at U = 0: the position is b + s c x_s (x_s ~ 0 at rest)
         c.x[0, 0] = (H @ f.x).item()
         c.P[0, :] = 0.0
         c.P[:, 0] = 0.0
         c.P[0, 0] = (H @ f.P @ H.T).item()
+        # the gain learnt in stick carries on; once the readings have told it (its variance at most
+        # half its prior's), it is the coarse filter's start too (else that keeps its own prior,
+        # correlated with kappa's through q33)
+        learnt = f.P[-1, -1] <= 0.5 * self._gf_var
+        self._gf, self._gf_var = self._gf + float(f.x[-1, 0]), float(f.P[-1, -1])
+        if learnt:
+            c.x[2, 0] = self._gf
+            c.P[2, :] = 0.0
+            c.P[:, 2] = 0.0
+            c.P[2, 2] = self._gf_var
         self.kind = "coarse"
         self._coarse = rec
         self._coarse_i = self._drives.index(rec)
@@ -336,7 +368,8 @@ class AxisObserver:
         f.x[0, 0] = c.x[0, 0]
         f.P[:] = 0.0
         f.P[0, 0] = c.P[0, 0]
-        self._set_scale(self.fine_gain / self.g_model)
+        f.P[-1, -1] = self._gf_var
+        self._set_scale(self._gf / self.g_model)
         self.kind = "fine"
         self._coarse = None
         self.k = last_sample(t, self.dt)
@@ -412,7 +445,7 @@ class AxisObserver:
         """The fine filter over readings z at samples ks, then predictions to k_end; returns the log."""
         log_x, log_v = np.empty(ks.size), np.empty(ks.size)
         self.k, used, lost = self._filters.fine_span(
-            self.fine_kf, self._Qstick, self.drift**2 * self.dt, self.fine_gain_std, self.dt, self._d, u, k0,
+            self.fine_kf, self._Qstick, self.drift**2 * self.dt, 0.0, self.dt, self._d, u, k0,
             self.k, ks, z, k_end, log_x, log_v)
         self.n_updates += used
         self.n_lost += lost
@@ -460,8 +493,9 @@ class AxisObserver:
             done, u_then = self._steps_done, 0.0
         else:
             f = self.fine_kf
-            H = f.H
             u_then = self._drives.voltage(self.t) if self._drives else 0.0
+            H = f.H.copy()
+            H[0, -1] = u_then  # the gain error dg read at that voltage
             x0 = (H @ f.x).item() + self._d * u_then - g * u_then
             var = (H @ f.P @ H.T).item()
             r_now = self._drives.at(self.t) if self._drives else 0

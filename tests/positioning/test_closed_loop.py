@@ -163,6 +163,7 @@ class _StubObserver:
 
     def __init__(self, x, s, kappa=2.5e-10, g=4e-11):
         self.x, self.s, self.kappa, self.fine_gain, self.n_updates = x, s, kappa, g, 10
+        self.kind = "fine"
 
     def estimate(self, t=None, U=None):
         return self.x + self.fine_gain * (U or 0.0), self.s
@@ -185,6 +186,7 @@ def test_coarse_plan_is_proportional_to_the_remaining_distance(ctl):
     # FIRST_CHUNK periods (the plant's step learnt first), then 264 at once, then three single ones
     assert (n, sgn) == (FIRST_CHUNK, 1) and A == pytest.approx(10e-6 / (267 * 2.5e-10), rel=1e-12)
     ax.steps_commanded = n
+    ax.obs.kind = "coarse"  # between chunks the estimate is the coarse filter's
     n, A, sgn = ax.next_chunk(0.0)
     assert (n, sgn) == (264, 1) and A == pytest.approx(10e-6 / (267 * 2.5e-10), rel=1e-12)
     ax.obs.x = 10e-6 - 30e-9  # 30 nm to go: one period at 30 / 0.25 = 120 V
@@ -196,14 +198,56 @@ def test_coarse_plan_is_proportional_to_the_remaining_distance(ctl):
 
 
 def test_short_distance_takes_a_step_back_then_lands(ctl):
-    c = PositioningController(P, u_range=(-45.0, 45.0))  # +-1.8 nm of fine window, floor step 5.4 nm
+    c = PositioningController(P, u_range=(-45.0, 45.0))  # +-1.8 nm of fine window
+    c.floor["linear"] = 21.4  # a floor step of 5.35 nm
     ax = c.start((4e-9, 0.0)).axes["linear"]
     ax.obs = _StubObserver(0.0, 1e-10)
     n, A, sgn = ax.next_chunk(0.0)
-    assert (n, A, sgn) == (1, pytest.approx(c.floor["linear"]), -1)
-    ax.obs.x = -c.floor["linear"] * 2.5e-10
+    # back by 2 floor steps - 4 nm: then the distance is two floor steps, which the steps can land
+    s_floor = c.floor["linear"] * 2.5e-10
+    assert (n, sgn) == (1, -1) and A * 2.5e-10 == pytest.approx(2 * s_floor - 4e-9)
+    ax.obs.x = -A * 2.5e-10
     n, A, sgn = ax.next_chunk(0.0)
-    assert sgn == 1 and A * 2.5e-10 == pytest.approx(4e-9 + c.floor["linear"] * 2.5e-10)
+    assert sgn == 1 and n * A * 2.5e-10 == pytest.approx(2 * s_floor)
+
+
+def test_landing_between_whole_numbers_of_steps_takes_the_nearer():
+    # steps between 30 and 37.5 nm (floor 120 V): 45 nm is one full step (7.5 short) or two at the floor
+    # (15 over); 55 nm two steps of 27.5 nm, below the floor: two at the floor (5 over) beats one full (17.5)
+    c = PositioningController(P)
+    ax = c.start((0.0, 0.0)).axes["linear"]
+    ax.obs = _StubObserver(0.0, 1e-10)
+    ax.floor = 120.0
+    assert ax._landing(45e-9, 30e-9, 37.5e-9) == (1, 150.0)
+    assert ax._landing(55e-9, 30e-9, 37.5e-9) == (2, 120.0)
+    assert ax._landing(70e-9, 30e-9, 37.5e-9) == (2, pytest.approx(140.0))
+
+
+def test_floor_rises_when_the_steps_near_it_do_not_move_the_plant(ctl):
+    # 4 nm to go: one floor step (5.35 nm) lands within the window's inner half (3 nm); read in stick
+    # afterwards, the estimate has not moved: the plant does not skid there, the floor rises 15 %
+    ax = ctl.start((4e-9, 0.0)).axes["linear"]
+    ax.obs = _StubObserver(0.0, 1e-10)
+    ax.floor = 21.4
+    assert ax.next_chunk(0.0) == (1, pytest.approx(21.4), 1)
+    n, A, sgn = ax.next_chunk(0.0)
+    assert ax.floor == pytest.approx(1.15 * 21.4) and (n, A, sgn) == (1, pytest.approx(ax.floor), 1)
+    # steps that did move it leave the floor where it is
+    ax.obs.x = n * sgn * 2.5e-10 * A
+    assert ax.next_chunk(0.0) is None
+    assert ax.floor == pytest.approx(1.15 * 21.4)
+
+
+def test_floor_step_fits_in_half_the_stick_travel(ctl):
+    # the dynamic set: its floor (threshold x 1.75) steps 5.4 nm, under half its 12 nm of travel; on a
+    # range of +-45 V (3.6 nm) it would not, and the floor comes down to reachability's margin
+    r = ctl.reach["linear"]
+    assert r.step_at(ctl.floor["linear"]) <= 0.5 * r.stick_travel
+    assert ctl.floor["linear"] == pytest.approx(1.75 * r.threshold)
+    c = PositioningController(P, u_range=(-45.0, 45.0))
+    rc = c.reach["linear"]
+    assert c.floor["linear"] == pytest.approx(max(rc.amplitude_for(0.5 * rc.stick_travel), 1.1 * rc.threshold))
+    assert c.floor["linear"] < 1.75 * rc.threshold
 
 
 def test_fine_saturation_hands_back_to_coarse_and_hold_has_hysteresis(ctl):

@@ -149,6 +149,28 @@ def test_held_estimate_averages_the_noise_and_skips_lost_samples(mode):
     assert abs(x - r.position[-1]) < 4 * s
 
 
+@pytest.mark.parametrize("mode", MODES)
+def test_fine_filter_learns_the_plants_fine_gain_from_the_voltages_it_sees(mode):
+    # the plant's q33 is 8 % above the model's: its push-pull residual (a difference of two terms) is
+    # tens of percent above; a voltage ramp in stick and a hold, no step: the gain error is learnt
+    # from the readings, and the held estimate is the true position within what the filter claims
+    plant = dataclasses.replace(P, q33=1.08)
+    sensor = PositionSensor(seed=5)
+    obs = AxisObserver(P, mode, sensor)
+    drive = PiecewiseLinear([0.0, 20e-3, 30e-3], [0.0, 100.0, 100.0])
+    r, t, z = _readings(plant, mode, drive, 30e-3, sensor)
+    obs.add_drive(0.0, 30e-3, drive)
+    obs.process(t, z)
+    g_true, g_model = fine_model(plant, mode, sensor.period).dc_gain, obs.g_model
+    assert abs(g_true / g_model - 1) > 0.2
+    assert abs(obs.fine_gain - g_true) < 4 * obs.fine_gain_std
+    assert abs(obs.fine_gain - g_true) < 0.2 * abs(g_model - g_true)
+    x, s = obs.estimate(30e-3, U=100.0)
+    assert abs(x - r.position[-1]) < 4 * s
+    # a gain taken as the model's would leave the estimate (g_true - g_model) 100 V off: beyond 4 s
+    assert abs(g_true - g_model) * 100.0 > 4 * s
+
+
 def test_estimate_predicts_the_steps_whose_readings_are_still_on_their_way():
     sensor = PositionSensor(seed=2)
     obs = AxisObserver(P, "linear", sensor)
