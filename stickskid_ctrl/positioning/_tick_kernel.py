@@ -59,18 +59,21 @@ DONE, HOLDING, CHANGE, T_MAX, LEAVES_STICK, FULL = range(6)
 @njit(cache=True)
 def _estimate(m, xs, Ps, Hs, fp, st, U):
     """The observer's fine estimate at voltage U and its standard deviation (AxisObserver.estimate, fine)."""
-    x, P, H = xs[m], Ps[m], Hs[m]
+    x, P = xs[m], Ps[m]
     n = x.shape[0]
+    u_then = st[m, S_U_THEN]
+    h = Hs[m].copy()
+    h[0, n - 1] = u_then  # the gain error dg, the last state, read at that voltage
     hx = 0.0
     for j in range(n):
-        hx += H[0, j] * x[j, 0]
+        hx += h[0, j] * x[j, 0]
     var = 0.0
     for i in range(n):
         r = 0.0
         for j in range(n):
-            r += P[i, j] * H[0, j]
-        var += H[0, i] * r
-    g, u_then = fp[m, F_G], st[m, S_U_THEN]
+            r += P[i, j] * h[0, j]
+        var += h[0, i] * r
+    g = fp[m, F_G] + x[n - 1, 0]  # the fine gain learnt: the one the filter is scaled to, plus dg
     x0 = hx + fp[m, F_D] * u_then - g * u_then
     return x0 + g * U, math.sqrt(max(var, 0.0))
 
@@ -84,7 +87,7 @@ def _pi_tick(m, dt, xs, Ps, Hs, fp, st, ist):
     e_prev = st[m, S_E_PREV]
     if math.isnan(e_prev):
         e_prev = e  # bumpless entry
-    g, dc = fp[m, F_G], fp[m, F_DC]
+    g, dc = fp[m, F_G] + xs[m][xs[m].shape[0] - 1, 0], fp[m, F_DC]
     k = dc / g if g * dc > 0 else 1.0
     du = k * (fp[m, F_KP] * (e - e_prev) + fp[m, F_KI] * dt * e)
     lim = fp[m, F_SLEW] * dt
@@ -93,7 +96,7 @@ def _pi_tick(m, dt, xs, Ps, Hs, fp, st, ist):
     u = min(max(U + du, lo), hi)
     push = (u >= hi and e * dc > 0) or (u <= lo and e * dc < 0)
     tol = fp[m, F_TOL]
-    sat = ist[m, I_SAT] + 1 if (push and abs(e) > 2 * tol) else 0
+    sat = ist[m, I_SAT] + 1 if (push and abs(e) > tol + 2 * s) else 0
     settle = ist[m, I_SETTLE]
     change = False
     if sat >= 3:

@@ -52,7 +52,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from enum import IntEnum
 
 from .._validate import check_real
 from ..analysis.drive_design import design_drive
@@ -60,34 +59,15 @@ from ..analysis.reach import check_u_range, reachability
 from ..model.params import MODES, check_params
 from ..sim.clock import last_sample
 from ..sim.drive import PiecewiseLinear, Sawtooth
+from ._axis import FIRST_CHUNK, STATES, SupervisorState, _Axis
 from .fine_loop import FineLoopDesign, check_latency, design_fine_loop
 from .observer import AxisObserver
 from .sensor import PositionSensor
 
-__all__ = ["SupervisorState", "FineLoopDesign", "design_fine_loop", "PositioningController"]
+__all__ = ["SupervisorState", "STATES", "FIRST_CHUNK", "FineLoopDesign", "design_fine_loop", "PositioningController"]
 
 
 # ------------------------------------------------------------- supervisor
-#: Longest first coarse chunk of a move (periods): the plant's step may differ from the model's.
-FIRST_CHUNK = 16
-
-class SupervisorState(IntEnum):
-    """Supervisor state of one mode, in the order a move goes through them."""
-
-    WAIT = 0  #: the other mode's coarse move goes first
-    COARSE = 1  #: stepping: chunks of sawtooth periods
-    FINE = 2  #: the PI on the stick travel
-    EXIT = 3  #: the fine voltage ramps back to 0 V before a coarse chunk
-    HOLD = 4  #: within tolerance; the PI keeps the voltage
-
-    def __str__(self):
-        return self.name.lower()
-
-
-#: Names of the supervisor states in :class:`SupervisorState` order (plot labels).
-STATES = tuple(str(s) for s in SupervisorState)
-
-
 class PositioningController:
     """The supervisor of both modes, its fine loops, observers and limits.
 
@@ -254,150 +234,6 @@ class PositioningController:
     def start(self, target, t0=0.0):
         """A new :class:`Session` bringing the microsystem from rest at `t0` to `target`."""
         return Session(self, self.check_target(target), t0)
-
-
-class _Axis:
-    """Supervisor state of one mode."""
-
-    def __init__(self, ctl, mode, target):
-        self.ctl = ctl
-        self.mode = mode
-        self.target = target
-        self.tol = ctl.tol[mode]
-        self.obs = ctl.new_observer(mode)
-        self.design = ctl.fine[mode]
-        self.state = SupervisorState.WAIT
-        self.U = 0.0
-        self.e_prev = None
-        self.sat = 0
-        self.settle = 0
-        self.hold_since = None
-        self.fine_from = -math.inf  # no fine voltage before this time (a skid may still run)
-        self.steps_commanded = 0
-        self.floor = ctl.floor[mode]  # raised when steps near it go missing on the plant
-        self._sequence = None  # (estimate before, move planned, largest amplitude) of the coarse chunks since
-        self.history = []  # (t, state)
-
-    def set_state(self, t, state):
-        if state != self.state or not self.history:
-            self.history.append((t, state))
-        self.state = state
-        if state == SupervisorState.HOLD:
-            self.hold_since = t
-        if state == SupervisorState.FINE:
-            self.e_prev = None
-            self.sat = 0
-            self.settle = 0
-
-    # ---------------------------------------------------------------- coarse
-    def next_chunk(self, t):
-        """(n periods, amplitude V, direction) of the next coarse chunk, or None when in the fine window."""
-        ctl = self.ctl
-        x, _ = self.obs.estimate(t)
-        kappa = self.obs.kappa
-        g = self.obs.fine_gain
-        lo, hi = ctl.u_range
-        half = 0.5 * abs(g) * (hi - lo)
-        D = self.target - x - g * 0.5 * (lo + hi)  # aim at the middle of the fine window
-        enter = 0.5 * half  # hysteresis: fine mode leaves only when its voltage saturates
-        if self.obs.kind == "fine":
-            self._learn_floor(x)
-        if abs(D) <= enter:
-            return None
-        chunk = self._plan(abs(D), 1 if D > 0 else -1, enter)
-        n, A, sgn = chunk
-        x0, planned, a_max = self._sequence
-        self._sequence = (x0, planned + n * sgn * kappa * self.obs.effective_amplitude(A), max(a_max, A))
-        return chunk
-
-    def _learn_floor(self, x):
-        """From an estimate in stick: the coarse chunks since the last one moved it by under half the
-        steps planned, all below the full amplitude: the plant does not skid there, raise the floor."""
-        if self._sequence is not None:
-            x0, planned, a_max = self._sequence
-            if a_max < self.ctl.amplitude and abs(x - x0) < 0.5 * abs(planned):
-                self.floor = min(self.ctl.amplitude, 1.15 * max(self.floor, a_max))
-        self._sequence = (x, 0.0, 0.0)
-
-    def _plan(self, dist, sgn, enter):
-        """(n, A, direction) of the chunk towards a distance `dist` away in direction `sgn`."""
-        ctl = self.ctl
-        kappa = self.obs.kappa
-        D = sgn * dist
-        # steps on the model's step curve, scaled by the learnt kappa: kappa * a(A)
-        a_of = self.obs.effective_amplitude
-        s_max = kappa * a_of(ctl.amplitude)
-        floor = self.floor
-        s_floor = kappa * a_of(floor)
-        if abs(D) >= s_floor:
-            n, A = self._landing(abs(D), s_floor, s_max)
-            # long runs in one chunk; the last three periods one by one, re-planned; the first chunk
-            # of a move at most FIRST_CHUNK periods, so the plant's own step is learnt before a long run
-            chunk = n - 3 if n > 4 else 1
-            if self.steps_commanded == 0:
-                chunk = min(chunk, FIRST_CHUNK)
-            return chunk, A, sgn
-        if abs(abs(D) - s_floor) <= enter:
-            return 1, floor, sgn
-        # a step back, sized so that two steps at the floor land: 2 s_floor - |D| (> s_floor)
-        back = min(2.0 * s_floor - abs(D), s_max)
-        return 1, min(max(self.obs.amplitude_for(back / kappa), floor), ctl.amplitude), -sgn
-
-    def _landing(self, dist, s_floor, s_max):
-        """(n, amplitude V) of the n steps, each in [s_floor, s_max], whose sum comes nearest `dist`.
-
-        n = ceil(dist / s_max) steps land exactly when they can each be at
-        least s_floor; when they cannot (dist between n - 1 steps at full
-        amplitude and n at the floor), the nearer of the two.
-        """
-        ctl = self.ctl
-        n = math.ceil(dist / s_max - 1e-9)
-        if n * s_floor <= dist * (1 + 1e-9) or n == 1:
-            A = self.obs.amplitude_for(dist / (n * self.obs.kappa))
-            return n, min(max(A, self.floor), ctl.amplitude)
-        if dist - (n - 1) * s_max <= n * s_floor - dist:
-            return n - 1, ctl.amplitude
-        return n, self.floor
-
-    # ---------------------------------------------------------------- fine
-    def fine_tick(self, t, dt):
-        """New voltage at t + dt (V) from the PI; updates the state (fine -> hold or exit)."""
-        d = self.design
-        x, s = self.obs.estimate(t, U=self.U)
-        e = self.target - x
-        if self.e_prev is None:
-            self.e_prev = e  # bumpless: no proportional kick on entry
-        # gains designed for the model's static gain; scaled to the learnt one
-        k = d.dc_gain / self.obs.fine_gain if self.obs.fine_gain * d.dc_gain > 0 else 1.0
-        du = k * (d.kp * (e - self.e_prev) + d.ki * dt * e)
-        self.e_prev = e
-        lim = d.slew_limit * dt
-        du = min(max(du, -lim), lim)
-        lo, hi = d.u_range
-        u = min(max(self.U + du, lo), hi)
-        push = (u >= hi and e * d.dc_gain > 0) or (u <= lo and e * d.dc_gain < 0)
-        # pushing at a bound with the error outside the tolerance: the target is beyond the window
-        self.sat = self.sat + 1 if (push and abs(e) > self.tol + 2 * s) else 0
-        if self.sat >= 3:
-            self.set_state(t, SupervisorState.EXIT)
-        elif abs(e) <= 0.25 * self.tol and s <= 0.25 * self.tol:
-            self.settle += 1
-            if self.settle >= 2:
-                self.set_state(t, SupervisorState.HOLD)
-                u = self.U
-        else:
-            self.settle = 0
-        return u
-
-    def exit_tick(self, dt):
-        lim = self.design.slew_limit * dt
-        return math.copysign(max(abs(self.U) - lim, 0.0), self.U)
-
-    def hold_check(self, t):
-        x, s = self.obs.estimate(t, U=self.U)
-        # in hold the estimate is certain (std < tol / 4): a drift past a quarter tol is real
-        if abs(self.target - x) > 0.25 * self.tol:
-            self.set_state(t, SupervisorState.FINE)
 
 
 class Session:

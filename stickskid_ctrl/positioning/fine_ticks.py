@@ -179,8 +179,8 @@ def _floats(a, obs, d, sensor, m, ps, params):
     row[K.F_TARGET], row[K.F_TOL] = a.target, a.tol
     row[K.F_KP], row[K.F_KI], row[K.F_DC], row[K.F_SLEW] = d.kp, d.ki, d.dc_gain, d.slew_limit
     row[K.F_LO], row[K.F_HI] = d.u_range
-    row[K.F_G], row[K.F_D] = obs.fine_gain, obs._d
-    row[K.F_QB], row[K.F_SG] = obs.drift**2 * obs.dt, obs.fine_gain_std
+    row[K.F_G], row[K.F_D] = obs._gf, obs._d  # the fine gain is this plus the filter's dg
+    row[K.F_QB], row[K.F_SG] = obs.drift**2 * obs.dt, 0.0  # the gain error is a state: no bias noise for it
     row[K.F_NOISE], row[K.F_LSB], row[K.F_DROP] = sensor.noise(m), sensor.lsb(m), sensor.dropout
     row[K.F_SKID_UNTIL], row[K.F_FINE_FROM] = obs._skid_until, a.fine_from
     row[K.F_OFFSET] = ps.offset

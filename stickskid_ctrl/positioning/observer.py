@@ -36,19 +36,14 @@ and the error dg of the fine gain it is scaled to,
     [b, phi, phi_dot, dx_C, dx_C_dot, dg],   z = b + s * (c @ x_s + d U) + dg U,
 
 with ``s = g_hat / g_model``, g_hat the fine gain learnt in stick so far
-(dg is folded into it when a coarse drive starts; its prior is the coarse
-filter's). A gain error is one constant for every reading: as a state,
-read through U, it is learnt from the readings at the voltages the loop
-applies, and the estimate's variance carries it (a random walk of b per
-voltage change would count it as independent per sample, a far smaller
-error than a gain that is off by a few tens of percent makes).
+(dg, a constant with the coarse filter's prior, is folded into it when a
+coarse drive starts): learnt from the readings at the voltages applied.
 
 **Noise matrices**, each a physical statement:
 
 * R = noise^2 + LSB^2 / 12: the sensor (see :class:`~stickskid_ctrl.positioning.sensor.PositionSensor`);
 * b: a random walk of intensity ``drift`` (m/sqrt(s)): thermal drift and
   creep of the rest position;
-* dg: none (a constant);
 * stick states: the amplifier's voltage noise ``amplifier_noise`` (V rms,
   white over a sample) through the zero-order-hold input matrix;
 * a step: ``(kappa A (repeatability + nonlinearity (A_th / A)^2))^2``: the
@@ -201,11 +196,9 @@ class AxisObserver:
         self.coarse_kf = coarse_filter(self.kappa0, g0, analytic_step_gain(params, self.mode), x_std, self.R,
                                        q33_uncertainty, kappa_uncertainty, gain_uncertainty)
         self.fine_kf = fine_filter(self.model, x_std, self.R)
-        n = self.model.Phi.shape[0]
-        self._Qstick = np.zeros((n + 1, n + 1))  # the stick states' noise; none for the gain error dg
-        self._Qstick[:n, :n] = self.amplifier_noise**2 * np.outer(self.model.Gamma0, self.model.Gamma0)
-        # the fine gain learnt in stick (fine and hold), apart from the coarse filter's: readings taken
-        # on a ramp after a skid (ringing, a period that did not step) can pull that one far off
+        # the stick states' noise, none for the gain error dg
+        self._Qstick = np.pad(self.amplifier_noise**2 * np.outer(self.model.Gamma0, self.model.Gamma0), (0, 1))
+        # the gain learnt in stick, apart from the coarse filter's (ramp readings after a skid can pull it off)
         self._gf, self._gf_var = float(self.coarse_kf.x[2, 0]), float(self.coarse_kf.P[2, 2])
         self.fine_kf.P[-1, -1] = self._gf_var
         self._set_scale(1.0)
@@ -244,8 +237,7 @@ class AxisObserver:
         G[0, 0] = 1.0
         G[1:, 1] = self.model.Gamma0
         Qw = np.diag([self.drift**2 * self.dt, self.amplifier_noise**2])
-        return (self.fine_kf.F[:-1, :-1].copy(), G, self.fine_kf.H[:, :-1].copy(), Qw,
-                np.array([[self.R]]))
+        return self.fine_kf.F[:-1, :-1].copy(), G, self.fine_kf.H[:, :-1].copy(), Qw, np.array([[self.R]])
 
     def steady_state_std(self) -> float:
         """Standard deviation (m or rad) of the held position estimate once the filter has settled.
@@ -268,11 +260,7 @@ class AxisObserver:
 
     @property
     def fine_gain(self) -> float:
-        """Learnt position per volt in stick (m/V or rad/V).
-
-        In fine mode the fine filter's (learnt from the readings at the
-        voltages it applied); in coarse mode the coarse filter's.
-        """
+        """Learnt position per volt in stick (m/V or rad/V): the fine filter's in fine mode, else the coarse's."""
         if self.kind == "fine":
             return self._gf + float(self.fine_kf.x[-1, 0])
         return float(self.coarse_kf.x[2, 0])
@@ -312,23 +300,19 @@ class AxisObserver:
     # ------------------------------------------------------------ handovers
     def _to_coarse(self, rec):
         f = self.fine_kf
-        H = f.H.copy()
-        H[0, -1] = 0.0
+        H = f.H * np.r_[np.ones(f.dim_x - 1), 0.0]  # dg read at U = 0
         c = self.coarse_kf
         # a coarse drive starts at U = 0: the position is b + s c x_s (x_s ~ 0 at rest)
         c.x[0, 0] = (H @ f.x).item()
         c.P[0, :] = 0.0
         c.P[:, 0] = 0.0
         c.P[0, 0] = (H @ f.P @ H.T).item()
-        # the gain learnt in stick carries on; once the readings have told it (its variance at most
-        # half its prior's), it is the coarse filter's start too (else that keeps its own prior,
-        # correlated with kappa's through q33)
+        # the gain learnt in stick carries on; once learnt (variance halved), the coarse filter's start too
         learnt = f.P[-1, -1] <= 0.5 * self._gf_var
         self._gf, self._gf_var = self._gf + float(f.x[-1, 0]), float(f.P[-1, -1])
         if learnt:
             c.x[2, 0] = self._gf
-            c.P[2, :] = 0.0
-            c.P[:, 2] = 0.0
+            c.P[2, :] = c.P[:, 2] = 0.0
             c.P[2, 2] = self._gf_var
         self.kind = "coarse"
         self._coarse = rec
@@ -494,8 +478,7 @@ class AxisObserver:
         else:
             f = self.fine_kf
             u_then = self._drives.voltage(self.t) if self._drives else 0.0
-            H = f.H.copy()
-            H[0, -1] = u_then  # the gain error dg read at that voltage
+            H = np.concatenate((f.H[:, :-1], [[u_then]]), axis=1)  # the gain error dg read at that voltage
             x0 = (H @ f.x).item() + self._d * u_then - g * u_then
             var = (H @ f.P @ H.T).item()
             r_now = self._drives.at(self.t) if self._drives else 0
