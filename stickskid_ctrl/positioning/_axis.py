@@ -153,8 +153,8 @@ class _Axis:
         lo, hi = d.u_range
         u = min(max(self.U + du, lo), hi)
         push = (u >= hi and e * d.dc_gain > 0) or (u <= lo and e * d.dc_gain < 0)
-        # pushing at a bound with the error outside the tolerance: the target is beyond the window
-        self.sat = self.sat + 1 if (push and abs(e) > self.tol + 2 * s) else 0
+        # pushing at a bound with the error outside the hold band: the target is beyond the window
+        self.sat = self.sat + 1 if (push and abs(e) > 0.25 * self.tol + 2 * s) else 0
         if self.sat >= 3:
             self.set_state(t, SupervisorState.EXIT)
         elif abs(e) <= 0.25 * self.tol and s <= 0.25 * self.tol:

@@ -96,7 +96,7 @@ def _pi_tick(m, dt, xs, Ps, Hs, fp, st, ist):
     u = min(max(U + du, lo), hi)
     push = (u >= hi and e * dc > 0) or (u <= lo and e * dc < 0)
     tol = fp[m, F_TOL]
-    sat = ist[m, I_SAT] + 1 if (push and abs(e) > tol + 2 * s) else 0
+    sat = ist[m, I_SAT] + 1 if (push and abs(e) > 0.25 * tol + 2 * s) else 0
     settle = ist[m, I_SETTLE]
     change = False
     if sat >= 3:
