@@ -25,9 +25,18 @@ __all__ = ["stribeck", "bristle_rate", "lugre_force", "steady_state_force", "con
 
 @njit(cache=True, inline="always")
 def stribeck(V, mu_c, mu_s, v_s):
-    """g(V) (dimensionless): the Stribeck curve of (13), between mu_s at rest and mu_c."""
+    """g(V) (dimensionless): the Stribeck curve of (13), between mu_s at rest and mu_c.
+
+    Once r^2 = (V/v_s)^2 > 39 + abs(mu_s - mu_c)/mu_c the exponential's term is
+    below mu_c e^-40 (u e^(-u/mu_c) <= mu_c/e), far under half an ulp of mu_c:
+    the sum rounds to mu_c exactly, so the exponential is not evaluated (it
+    is the costliest operation of a skid's right-hand side).
+    """
     r = V / v_s
-    return mu_c + (mu_s - mu_c) * math.exp(-r * r)
+    rr = r * r
+    if mu_c > 0.0 and rr * mu_c > 39.0 * mu_c + abs(mu_s - mu_c):
+        return mu_c
+    return mu_c + (mu_s - mu_c) * math.exp(-rr)
 
 
 @njit(cache=True, inline="always")

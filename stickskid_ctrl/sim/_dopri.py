@@ -22,7 +22,7 @@ import numpy as np
 from numba import njit, objmode
 from scipy.integrate import RK45
 
-from ..model.plant import derivs
+from ..model.plant import SKID, STICK, derivs
 
 _A = np.zeros((7, 7))
 _A[:6, :5] = RK45.A
@@ -30,6 +30,8 @@ _A[6, :6] = RK45.B
 _C = np.append(RK45.C, 1.0)
 _E = np.asarray(RK45.E, dtype=float)
 _P = np.ascontiguousarray(RK45.P, dtype=float)
+
+_STICK, _SKID = int(STICK), int(SKID)  # plain integers inside the kernels
 
 #: Per-thread stack of the Python drive callables of the runs in progress.
 DRIVES = threading.local()
@@ -89,10 +91,10 @@ _C1, _C2, _C3, _C4 = (float(v) for v in _C[1:5])
 assert _B1 == 0.0
 
 
-@njit(cache=True, error_model="numpy")
-def rk_step(y, h, phase, p, Us, K, ynew, ys):
-    """One DOPRI5 step of size h from y, K[0] = f(t, y) set and the stage voltages in Us (see
-    :func:`stage_voltages`): fills K[1:7] and ynew; returns T at the end of the step."""
+@njit(cache=True, inline="always", error_model="numpy")
+def _rk_step(y, h, phase, p, Us, K, ynew, ys):
+    # inlined with a constant `phase` below, so that the phase tests of each stage's
+    # right-hand side fold away
     n = y.shape[0]
     for i in range(n):
         ys[i] = y[i] + h * (_A10 * K[0, i])
@@ -113,6 +115,15 @@ def rk_step(y, h, phase, p, Us, K, ynew, ys):
         ynew[i] = y[i] + h * (_B0 * K[0, i] + _B2 * K[2, i] + _B3 * K[3, i] + _B4 * K[4, i] + _B5 * K[5, i])
     T, _, _ = derivs(ynew, Us[6], phase, p, K, 6)
     return T
+
+
+@njit(cache=True, error_model="numpy")
+def rk_step(y, h, phase, p, Us, K, ynew, ys):
+    """One DOPRI5 step of size h from y, K[0] = f(t, y) set and the stage voltages in Us (see
+    :func:`stage_voltages`): fills K[1:7] and ynew; returns T at the end of the step."""
+    if phase == _SKID:
+        return _rk_step(y, h, _SKID, p, Us, K, ynew, ys)
+    return _rk_step(y, h, _STICK, p, Us, K, ynew, ys)
 
 
 @njit(cache=True, error_model="numpy")

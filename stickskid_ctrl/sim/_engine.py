@@ -67,14 +67,15 @@ class Modal(NamedTuple):
     """The modal form of the linear stick phase (see ``_stick``); ``use`` False: none."""
 
     use: bool
-    lam: np.ndarray
-    V: np.ndarray
-    Vinv: np.ndarray
-    beta: np.ndarray
+    lam: np.ndarray  #: (na,) the modes kept (one of each conjugate pair, ``_setup.conjugate_halves``)
+    V: np.ndarray  #: (ns, na): active states = Re(V @ z)
+    Vinv: np.ndarray  #: (na, ns): z = Vinv @ active states
+    beta: np.ndarray  #: (na,) the input in modal coordinates
     Cout: np.ndarray  #: (3, na): T, dx_C, dx_C_dot = Re(Cout @ z) + Dout U
     Dout: np.ndarray  #: (3,)
-    act: np.ndarray
+    act: np.ndarray  #: (ns,) indices of the active states in the state vector (phi, phi_dot first)
     dtmin: float
+    weight: np.ndarray  #: (na,) 2 for a mode standing for its conjugate pair, else 1 (already in V, Cout)
 
 
 class Start(NamedTuple):
@@ -98,7 +99,7 @@ class Samples(NamedTuple):
 
 NO_MODAL = Modal(False, np.ones(1, dtype=np.complex128), np.ones((1, 1), dtype=np.complex128),
                  np.ones((1, 1), dtype=np.complex128), np.ones(1, dtype=np.complex128),
-                 np.ones((3, 1), dtype=np.complex128), np.zeros(3), np.zeros(1, dtype=np.int64), 1.0)
+                 np.ones((3, 1), dtype=np.complex128), np.zeros(3), np.zeros(1, dtype=np.int64), 1.0, np.ones(1))
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -301,13 +302,18 @@ def _check_modal(md):
     if _CHECKED_MODALS.get(id(md)) is md:
         return
     na = md.lam.shape[0]
+    ns = md.act.shape[0] if isinstance(md.act, np.ndarray) else -1
     _check("lam", md.lam, (na,), np.complex128)
-    for name, a in (("V", md.V), ("Vinv", md.Vinv)):
-        _check(name, a, (na, na), np.complex128)
+    _check("V", md.V, (ns, na), np.complex128)
+    _check("Vinv", md.Vinv, (na, ns), np.complex128)
     _check("beta", md.beta, (na,), np.complex128)
     _check("Cout", md.Cout, (3, na), np.complex128)
     _check("Dout", md.Dout, (3,), np.float64)
-    _check("act", md.act, (na,), np.int64)
+    _check("act", md.act, (ns,), np.int64)
+    _check("weight", md.weight, (na,), np.float64)
+    if md.use and not (na <= ns and ns >= 2 and md.act[0] == 0 and md.act[1] == 1):
+        raise ValueError(f"kernel argument `act` must list phi and phi_dot first, and `lam` at most as many "
+                         f"modes as `act` states, got {na} modes and act = {md.act!r}")
     if md.use and not (np.all((md.act >= 0) & (md.act < NSTATE)) and md.dtmin > 0):
         raise ValueError("kernel argument `act` must index states and `dtmin` be positive")
     if len(_CHECKED_MODALS) > 256:

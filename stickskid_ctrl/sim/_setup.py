@@ -66,7 +66,36 @@ def _modal(params, mode):
     Dout = np.array([gain * d, d_dx, d_dxd], dtype=float)
     w = np.max(np.abs(lam))
     dtmin = 2 * math.pi / w / 32 if np.any(np.abs(lam.imag) > 0) else 1.0 / w / 32
+    keep, weight = conjugate_halves(lam, V, Vinv)
     cplx = functools.partial(np.ascontiguousarray, dtype=np.complex128)
-    modal = _engine.Modal(True, cplx(lam), cplx(V), cplx(Vinv), cplx(Vinv @ B), cplx(Cout), Dout,
-                          np.asarray(act, dtype=np.int64), float(dtmin))
+    modal = _engine.Modal(True, cplx(lam[keep]), cplx(V[:, keep] * weight), cplx(Vinv[keep]),
+                          cplx((Vinv @ B)[keep]), cplx(Cout[:, keep] * weight), Dout,
+                          np.asarray(act, dtype=np.int64), float(dtmin), np.ascontiguousarray(weight))
     return modal, cond
+
+
+def conjugate_halves(lam, V, Vinv):
+    """(indices of the modes to keep, their weights): one mode of each complex-conjugate pair, weight 2.
+
+    For a real state x = V z with z = Vinv x, a pair of exactly conjugate
+    eigenvalues and eigenvectors (as LAPACK returns them for a real matrix)
+    has conjugate rows of Vinv, and so contributes 2 Re(V[:, m] z_m): the
+    kernel propagates only one of the two. (The computed rows of Vinv are
+    conjugate to rounding; a pair is kept whole unless they agree to 1e-12
+    of the row's size.) Real modes are kept whole too (weight 1).
+    """
+    keep, weight, used = [], [], set()
+    for m in range(lam.size):
+        if m in used:
+            continue
+        pair = [j for j in range(m + 1, lam.size) if j not in used and lam[j] == np.conj(lam[m])
+                and np.array_equal(V[:, j], np.conj(V[:, m]))
+                and np.max(np.abs(Vinv[j] - np.conj(Vinv[m]))) <= 1e-12 * np.max(np.abs(Vinv[m]))]
+        if lam[m].imag != 0 and pair:
+            used.add(pair[0])
+            keep.append(m)
+            weight.append(2.0)
+        else:
+            keep.append(m)
+            weight.append(1.0)
+    return np.array(keep, dtype=np.int64), np.array(weight)

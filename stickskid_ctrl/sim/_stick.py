@@ -4,7 +4,10 @@ Private. The caller supplies the modal form of the linear stick model
 (:func:`stickskid_ctrl.model.plant.stick_matrices`): eigenvalues ``lam``,
 eigenvectors ``V`` and ``Vinv``, the input in modal coordinates ``beta``, and
 the outputs T, dx_C, dx_C_dot = Re(Cout z) + Dout U (samples take them from
-the same linear model the phase is propagated with). On a segment where U = U0 + r tau is affine, each
+the same linear model the phase is propagated with). Of a complex-conjugate
+pair of modes only one is kept, its columns of V and Cout doubled (the pair's
+contribution to a real quantity is twice the real part of one of them), so
+that ``lam`` may hold fewer modes than there are active states. On a segment where U = U0 + r tau is affine, each
 mode is z_m(tau) = w_m exp(lam_m tau) + p0_m + p1_m tau. A bound on |T| from
 the modal amplitudes lets whole ramps go by in one evaluation; only where
 the bound reaches mu_s N is T evaluated on a grid of ``dtmin`` (1/32 of the
@@ -51,7 +54,7 @@ def _T_at(tau, md, w, p0, p1, U0, r, na, zt):
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _to_state(md, na, zt, y):
-    for i in range(na):
+    for i in range(md.act.shape[0]):
         acc = 0.0
         for m in range(na):
             acc += (md.V[i, m] * zt[m]).real
@@ -81,7 +84,7 @@ def stick_segment(t, L, y, U0, U1, muN, md, w, p0, p1, zt, cnt):
     r = (U1 - U0) / L
     for m in range(na):
         z0 = 0.0 + 0.0j
-        for i in range(na):
+        for i in range(md.act.shape[0]):
             z0 += md.Vinv[m, i] * y[md.act[i]]
         p1[m] = -beta[m] * r / lam[m]
         p0[m] = (p1[m] - beta[m] * U0) / lam[m]

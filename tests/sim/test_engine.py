@@ -1,5 +1,6 @@
 """The compiled integrator's contract: callable drives in threads and nested runs, non-finite
-values ending a run with a status, the sample grid, and the checks before the kernel reads."""
+values ending a run with a status, the sample grid, the checks before the kernel reads, and
+the shortcuts of its right-hand side and modal form."""
 
 import dataclasses
 import math
@@ -9,8 +10,10 @@ import numpy as np
 import pytest
 
 from stickskid_ctrl import Parameters, Sawtooth, simulate
-from stickskid_ctrl.model.plant import NPACK, PACK_FIELDS, PACK_INDEX, pack
-from stickskid_ctrl.sim import _engine, _output
+from stickskid_ctrl.model.friction import stribeck
+from stickskid_ctrl.model.plant import NPACK, PACK_FIELDS, PACK_INDEX, pack, stick_matrices
+from stickskid_ctrl.sim import _engine, _output, _setup
+from stickskid_ctrl.sim.lti import modal_form
 from stickskid_ctrl.sim.clock import first_sample, last_sample
 
 D = Sawtooth()
@@ -161,3 +164,37 @@ def test_packing_table_fills_every_field_in_order():
     assert v[PACK_INDEX["angular"]] == 1.0 and pack(p, "linear")[PACK_INDEX["angular"]] == 0.0
     q = dataclasses.replace(p, a1=0.0)
     assert pack(q, "linear")[PACK_INDEX["dx_order"]] == 1.0
+
+
+def test_stribeck_curve_is_the_printed_formula_to_the_last_bit_where_the_exponential_is_skipped():
+    # The shortcut g = mu_c for large (V/v_s)^2 must round exactly like the formula, over a wide box
+    # of friction coefficients (mu_c down to 1e-6, mu_s - mu_c up to ten times mu_s) and speeds
+    # around the cut (|V/v_s| up to 60).
+    rng = np.random.default_rng(13)
+    for _ in range(20000):
+        mu_c = 10 ** rng.uniform(-6, 0)
+        mu_s = mu_c + 10 ** rng.uniform(-8, 1) * rng.integers(0, 2)
+        v_s = 10 ** rng.uniform(-6, -1)
+        V = v_s * rng.uniform(-60, 60)
+        assert stribeck(V, mu_c, mu_s, v_s) == mu_c + (mu_s - mu_c) * math.exp(-(V / v_s) ** 2)
+
+
+def test_stick_modal_form_with_one_mode_per_conjugate_pair_rebuilds_the_full_one():
+    # Seeded layers from a wide box (resonances 100 kHz - 2 MHz, damping 1e-3 - 0.1, both modes):
+    # the kept modes, weighted, give the same states and outputs as all modes, to rounding.
+    rng = np.random.default_rng(12)
+    for _ in range(10):
+        w1, w2 = 2 * math.pi * rng.uniform(1e5, 2e6, size=2)
+        z1, z2 = rng.uniform(1e-3, 0.1, size=2)
+        p = dataclasses.replace(Parameters.paper(), a1=1 / w1**2, b1=2 * z1 / w1, a2=1 / w2**2, b2=2 * z2 / w2)
+        mode = ("linear", "angular")[int(rng.integers(2))]
+        A, B, c, d, c_dx, d_dx, act = stick_matrices(p, mode)
+        lam, V, Vinv, _ = modal_form(A)
+        md, _ = _setup._modal(p, mode)
+        assert md.lam.size == lam.size // 2 and np.all(md.weight == 2)  # two oscillatory modes: one of each pair
+        x = rng.normal(size=len(act)) * np.abs(np.diag(V @ V.conj().T)) ** 0.5
+        full = (V @ (Vinv @ x)).real
+        half = (md.V @ (md.Vinv @ x)).real
+        assert np.allclose(half, full, rtol=0, atol=1e-12 * np.abs(full).max())
+        gain = p.stick_force_gain(mode)
+        assert np.isclose((md.Cout[0] @ (md.Vinv @ x)).real, gain * (c @ x), rtol=1e-10, atol=0)
