@@ -130,13 +130,9 @@ def plant_tick(t, t_next, dt_s, U0, U1, y, offset, p, md, cols):
     y is advanced to t_next when ok; not ok: the plant reaches the skid condition in the span, or a
     value goes non-finite (simulate's general path takes the span).
     """
-    na = md.lam.shape[0]
-    w = np.zeros(na, dtype=np.complex128)
-    p0 = np.zeros(na, dtype=np.complex128)
-    p1 = np.zeros(na, dtype=np.complex128)
-    zt = np.zeros(na, dtype=np.complex128)
-    e = np.zeros(na, dtype=np.complex128)
-    E = np.zeros(na, dtype=np.complex128)
+    # the modal work vectors of sim._stick (amplitudes, particular solution, state, exponentials): rows
+    work = np.zeros((6, md.lam.shape[0]), dtype=np.complex128)
+    w, p0, p1, zt, e, E = work[0], work[1], work[2], work[3], work[4], work[5]
     cnt = np.zeros(1)
     t_out, _ = sample_grid(t, t_next, dt_s, 0.0, np.inf)
     L = t_next - t
