@@ -23,7 +23,8 @@ the fit time. The runs go through :func:`stickskid_ctrl.campaign.run_campaign`
 (``--workers``, ``--out`` CSV one row per run, ``--resume``).
 
 Run: ``python benchmarks/identification_coverage.py [--seeds 50] [--part clean|lab|all]
-[--workers N] [--out lab.csv] [--resume]``.
+[--cases delay,all] [--workers N] [--out lab.csv] [--resume]``; ``--summary a.csv b.csv``
+prints the lab table of runs already made (a campaign run in pieces, case by case).
 """
 
 import argparse
@@ -98,41 +99,48 @@ def lab_experiment(case, f_fast, rng):
 
 
 def lab_run(item, rng):
-    """One lab run (a run_campaign task): simulate the record, fit it from the paper prior."""
-    layer, case = item
+    """One lab run (a run_campaign task): simulate the record, fit it from the paper prior.
+
+    The run draws from its own generator, of (layer, case, seed) (`rng`, of
+    its place in the list, is not used): a case run alone (``--cases``)
+    gives the rows it has in the whole campaign."""
+    layer, case, seed = item
+    rng = np.random.default_rng([11, list(LAB_LAYERS).index(layer), LAB_CASES.index(case), seed])
     truth = with_layer_frequencies(Parameters.dynamic(), *LAB_LAYERS[layer])
     truth_fz = np.ravel(truth.layer_frequencies())
     exp = lab_experiment(case, max(truth_fz[0], truth_fz[2]), rng)
     rec = simulate_experiment(truth, exp, seed=int(rng.integers(2**31)))
-    row = {"layer": layer, "case": case}
+    row = {"layer": layer, "case": case, "run": seed}
     try:
         res = identify_piezo(rec, Parameters.paper())
     except ValueError as err:  # a refusal: counted as a failure, its reason kept
-        row.update({f"err_{k}": float("nan") for k in QUANTITIES})
+        row.update({f"{c}_{k}": float("nan") for c in ("err", "z") for k in QUANTITIES})
         row.update({f"cov_{k}": False for k in QUANTITIES})
         row.update(success=False, fit_time=float("nan"), model="refused", message=str(err)[:120])
         return row
     cov = res.covers(truth)
     est = np.ravel(res.params.layer_frequencies())
     row.update({f"err_{k}": float(e / t - 1) for k, e, t in zip(QUANTITIES, est, truth_fz)})
+    # standardised error of ln(value): about N(0, 1) when the intervals are right
+    row.update({f"z_{k}": float(np.log(e / t) * res.estimates[k].value / res.estimates[k].stderr)
+                for k, e, t in zip(QUANTITIES, est, truth_fz)})
     row.update({f"cov_{k}": bool(cov[k]) for k in QUANTITIES})
     row.update(success=bool(res.success), fit_time=float(res.fit_time),
                model=";".join(f"{k}={v}" for k, v in res.model.items()), message=res.message[:120])
     return row
 
 
-def lab_campaign(seeds, workers, out, resume):
+def lab_campaign(seeds, cases, workers, out, resume):
     # seed by seed, so that an interrupted campaign (--resume) has every case equally far
-    items = [(layer, case) for _ in range(seeds) for layer in LAB_LAYERS for case in LAB_CASES]
+    items = [(layer, case, s) for s in range(seeds) for layer in LAB_LAYERS for case in cases]
     rows = run_campaign(lab_run, items, seed=11, workers=workers, out=out, resume=resume)
     lab_summary(rows, seeds)
 
 
 def lab_summary(rows, seeds):
-    """Print the lab table from the rows of lab_run (or of its CSV)."""
-    runs = len(rows) // max(1, len(LAB_LAYERS) * len(LAB_CASES))
-    print(f"\nlab records, {runs} of {seeds} runs per case, paper prior, every nuisance left to detection")
-    print(f"{'layer':<30} {'case':<18} {'max |err| f1 f2 %':>18} {'zeta1 zeta2 %':>14} "
+    """Print the lab table from the rows of lab_run (or of its CSVs)."""
+    print(f"\nlab records, {seeds} seeds per case asked, paper prior, every nuisance left to detection")
+    print(f"{'layer':<30} {'case':<18} {'runs':>4} {'max |err| f1 f2 %':>18} {'zeta1 zeta2 %':>14} "
           f"{'coverage f1 z1 f2 z2 %':>24} {'success %':>9} {'fit s (mean, max)':>18}")
     for layer in LAB_LAYERS:
         for case in LAB_CASES:
@@ -144,9 +152,12 @@ def lab_summary(rows, seeds):
             cov = {k: 100 * np.mean([str(r[f"cov_{k}"]) == "True" for r in sel]) for k in QUANTITIES}
             ok = 100 * np.mean([str(r["success"]) == "True" for r in sel])
             t = [float(r["fit_time"]) for r in sel if r["model"] != "refused"] or [np.nan]
-            print(f"{layer:<30} {case:<18} {err['f1']:8.3f} {err['f2']:8.3f} {err['zeta1']:6.2f} {err['zeta2']:6.2f}"
-                  f"  {cov['f1']:5.0f} {cov['zeta1']:4.0f} {cov['f2']:4.0f} {cov['zeta2']:4.0f}   {ok:7.0f}"
-                  f"   {np.mean(t):7.2f} {np.max(t):7.2f}")
+            print(f"{layer:<30} {case:<18} {len(sel):4d} {err['f1']:8.3f} {err['f2']:8.3f} {err['zeta1']:6.2f} "
+                  f"{err['zeta2']:6.2f}  {cov['f1']:5.0f} {cov['zeta1']:4.0f} {cov['f2']:4.0f} {cov['zeta2']:4.0f}"
+                  f"   {ok:7.0f}   {np.mean(t):7.2f} {np.max(t):7.2f}")
+    for r in rows:
+        if str(r["success"]) != "True":
+            print(f"  not a success: {r['layer']}, {r['case']}, run {r.get('run', '?')}: {r['message']}")
 
 
 def main():
@@ -156,17 +167,26 @@ def main():
     ap.add_argument("--workers", type=int, default=None, help="worker processes of the lab part (default: every core)")
     ap.add_argument("--out", default=None, help="CSV of the lab runs, one row per run")
     ap.add_argument("--resume", action="store_true", help="keep the runs already in --out")
-    ap.add_argument("--summary", metavar="CSV", help="only print the lab table of a (partial) CSV of lab runs")
+    ap.add_argument("--cases", default=",".join(LAB_CASES),
+                    help=f"lab cases to run, comma-separated among: {', '.join(LAB_CASES)}")
+    ap.add_argument("--summary", metavar="CSV", nargs="+", help="only print the lab table of CSVs of lab runs")
     args = ap.parse_args()
     n = args.seeds
     if args.summary:
-        with open(args.summary, newline="") as fh:
-            lab_summary(list(csv.DictReader(fh)), n)
+        rows = []
+        for path in args.summary:
+            with open(path, newline="") as fh:
+                rows += list(csv.DictReader(fh))
+        lab_summary(rows, n)
         return
     if args.part in ("clean", "all"):
         clean_campaigns(n)
     if args.part in ("lab", "all"):
-        lab_campaign(n, args.workers, args.out, args.resume)
+        cases = [c.strip() for c in args.cases.split(",")]
+        bad = [c for c in cases if c not in LAB_CASES]
+        if bad:
+            ap.error(f"--cases {bad} not among {LAB_CASES}")
+        lab_campaign(n, cases, args.workers, args.out, args.resume)
 
 
 def clean_campaigns(n):

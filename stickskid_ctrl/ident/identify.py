@@ -20,8 +20,9 @@ and a sensor low-pass per signal, coloured noise. The fit,
    the model with the nuisances known or diagnosed, in the logarithms of
    the layer values, every channel weighted by its innovation standard
    deviation (re-estimated).
-4. **When the model does not explain the data** (residuals far from white
-   or a fit below 50 %) and some nuisance was left to detection
+4. **When the model does not explain the data** (residuals far from white:
+   a Ljung-Box p below 1e-4 / m on one of m signals, a family-wise level of
+   1e-4 per fit; or a fit below 50 %) and some nuisance was left to detection
    (``"auto"``), the fit is repeated with every such nuisance, the noise
    models are chosen by BIC from its residuals and it is repeated again;
    then each nuisance whose Wald test does not reject zero at the 0.1 %
@@ -84,8 +85,16 @@ __all__ = [
 _KEEP_LEVEL = 1e-3
 #: Most model runs of a fit on the way to the model kept.
 _QUICK_NFEV = 40
-#: A channel the model explains: Ljung-Box p above this and an NRMSE fit above 50 %.
+#: Family-wise level of the whiteness tests of one fit: a fit the model explains is called
+#: unexplained with probability at most this (Bonferroni: each of m signals is tested at
+#: _WHITE_P / m, see _explains). A false alarm is the white noise itself failing the test,
+#: rare but not impossible (p <= 1.2e-5 on 20 lags: once in about 80,000 signals).
 _WHITE_P = 1e-4
+
+
+def _explains(p_value, fit_percent, m):
+    """A channel the model explains: Ljung-Box p above _WHITE_P / m (m signals) and an NRMSE fit above 50 %."""
+    return p_value >= _WHITE_P / m and fit_percent > 50.0
 
 
 # ================================================================ fitting
@@ -123,7 +132,7 @@ def _unexplained(prob, theta, lags):
     for i, n in enumerate(prob.names):
         w, _, lo = inn[n]
         d = residual_diagnostics(n, w, prob.u[lo:prob.n_fit], lags)
-        if d.p_value < _WHITE_P or not nrmse_fit(prob.Y[lo:prob.n_fit, i], pred[lo:prob.n_fit, i]) > 50.0:
+        if not _explains(d.p_value, nrmse_fit(prob.Y[lo:prob.n_fit, i], pred[lo:prob.n_fit, i]), len(prob.names)):
             out.append(n)
     return out
 
@@ -460,7 +469,7 @@ def _result(prob, res, nfev, data, est, validation, fit, p0, diagnosis, lags, wa
     simulated, simulated_val, fit_est, fit_val, inn = _fits(prob, theta, data, est, validation)
     diagnostics = {n: residual_diagnostics(n, inn[n][0], est.U[inn[n][2]:], lags) for n in names}
     noise_std = {n: float(np.std(inn[n][1][inn[n][2]:])) for n in names}
-    unexplained = [n for n in names if diagnostics[n].p_value < _WHITE_P or not fit_est[n] > 50.0]
+    unexplained = [n for n in names if not _explains(diagnostics[n].p_value, fit_est[n], len(names))]
     success, message = _verdict(res, np.sqrt(np.diag(cov)), unexplained, p_fit, data.sample_rate, prob.spec)
     return PiezoIdentification(
         a1=p_fit.a1, b1=p_fit.b1, a2=p_fit.a2, b2=p_fit.b2, q31=p_fit.q31, q33=p_fit.q33,

@@ -16,8 +16,6 @@ these formulas once: the synthetic lab records
 Examples
 --------
 >>> import numpy as np
-
-from ._lsq import lstsq_tall, matvec
 >>> A, B, C = sensor_filter(1e-7, 1)       # a first-order sensor, 1.59 MHz
 >>> float(-C @ np.linalg.solve(A, B))      # unit static gain
 1.0
@@ -210,12 +208,19 @@ class Sensor:
 def sensed(t_fine, y, t, sensor):
     """What `sensor` logs at times `t` of the signal y sampled at t_fine (uniform, from rest at t_fine[0]).
 
-    The low-pass runs on the fine grid with y linear between its samples (a
-    first-order hold: error about (w h)^2 / 12, 3e-5 at 1 MHz for h = 12.5
-    ns), the delay by a cubic spline between them (error about (w h)^4 / 384).
+    The low-pass runs on the fine grid, exact for a signal linear between
+    its samples (first-order hold). Joining the samples by lines loses
+    (w h)^2 / 12 of a sinusoid's amplitude at w (the line's mean over a step
+    misses h^2 y'' / 12: 4e-4 at 870 kHz for h = 12.5 ns, a bias of that
+    size on the damping a fit infers from the peak); the samples are
+    corrected by that term first, ``y - (y[k+1] - 2 y[k] + y[k-1]) / 12``,
+    which leaves about (w h)^4 / 90 (2e-7). The delay is a cubic spline
+    between the samples (error about (w h)^4 / 384).
     """
     if sensor.bandwidth != math.inf:
         # the low-pass on the fine grid, the signal taken linear between fine samples, from rest
+        y = np.asarray(y, dtype=float).copy()
+        y[1:-1] -= (y[2:] - 2.0 * y[1:-1] + y[:-2]) / 12.0
         h = t_fine[1] - t_fine[0]  # time in fine steps keeps the coefficients O(1)
         A, B, C = sensor_filter(1.0 / (2 * math.pi * sensor.bandwidth * h), sensor.order)
         num, den = scipy.signal.ss2tf(A, B[:, None], C[None, :], np.zeros((1, 1)))
