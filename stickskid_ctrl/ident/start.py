@@ -124,7 +124,7 @@ def _cost(est, n_est, fit, c, spec, scale, delays, refine):
     if refine:  # a few model runs: the delays (and the layer) settle near the candidate
         theta = least_squares_fit(prob, theta, 30, passes=1, jac="2-point")[0].x
         prob.scale = scale  # (the fit re-weights; costs compare at the same weights)
-    return float(np.sum(prob.residual(theta) ** 2)), prob.delays(theta)
+    return float(np.sum(prob.residual(theta) ** 2)), prob.delays(theta), prob.params(theta)
 
 
 def best_start(est, n_est, fit, candidates, expanded, spec, diagnosis, delay_free):
@@ -135,7 +135,10 @@ def best_start(est, n_est, fit, candidates, expanded, spec, diagnosis, delay_fre
     the signals whose delay is neither known nor ruled out), the best alias and
     the best candidate below Nyquist are compared again with a delay per signal
     fitted to each: a delay's phase lag is what an alias fakes. If the one
-    below wins, the fit goes on with the delays; otherwise the refusal stands.
+    below wins or ties, or the alias's refinement itself comes below Nyquist
+    (a delay of about a sample, which the whole-sample look misses when a
+    spare numerator tap takes it up), the fit goes on with the delays;
+    otherwise the refusal stands.
     """
     fs = est.sample_rate
     scale = np.std(np.column_stack([est.signals[n] for n in est.signal_names]), axis=0)
@@ -152,8 +155,9 @@ def best_start(est, n_est, fit, candidates, expanded, spec, diagnosis, delay_fre
         lagged = dataclasses.replace(spec, delay_fit=tuple(dict.fromkeys(spec.delay_fit + tuple(delay_free))))
         start = {n: float(max(diagnosis.delay.get(n, 0), 0.5)) for n in delay_free}
         i_in = min(inband, key=lambda i: costs[i])
-        c_alias, _ = _cost(est, n_est, fit, candidates[best], lagged, scale, start, True)
-        c_in, _ = _cost(est, n_est, fit, candidates[i_in], lagged, scale, start, True)
-        if c_in < c_alias:
+        c_alias, _, p_alias = _cost(est, n_est, fit, candidates[best], lagged, scale, start, True)
+        c_in = _cost(est, n_est, fit, candidates[i_in], lagged, scale, start, True)[0]
+        # the alias loses, ties (the two refined to one model), or left Nyquist on the way
+        if c_in <= c_alias or max(finite_freqs(p_alias), default=0.0) < fs / 2:
             return candidates[i_in], lagged
     raise ValueError(alias_refusal(max(above(best)), fs, diagnosis, 1.0 / fs))

@@ -140,11 +140,15 @@ def test_record_that_does_not_start_at_rest():
 OTHER_LAYER = with_layer_frequencies(Parameters.dynamic(), 870e3, 0.012, 280e3, 0.02)
 
 
-@pytest.mark.parametrize("layer, delay", [(LAYER, 0.4e-6), (OTHER_LAYER, 0.24e-6)], ids=["2 samples", "1.2 samples"])
-def test_delayed_record_is_fitted_not_called_an_alias(layer, delay):
-    # 2 samples: seen before the fit; 1.2 samples on a faster layer: too little for the
-    # whole-sample look, and without a delay an alias above Nyquist fits best
-    rec = simulate_experiment(layer, Experiment(duration=0.6e-3, sensor=Sensor(delay=delay)), seed=3)
+@pytest.mark.parametrize("layer, delay, duration, seed", [(LAYER, 0.4e-6, 0.6e-3, 3),
+                                                         (OTHER_LAYER, 2.074525568882674e-07, 1e-3, 1635070161)],
+                         ids=["2 samples", "1.04 samples"])
+def test_delayed_record_is_fitted_not_called_an_alias(layer, delay, duration, seed):
+    # 2 samples: seen before the fit. 1.04 samples on a faster layer (a record of the lab
+    # benchmark once refused as an alias at 5.87 MHz): a spare numerator tap takes the delay
+    # up, so the whole-sample look sees none and, without a delay, the alias one sample rate
+    # up fits best; given a delay too, the alias refines onto the resonance below Nyquist
+    rec = simulate_experiment(layer, Experiment(duration=duration, sensor=Sensor(delay=delay)), seed=seed)
     res = identify_piezo(rec, Parameters.paper())
     assert res.success, res.message
     _check_layer(res, layer)
