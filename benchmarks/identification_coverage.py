@@ -29,15 +29,22 @@ prints the lab table of runs already made (a campaign run in pieces, case by cas
 
 import argparse
 import csv
+import os
 import time
 
-import numpy as np
+# one BLAS thread per process (the workers are the parallelism): the trust-region's SVDs of
+# the Jacobian, 1 ms alone, wait 0.3 s for their threads on a loaded machine
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from stickskid_ctrl import Parameters
-from stickskid_ctrl.campaign import run_campaign
-from stickskid_ctrl.ident.experiment import Excitation, Experiment, simulate_experiment, with_layer_frequencies
-from stickskid_ctrl.ident.identify import identify_piezo
-from stickskid_ctrl.ident.nuisance import Sensor
+import numpy as np  # noqa: E402
+
+from stickskid_ctrl import Parameters  # noqa: E402
+from stickskid_ctrl.campaign import run_campaign  # noqa: E402
+from stickskid_ctrl.ident.experiment import (Excitation, Experiment, simulate_experiment,  # noqa: E402
+                                             with_layer_frequencies)
+from stickskid_ctrl.ident.identify import identify_piezo  # noqa: E402
+from stickskid_ctrl.ident.nuisance import Sensor  # noqa: E402
 
 NAMES = ("a1", "b1", "a2", "b2")
 

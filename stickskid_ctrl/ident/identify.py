@@ -26,7 +26,8 @@ and a sensor low-pass per signal, coloured noise. The fit,
    (``"auto"``), the fit is repeated with every such nuisance, the noise
    models are chosen by BIC from its residuals and it is repeated again;
    then each nuisance whose Wald test does not reject zero at the 0.1 %
-   level is dropped and the model refitted.
+   level is dropped and the model refitted, and each sensor found is made
+   second order where the data fit that better (the same parameter count).
 5. **Uncertainty**: cov = s^2 (J^T J)^-1 from the Jacobian at the optimum;
    95 % intervals exp(ln v +- 1.96 se); NRMSE fit per channel on the
    estimation part and on held-out validation data; residual whiteness
@@ -220,6 +221,30 @@ def _with_noise_models(est, n_est, fit, spec, prob, res, opts, max_nfev):
     return _fit(est, n_est, fit, dataclasses.replace(spec, ar=ar), start[:3] + (refl,), max_nfev, quick=True)
 
 
+def _sensor_orders(est, n_est, fit, opts, prob, res, max_nfev):
+    """The order of each detected sensor (fitted first order): second where the data say so.
+
+    First order and the Butterworth second order hold one parameter each (the
+    bandwidth), so BIC and the likelihood ratio both reduce to the residual
+    sums: each signal's sensor becomes second order when its whitened residual
+    sum is smaller so (the layer refitted with every detected sensor second
+    order). Returns (problem, result, nfev)."""
+    auto = [n for n, o in prob.spec.sensor_fit.items() if n in opts["sensor_auto"] and o == 1]
+    if not auto:
+        return prob, res, 0
+    spec2 = dataclasses.replace(prob.spec, sensor_fit={**prob.spec.sensor_fit, **{n: 2 for n in auto}})
+    prob2, res2, nfev = _fit(est, n_est, fit, spec2, _values(prob, res.x), max_nfev, quick=True)
+    inn1, inn2 = prob.innovations(res.x), prob2.innovations(res2.x)
+    second = [n for n in auto if np.sum(inn2[n][0] ** 2) < np.sum(inn1[n][0] ** 2)]
+    if not second:
+        return prob, res, nfev
+    if len(second) == len(auto):
+        return prob2, res2, nfev
+    mixed = dataclasses.replace(prob.spec, sensor_fit={**prob.spec.sensor_fit, **{n: 2 for n in second}})
+    prob3, res3, more = _fit(est, n_est, fit, mixed, _values(prob2, res2.x), max_nfev, quick=True)
+    return prob3, res3, nfev + more
+
+
 def _fit_with_nuisances(est, n_est, fit, opts, spec, start, max_nfev, lags):
     """Steps 3 and 4 of the module docstring. Returns (problem, result, nfev).
 
@@ -250,6 +275,8 @@ def _fit_with_nuisances(est, n_est, fit, opts, spec, start, max_nfev, lags):
         prob, res, more = _fit(est, n_est, fit, pruned, _values(prob, res.x), max_nfev, quick=True)
         nfev += more
         final = False
+    prob, res, more = _sensor_orders(est, n_est, fit, opts, prob, res, max_nfev)
+    nfev += more
     if not final:
         prob, res, more = _fit(est, n_est, fit, prob.spec, _values(prob, res.x), max_nfev)
         nfev += more
@@ -386,9 +413,10 @@ def identify_piezo(data, params=None, *, fit=None, gains=False, holdout=0.3, val
         ones from the sidecar), none, estimated, or known (one value for
         every signal, or signal -> s).
     sensor : {"auto", "none"} or {1, 2} or dict
-        Sensor low-pass per signal: detected as first order (known ones
-        from the sidecar), none, estimated with that order, or known
-        (signal -> (bandwidth Hz, order)).
+        Sensor low-pass per signal: detected (known ones from the
+        sidecar), its order, first or second, the one the data fit better;
+        none; estimated with that order; or known (signal -> (bandwidth
+        Hz, order)).
     noise : {"auto", "white"} or int
         The noise model: an AR model per signal whose order BIC picks when
         the noise is coloured, white, or AR of that order on every signal.

@@ -202,6 +202,21 @@ def test_sensor_bandwidth_on_request():
         assert e.ci95[0] < 2e6 < e.ci95[1] or abs(math.log(e.value / 2e6)) < 4 * e.stderr / e.value, n
 
 
+@pytest.mark.parametrize("order", [1, 2])
+def test_sensor_order_is_decided_by_the_data(order):
+    # nothing said about the sensor: found, and its order the one the data fit better. On dx_C
+    # (640 kHz, a third of the 2 MHz bandwidth) the orders differ by far more than the noise:
+    # the first-order gain loses x^2 / 2 = 5 % at x = f / fc, the Butterworth x^4 / 2 = 0.5 %.
+    # (On dz, at 410 kHz, a Butterworth is a delay of sqrt(2) tau to 1e-3: either may hold it.)
+    rec = simulate_experiment(LAYER, Experiment(duration=0.4e-3, sensor=Sensor(bandwidth=2e6, order=order)), seed=3)
+    res = identify_piezo(rec, Parameters.paper())
+    assert res.success, res.message
+    assert res.model["sensor"]["dx_C"] == f"estimated, order {order}"
+    _check_layer(res, LAYER)
+    e = res.nuisances["bandwidth[dx_C]"]
+    assert abs(math.log(e.value / 2e6)) < 4 * e.stderr / e.value
+
+
 def test_sidecar_lab_fields_round_trip_and_are_used(tmp_path):
     sensors = {"dx_C": Sensor(delay=0.4e-6), "dz": Sensor(delay=0.4e-6, bandwidth=2e6, order=2)}
     rec = simulate_experiment(LAYER, Experiment(duration=0.6e-3, sensor=sensors), seed=3)
