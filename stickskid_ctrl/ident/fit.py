@@ -35,6 +35,8 @@ MAX_TAU_SAMPLES = 5.0
 # A sensor time constant below this (samples) is taken as none: its effect,
 # about a delay of that many samples, is far below any noise.
 _TAU_NONE = 1e-3
+# Responses kept by Problem.deterministic (the point of a Jacobian and a few steps).
+_CACHED = 4
 
 
 @dataclass(frozen=True)
@@ -122,6 +124,9 @@ class Problem:
             self.slots[("ar", n)] = slice(k, k + p)
             k += p
         self.size = k
+        # entries of theta the response depends on: the layer's, delays, sensors (the AR ones last)
+        self.n_response = n_layer + len(spec.delay_fit) + len(spec.sensor_fit)
+        self._cache = {}
         self.n_layer = linear_model(base, self.cond, self.names)[0].shape[0]
         self.trend = trend_basis(record.t, t_ref)
         self.bounds = (np.full(k, -np.inf), np.full(k, np.inf))
@@ -180,7 +185,22 @@ class Problem:
         return p + math.ceil(self.spec.delay_fixed.get(name, 0.0))
 
     def deterministic(self, theta):
-        """The model's response from rest (N, signals) and the columns of the linear terms (N, signals, q)."""
+        """The model's response from rest (N, signals) and the columns of the linear terms (N, signals, q).
+
+        Kept for the last few thetas by their layer, delay and sensor entries: the noise
+        models' entries only whiten, so the Jacobian's columns of those entries and the
+        innovations of a theta just fitted reuse the response (the arrays are not to be
+        written to)."""
+        key = theta[:self.n_response].tobytes()
+        hit = self._cache.get(key)
+        if hit is None:
+            hit = self._deterministic(theta)
+            if len(self._cache) >= _CACHED:
+                self._cache.pop(next(iter(self._cache)))
+            self._cache[key] = hit
+        return hit
+
+    def _deterministic(self, theta):
         p = self.params(theta)
         taus = {n: (tau * self.ts, order) for n, (tau, order) in self.sensors(theta).items()}
         A, B, C = measurement_model(p, self.cond, self.names, taus)
