@@ -1,13 +1,18 @@
 """Shared fixtures: named plants drawn from the wide box of plausible devices."""
 
 import dataclasses
+import os
 from types import SimpleNamespace
 
-import pytest
+# one BLAS thread: the fits' small factorisations (an SVD of a 4000 x 10 Jacobian, 1 ms alone)
+# wait up to 0.3 s for their threads when other processes hold the cores; set before numpy loads
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from stickskid_ctrl import Parameters
-from stickskid_ctrl.ident.experiment import with_layer_frequencies
-from stickskid_ctrl.positioning.controller import PositioningController
+import pytest  # noqa: E402
+
+from stickskid_ctrl import Parameters  # noqa: E402
+from stickskid_ctrl.ident.experiment import with_layer_frequencies  # noqa: E402
+from stickskid_ctrl.positioning.controller import PositioningController  # noqa: E402
 
 
 def _plant(f1, z1, f2, z2, **fields):

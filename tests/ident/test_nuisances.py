@@ -191,8 +191,15 @@ def test_offset_and_drift_are_estimated():
             assert abs(e.value - truth) < 4 * e.stderr, (n, what)
 
 
-def test_sensor_bandwidth_on_request():
-    rec = _record(bandwidth=2e6)
+@pytest.fixture(scope="module")
+def sensor_records():
+    """Records of LAYER through a 2 MHz sensor of each order (0.4 ms: 26 decay times of 410 kHz)."""
+    return {order: simulate_experiment(LAYER, Experiment(duration=0.4e-3, sensor=Sensor(bandwidth=2e6, order=order)),
+                                       seed=3) for order in (1, 2)}
+
+
+def test_sensor_bandwidth_on_request(sensor_records):
+    rec = sensor_records[1]
     res = identify_piezo(rec, Parameters.paper(), sensor=1, initial="rest", trend="none", delay="none",
                          noise="white")
     assert res.success, res.message
@@ -203,13 +210,13 @@ def test_sensor_bandwidth_on_request():
 
 
 @pytest.mark.parametrize("order", [1, 2])
-def test_sensor_order_is_decided_by_the_data(order):
-    # nothing said about the sensor: found, and its order the one the data fit better. On dx_C
-    # (640 kHz, a third of the 2 MHz bandwidth) the orders differ by far more than the noise:
-    # the first-order gain loses x^2 / 2 = 5 % at x = f / fc, the Butterworth x^4 / 2 = 0.5 %.
-    # (On dz, at 410 kHz, a Butterworth is a delay of sqrt(2) tau to 1e-3: either may hold it.)
-    rec = simulate_experiment(LAYER, Experiment(duration=0.4e-3, sensor=Sensor(bandwidth=2e6, order=order)), seed=3)
-    res = identify_piezo(rec, Parameters.paper())
+def test_sensor_order_is_decided_by_the_data(order, sensor_records):
+    # nothing said about the sensor (the other nuisances ruled out, to keep the fit short):
+    # found, and its order the one the data fit better. On dx_C (640 kHz, a third of the 2 MHz
+    # bandwidth) the orders differ by far more than the noise: the first-order gain loses
+    # x^2 / 2 = 5 % at x = f / fc, the Butterworth x^4 / 2 = 0.5 %.
+    rec = sensor_records[order]
+    res = identify_piezo(rec, Parameters.paper(), initial="rest", trend="none", delay="none", noise="white")
     assert res.success, res.message
     assert res.model["sensor"]["dx_C"] == f"estimated, order {order}"
     _check_layer(res, LAYER)
