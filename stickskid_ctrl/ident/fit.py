@@ -268,8 +268,15 @@ class Problem:
         return out
 
 
-def least_squares_fit(problem, theta, max_nfev, passes=3, jac="3-point"):
+def least_squares_fit(problem, theta, max_nfev, passes=6, jac="3-point"):
     """Minimise the problem's residual, re-weighting each signal by its innovation rms (up to `passes` times).
+
+    The passes go on until the weights settle (within 2 %): the covariance
+    s^2 (J^T J)^-1 pools the signals' residuals, which holds only when each
+    is weighted by its own noise. Weights of the start's misfit (a delay
+    started samples off: 30 times the noise on one signal, 3 on the other)
+    left the intervals of one mode 4 times too wide and the other's too
+    narrow.
 
     Returns
     -------
@@ -288,6 +295,6 @@ def least_squares_fit(problem, theta, max_nfev, passes=3, jac="3-point"):
         theta = res.x
         inn = problem.innovations(theta)
         problem.scale = np.maximum([np.sqrt(np.mean(inn[n][0] ** 2)) for n in problem.names], 1e-300)
-        if np.allclose(problem.scale, s, rtol=0.02):
+        if np.allclose(problem.scale, s, rtol=0.02, atol=0.0):  # (scales of 1e-10 m: no absolute floor)
             break
     return res, nfev

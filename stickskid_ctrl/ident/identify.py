@@ -457,7 +457,8 @@ def identify_piezo(data, params=None, *, fit=None, gains=False, holdout=0.3, val
     expanded = check_modes(mode_assignments(chan, names), fit, params, fs, est.duration)
     candidates = [candidate(params, cond, fit, gains, chan, names, pair, fs) for pair in expanded]
     spec = first_spec(opts, diagnosis, names)
-    p0, spec = best_start(est, n_est, fit, candidates, expanded, spec, diagnosis, opts["delay_auto"])
+    delay_free = tuple(opts["delay_fit"]) + tuple(opts["delay_auto"])  # (not known, not ruled out)
+    p0, spec = best_start(est, n_est, fit, candidates, expanded, spec, diagnosis, delay_free)
 
     # 3-4: the fit, with the nuisances the data demand
     start = (p0, dict(diagnosis.delayed), {}, {})
