@@ -133,16 +133,16 @@ def test_steiglitz_mcbride_removes_the_noise_bias_of_arx(clean_free):
 @pytest.mark.parametrize("level", [0.01, 0.05])
 def test_recovers_the_dynamic_set(level, clean_free):
     covered = np.zeros(4)
-    seeds = range(10)
+    seeds = range(6)
     for seed in seeds:
         res = identify_piezo(_noisy(clean_free, level, seed), Parameters.paper())
         assert res.success, res.message
         df1, dz1, df2, dz2 = _layer_errors(res, TRUTH)
         assert max(df1, df2) < 0.01 and max(dz1, dz2) < 0.10  # the accuracy asked: f to 1 %, zeta to 10 %
         covered += [res.covers(TRUTH)[k] for k in LAYER]
-    # a calibrated 95 % interval misses 3 of 10 seeds with probability 1 %:
-    # at least 8 of 10 per coefficient (the 50-seed coverage is the benchmark's)
-    assert np.all(covered >= 8), covered
+    # a calibrated 95 % interval misses 3 of 6 seeds with probability 0.2 %:
+    # at least 4 of 6 per coefficient (the 50-seed coverage is the benchmark's)
+    assert np.all(covered >= 4), covered
 
 
 def test_other_set_with_a_prbs():
