@@ -23,8 +23,9 @@ the fit time. The runs go through :func:`stickskid_ctrl.campaign.run_campaign`
 (``--workers``, ``--out`` CSV one row per run, ``--resume``).
 
 Run: ``python benchmarks/identification_coverage.py [--seeds 50] [--part clean|lab|all]
-[--cases delay,all] [--workers N] [--out lab.csv] [--resume]``; ``--summary a.csv b.csv``
-prints the lab table of runs already made (a campaign run in pieces, case by case).
+[--cases delay,all] [--workers N] [--out lab.csv] [--resume]``; ``--summary a.csv b.csv
+[--markdown]`` prints the lab table of runs already made (a campaign run in pieces, case by
+case), with ``--markdown`` also as the tables of docs/benchmarks.md and README.
 """
 
 import argparse
@@ -167,6 +168,41 @@ def lab_summary(rows, seeds):
             print(f"  not a success: {r['layer']}, {r['case']}, run {r.get('run', '?')}: {r['message']}")
 
 
+def lab_markdown(rows):
+    """The lab table in Markdown: per layer and case (the whole one), then per case over both layers."""
+    def stats(sel):
+        ok = [r for r in sel if r["model"] != "refused"]
+        err = {k: (100 * max(abs(float(r[f"err_{k}"])) for r in ok) if len(ok) == len(sel) else np.inf)
+               for k in QUANTITIES}
+        cov = {k: 100 * np.mean([str(r[f"cov_{k}"]) == "True" for r in sel]) for k in QUANTITIES}
+        succ = sum(str(r["success"]) == "True" for r in sel)
+        t = np.mean([float(r["fit_time"]) for r in ok]) if ok else np.nan
+        return err, cov, succ, t
+
+    print("\n| layer | case | runs | worst error f1, f2 | worst error ζ1, ζ2 | coverage f1, ζ1, f2, ζ2 | success | fit (mean) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for layer in LAB_LAYERS:
+        for case in LAB_CASES:
+            sel = [r for r in rows if r["layer"] == layer and r["case"] == case]
+            if sel:
+                err, cov, succ, t = stats(sel)
+                print(f"| {layer} | {case} | {len(sel)} | {err['f1']:.3f}, {err['f2']:.3f} % | {err['zeta1']:.2f}, "
+                      f"{err['zeta2']:.2f} % | {cov['f1']:.0f}, {cov['zeta1']:.0f}, {cov['f2']:.0f}, "
+                      f"{cov['zeta2']:.0f} % | {succ}/{len(sel)} | {t:.1f} s |")
+    print("\n| case | runs (seeds x layers) | worst error f / ζ | lowest coverage f / ζ | success |")
+    print("|---|---|---|---|---|")
+    for case in LAB_CASES:
+        sel = [r for r in rows if r["case"] == case]
+        if sel:
+            parts = [stats([r for r in sel if r["layer"] == layer]) for layer in LAB_LAYERS]
+            ef = max(max(p[0]["f1"], p[0]["f2"]) for p in parts)
+            ez = max(max(p[0]["zeta1"], p[0]["zeta2"]) for p in parts)
+            cf = min(min(p[1]["f1"], p[1]["f2"]) for p in parts)
+            cz = min(min(p[1]["zeta1"], p[1]["zeta2"]) for p in parts)
+            succ = sum(p[2] for p in parts)
+            print(f"| {case} | {len(sel)} | {ef:.3f} % / {ez:.2f} % | {cf:.0f} % / {cz:.0f} % | {succ}/{len(sel)} |")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=50)
@@ -177,6 +213,7 @@ def main():
     ap.add_argument("--cases", default=",".join(LAB_CASES),
                     help=f"lab cases to run, comma-separated among: {', '.join(LAB_CASES)}")
     ap.add_argument("--summary", metavar="CSV", nargs="+", help="only print the lab table of CSVs of lab runs")
+    ap.add_argument("--markdown", action="store_true", help="with --summary: also the tables in Markdown")
     args = ap.parse_args()
     n = args.seeds
     if args.summary:
@@ -185,6 +222,8 @@ def main():
             with open(path, newline="") as fh:
                 rows += list(csv.DictReader(fh))
         lab_summary(rows, n)
+        if args.markdown:
+            lab_markdown(rows)
         return
     if args.part in ("clean", "all"):
         clean_campaigns(n)
