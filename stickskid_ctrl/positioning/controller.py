@@ -16,12 +16,16 @@ voltage alone (fine) and finally holds:
   control, Rakotondrabe): the amplitude falls with the remaining distance,
   the frequency stays at its maximum (the settling budget counts steps at
   full frequency). Long runs are sent as one chunk, the last three periods
-  one by one, re-planned with what the observer learnt. No amplitude goes
-  below the *floor*, the model's skid threshold times
+  one by one, re-planned with what the observer learnt; when no n lands
+  exactly, the nearer of n - 1 full steps and n at the floor. No amplitude
+  goes below the *floor*, the model's skid threshold times
   ``1 + threshold_margin``: the threshold scales as mu_s N / q33, and the
-  margin covers the plant's uncertainty. A distance shorter than a step at
-  the floor is covered by one step at the floor when the overshoot lands
-  in the fine window, else by a step back then one forward.
+  margin covers the plant's uncertainty; lowered where the model's step
+  is half the stick travel when a floor step would not fit in the fine
+  window, and raised 15 % when steps near it go missing (the estimate in
+  stick moved by under half the steps planned). A distance shorter than a
+  step at the floor is covered by one step at the floor when the overshoot
+  lands in the fine window, else by a step back sized so that the next lands.
 * **fine**: a PI in velocity form (so no windup: it integrates the applied
   voltage, clamped to ``u_range``) on the observer's estimate, designed on
   the linear stick model by :func:`design_fine_loop`; the voltage moves as
@@ -96,7 +100,8 @@ class PositioningController:
         The lowest amplitude used is the model's skid threshold times
         ``1 + threshold_margin`` (default 0.75: the threshold scales as
         mu_s N / q33, and N +-30 %, mu_s +-20 %, q33 +-10 % move it by up to
-        1.3 * 1.2 / 0.9 = 1.73).
+        1.3 * 1.2 / 0.9 = 1.73); lower when a step there would not fit in
+        half the stick travel (see the module's notes).
     bandwidth : float
         Fine-loop crossover (Hz), default 300 Hz (see :func:`design_fine_loop`).
     control_period : float
