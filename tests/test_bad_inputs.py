@@ -20,6 +20,7 @@ import pytest
 from stickskid_ctrl import Parameters, PlantState, PositioningController, PositionSensor, Sawtooth, simulate
 from stickskid_ctrl.cli import main
 from stickskid_ctrl.ident.dataio import RecordFormatError, ResponseRecord, read_record, write_record
+from stickskid_ctrl.sim import _setup, _stick
 
 P = Parameters.dynamic()
 D = Sawtooth()
@@ -311,3 +312,33 @@ def test_cli_ctrl_c_ends_with_one_line_and_keeps_the_rows(tmp_path):
     assert len(lines) > 100 and all(line.count(",") == 10 for line in lines)
     t = np.array([float(line.split(",")[0]) for line in lines[1:]])
     assert np.allclose(np.diff(t), D.period, rtol=1e-9)  # period ends, none lost or repeated
+
+
+# ------------------------------------------------------------------ the step budget bounds every loop
+def test_the_exact_stick_path_stops_at_the_step_budget():
+    # a layer so fast that its grid of dtmin (1/32 of the fastest modal period) would hold 1e20
+    # points per ramp, and a bound of |T| that never clears mu_s N: the loop must stop at `limit`
+    p, md = _setup.setup(P, "linear", D.u_max, "linear", False)
+    md = md._replace(dtmin=1e-28)
+    na = md.lam.shape[0]
+    y = np.zeros(5)
+    y[md.act] = 1e-4 * np.arange(1, na + 1)  # a state off rest: the modes' bound exceeds |T| itself
+    w, p0, p1, zt = (np.zeros(na, dtype=np.complex128) for _ in range(4))
+    cnt = np.zeros(1)
+    _stick.stick_segment(0.0, 1e-8, y, 0.0, 0.0, 1e300, md, w, p0, p1, zt, cnt, 10)  # compile; no crossing
+    bound0 = max(abs(md.Dout[0] * 0.0 + (md.Cout[0] @ p0).real), 0.0) + np.sum(np.abs(md.Cout[0] * w))
+    T0 = abs((md.Cout[0] @ (w + p0)).real)
+    assert bound0 > (1 + 1e-9) * T0  # so a mu_s N between them keeps the loop on the fine grid
+    cnt[0] = 0.0
+    tau, event, _ = _stick.stick_segment(0.0, 1e-4, y, 0.0, 0.0, 0.5 * (T0 + bound0), md, w, p0, p1, zt, cnt,
+                                         100_000)
+    assert not event and tau < 1e-4 and cnt[0] == 100_000
+
+
+@pytest.mark.parametrize("stick_solver", ["linear", "rk"])
+def test_a_run_at_its_step_budget_ends_and_says_which_budget(stick_solver):
+    # every phase counts against max_steps: the exact stick path and the Runge-Kutta skid
+    r = simulate(P, D, "linear", T3, max_steps=40, stick_solver=stick_solver)
+    assert not r.success and r.t[-1] < T3
+    assert "more than `max_steps` = 40 integrator steps" in r.message and "pass a larger `max_steps`" in r.message
+    assert r.stats["naccept"] + r.stats["nreject"] + r.stats["n_linear_checks"] <= 40

@@ -178,7 +178,7 @@ def integrate(pb, md, st, smp):  # noqa: C901 - the hybrid loop: one piece, its 
         store(io, y, drive_at(t, py, ts, u0, r), phase, offset, p, cols, phases, dtmp)
         io += 1
     while status == OK and t < t_end:
-        if naccept + nreject >= pb.max_steps:
+        if naccept + nreject + cnt[0] >= pb.max_steps:  # trial steps and the exact stick path's evaluations
             status = MAX_STEPS
             break
         if kt[k + 1] <= t:
@@ -189,7 +189,11 @@ def integrate(pb, md, st, smp):  # noqa: C901 - the hybrid loop: one piece, its 
         if md.use and phase == _STICK:
             # exact linear stick over the rest of the segment, or up to |T| = mu_s N
             U0 = u0 + r * (t - ts)
-            tau, switched, T_end = stick_segment(t, t_stop - t, y, U0, ku[k + 1], muN, md, w, p0, p1, zt, cnt)
+            tau, switched, T_end = stick_segment(t, t_stop - t, y, U0, ku[k + 1], muN, md, w, p0, p1, zt, cnt,
+                                                 pb.max_steps - naccept - nreject)
+            if not switched and tau < t_stop - t:
+                status = MAX_STEPS  # the budget ran out inside the segment; the state stays at t
+                break
             t_new = t + tau if switched else t_stop
             io0 = io
             io = stick_samples(t, t_new, io, t_out, y, U0, r, md, w, p0, p1, e, E, zt, phase, offset, p, cols,

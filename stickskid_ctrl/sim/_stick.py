@@ -70,13 +70,14 @@ def state_at(tau, md, w, p0, p1, zt, y):
 
 
 @njit(cache=True, error_model="numpy")
-def stick_segment(t, L, y, U0, U1, muN, md, w, p0, p1, zt, cnt):
+def stick_segment(t, L, y, U0, U1, muN, md, w, p0, p1, zt, cnt, limit):
     """Propagate the linear stick phase over [t, t + L] (U affine from U0 to U1).
 
     Returns (tau_end, event, T_end): event is True when |T| reached mu_s N at
     t + tau_end. The modal amplitudes w and particular solution p0 + p1 tau
     are left in w, p0, p1 for the samples; y is not touched. cnt[0] counts
-    the bound checks and T evaluations.
+    the bound checks and T evaluations; once it reaches `limit` (the run's
+    step budget) the segment stops where it is: tau_end < L without an event.
     """
     lam, beta = md.lam, md.beta
     qT, dT = md.Cout[0], md.Dout[0]
@@ -98,6 +99,8 @@ def stick_segment(t, L, y, U0, U1, muN, md, w, p0, p1, zt, cnt):
     d = L
     g_prev = muN - abs(_T_at(0.0, md, w, p0, p1, U0, r, na, zt))
     while tau < L:
+        if cnt[0] >= limit:  # the grid of dtmin can hold more points than any budget (a very fast layer)
+            return tau, False, _T_at(tau, md, w, p0, p1, U0, r, na, zt)
         if d > L - tau:
             d = L - tau
         # bound of |T| over [tau, tau + d]

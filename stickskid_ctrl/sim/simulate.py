@@ -102,7 +102,10 @@ def simulate(
         [0, `max_samples`]; default 50 per drive kink + 1000 (at most
         `max_samples`). Chattering shows here.
     max_steps : int
-        Give up after this many integrator steps (positive).
+        Give up (``success=False``) after this many integrator steps
+        (positive): Runge-Kutta trial steps, accepted or rejected, and
+        evaluations of the exact stick path; every loop of the run counts
+        against it.
     stick_solver : {"auto", "linear", "rk"}
         How the stick phase is integrated. ``"rk"``: the nonlinear equations
         with the same Runge-Kutta method as the skid. ``"linear"``: exact
@@ -209,7 +212,8 @@ def _result(params, drive, mode, t_out, bounds, smp, end, ev_f, kinds, stats, li
     messages = {
         _engine.OK: "The solver reached the end of the run.",
         _engine.MAX_EVENTS: f"Gave up: more than {max_events} phase events (chattering?).",
-        _engine.MAX_STEPS: f"Gave up: more than {max_steps} integrator steps.",
+        _engine.MAX_STEPS: (f"Gave up at t = {float(t_f)!r} s: more than `max_steps` = {max_steps} integrator steps "
+                            "(Runge-Kutta trials and stick-phase evaluations); pass a larger `max_steps` to go on."),
         _engine.STEP_TOO_SMALL: "Gave up: the step size fell below the time resolution.",
     }
     if status == _engine.NONFINITE:
