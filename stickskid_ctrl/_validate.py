@@ -1,6 +1,7 @@
 """Validation at the public boundary: one real-number check for every module.
 
-One call shape everywhere, ``check_real(name, value, rule, *, unit=None)``,
+One call shape everywhere, ``check_real(name, value, rule, *, unit=None)``
+(and ``check_int(name, value, rule)`` for counts),
 where the rule is written once, as the text the message shows:
 
 * ``"finite"`` (the default), ``"positive"``, ``"non-negative"``;
@@ -25,7 +26,7 @@ import re
 
 import numpy as np
 
-__all__ = ["check_real"]
+__all__ = ["check_int", "check_real"]
 
 _NAMED = {
     "finite": lambda v: True,
@@ -82,4 +83,44 @@ def check_real(name, value, rule="finite", ok=None, *, unit=None):
     value = float(value)
     if not (math.isfinite(value) and test(value)):
         raise ValueError(f"`{name}` = {value!r}{' ' + unit if unit else ''} breaks the rule: must be {rule}")
+    return value
+
+
+def check_int(name, value, rule="positive", ok=None):
+    """Return `value` as an int if it is an integer (not a bool) obeying `rule` (as for :func:`check_real`).
+
+    Parameters
+    ----------
+    name : str
+        The argument's name, as the message shows it.
+    value : object
+        What the caller passed.
+    rule : str
+        The rule as the message states it (see the module's docstring).
+    ok : callable, optional
+        Predicate of `rule` when the text alone cannot say it.
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    TypeError
+        For a non-integer (booleans and floats included).
+    ValueError
+        Naming the argument, its value and `rule` otherwise.
+
+    Examples
+    --------
+    >>> check_int("max_nfev", 0)
+    Traceback (most recent call last):
+    ...
+    ValueError: `max_nfev` = 0 breaks the rule: must be positive
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"`{name}` must be an integer, got {value!r}")
+    value = int(value)
+    if not (_predicate(rule) if ok is None else ok)(value):
+        raise ValueError(f"`{name}` = {value!r} breaks the rule: must be {rule}")
     return value

@@ -19,6 +19,8 @@ import pytest
 
 from stickskid_ctrl import Parameters, PlantState, PositioningController, PositionSensor, Sawtooth, simulate
 from stickskid_ctrl.cli import main
+from stickskid_ctrl.ident import identify_contact, identify_piezo
+from stickskid_ctrl.positioning import run_closed_loop
 from stickskid_ctrl.ident.dataio import RecordFormatError, ResponseRecord, read_record, write_record
 from stickskid_ctrl.sim import _setup, _stick
 
@@ -63,6 +65,13 @@ def _record(t0=0.0, n=400, fs=FS, **kw):
     t = t0 + np.arange(n) / FS
     U = 50.0 * np.sin(2 * np.pi * 1e5 * (t - t0))
     return ResponseRecord(t=t, U=U, signals={"dz": 1e-9 * U}, sample_rate=fs, **kw)
+
+
+def _identify(**kw):
+    return lambda: identify_piezo(_record(), Parameters.paper(), **kw)
+
+
+STEPS = Path(__file__).resolve().parents[1] / "identification" / "step_maps" / "steps_dynamic.csv"
 
 
 def _written(tmp, **meta_changes):
@@ -117,6 +126,7 @@ CASES = {
     "t_end None": (_run(t_end=None), TypeError, "`t_end` must be a real number"),
     "t_end before start": (_run(t_end=0.0), ValueError, "must be a finite time after the start 0.0 s"),
     "t_end a string": (_run(t_end="3e-4"), TypeError, "`t_end` must be a real number"),
+    "t_end a numpy array": (_run(t_end=np.array([T3])), TypeError, "`t_end` must be a real number"),
     "rtol 0": (_run(rtol=0.0), ValueError, "`rtol` = 0.0 breaks the rule: must be in (0, 1e-2]"),
     "atol wrong shape": (_run(atol=[1e-9, 1e-9]), ValueError, "`atol` = [1e-09, 1e-09] breaks the rule: must be a "
                                                               "scalar or have shape (5,)"),
@@ -154,6 +164,9 @@ CASES = {
                              "use a sensor with a latency of at most 0.005 s"),
     "sensor latency 1 ms at 300 Hz": (lambda: PositioningController(P, sensor=PositionSensor(latency=1e-3)),
                                       ValueError, "lower `bandwidth` below 238 Hz"),
+    "closed loop t_max NaN": (lambda: run_closed_loop(P, None, t_max=float("nan")), ValueError,
+                              "`t_max` = nan s breaks the rule: must be positive"),
+    "closed loop t_max 0": (lambda: run_closed_loop(P, None, t_max=0), ValueError, "`t_max` = 0.0 s"),
     "target as strings": (_target(("1e-6", "0")), TypeError, "`target x` must be a real number (m), got '1e-6'"),
     "target a string": (_target("1e-6,0"), TypeError, "`target` must be a pair"),
     "target NaN": (_target((float("nan"), 0.0)), ValueError, "`target x` = nan m breaks the rule"),
@@ -168,6 +181,15 @@ CASES = {
     "sidecar stick without a mode": (_read_with(condition={"kind": "stick"}), RecordFormatError,
                                      "column `condition`"),
     "t and U labels swapped": (_read_swapped(), RecordFormatError, "time is strictly increasing"),
+    # --- identification options
+    "identify max_nfev 0": (_identify(max_nfev=0), ValueError, "`max_nfev` = 0 breaks the rule: must be positive"),
+    "identify max_nfev negative": (_identify(max_nfev=-5), ValueError, "`max_nfev` = -5 breaks the rule"),
+    "identify max_nfev 2.5": (_identify(max_nfev=2.5), TypeError, "`max_nfev` must be an integer, got 2.5"),
+    "identify max_nfev a bool": (_identify(max_nfev=True), TypeError, "`max_nfev` must be an integer, got True"),
+    "identify lags 0": (_identify(lags=0), ValueError, "`lags` = 0 breaks the rule: must be positive"),
+    "identify lags 'auto'": (_identify(lags="auto"), TypeError, "`lags` must be an integer, got 'auto'"),
+    "identify_contact max_nfev 0": (lambda: identify_contact(STEPS, P, max_nfev=0), ValueError,
+                                    "`max_nfev` = 0 breaks the rule: must be positive"),
     # --- continuation
     "other Parameters": (_continued(params=dataclasses.replace(P, N=0.03)), ValueError,
                          "`initial` is a state of other Parameters (N = 0.02, not 0.03); pass `initial=state.detach()`"),
@@ -342,3 +364,9 @@ def test_a_run_at_its_step_budget_ends_and_says_which_budget(stick_solver):
     assert not r.success and r.t[-1] < T3
     assert "more than `max_steps` = 40 integrator steps" in r.message and "pass a larger `max_steps`" in r.message
     assert r.stats["naccept"] + r.stats["nreject"] + r.stats["n_linear_checks"] <= 40
+
+
+def test_numpy_scalars_are_times():
+    # a float32 end time is a time like any other (the "must be a finite time" refusal)
+    r = simulate(P, D, "linear", np.float32(2 * D.period), sample_time=np.float64(D.period / 4))
+    assert r.success and r.period_displacement.size == 1

@@ -91,7 +91,7 @@ def test_read_only_install_imports_and_compiles(read_only_site):
     tmp, site = read_only_site
     env, scratch = _env(tmp, site)
     r = subprocess.run([sys.executable, "-c", ONE_KERNEL], env=env, cwd=scratch, capture_output=True, text=True,
-                       timeout=120)
+                       timeout=600)  # a hang guard only: a loaded machine compiles 5x slower
     assert r.returncode == 0, r.stderr
     assert r.stdout.split()[:2] == ["redirected", "0.25"], r.stdout  # g(0) = mu_s, compiled and cached
     assert "stick-skid micropositioner toolkit" in r.stdout  # `stickskid --help`

@@ -57,6 +57,7 @@ from pathlib import Path
 import numpy as np
 import scipy.optimize
 
+from .._validate import check_int
 from ..model.params import Parameters
 from .identify import ParameterEstimate, nrmse_fit
 from .step_model import StepMapModel, jacobian, start_values
@@ -388,6 +389,7 @@ def identify_contact(steps, prior, fit=("mu_s",), *, tol=REL_TOL, max_nfev=40, w
     if not isinstance(prior, Parameters):
         raise TypeError(f"`prior` must be a stickskid_ctrl.Parameters, got {type(prior).__name__}")
     names = _check_names("fit", fit)
+    check_int("max_nfev", max_nfev)
     model = StepMapModel(data, prior, names, workers, progress)
     start = start_values(model, [getattr(prior, n) for n in names])
     J0, sens = jacobian(model, start, PROBE)

@@ -240,7 +240,7 @@ def identify_piezo(data, params=None, *, fit=None, gains=False, holdout=0.3, val
     """
     # (past 80 lines only by its docstring, which documents every option; the body is the five steps)
     wall = time.perf_counter()
-    params, holdout = check_arguments(data, params, validation, holdout, lags)
+    params, holdout = check_arguments(data, params, validation, holdout, lags, max_nfev)
     opts = resolve_options(data, initial, trend, delay, sensor, noise)
     names, cond, fs = data.signal_names, data.condition, data.sample_rate
     fit = fit_names(fit, names, gains)

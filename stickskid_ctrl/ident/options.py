@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from .._validate import check_int
 from .diagnosis import check_prior, check_record
 from .fit import ModelSpec
 from .nuisance import SENSOR_ORDERS
@@ -27,7 +28,7 @@ AXIAL = ("phi", "dz")
 TRANSVERSAL = ("dx_C",)
 MIXED = ("x", "theta")
 
-def check_arguments(data, params, validation, holdout, lags):
+def check_arguments(data, params, validation, holdout, lags, max_nfev=200):
     check_record(data, "data")
     params = check_prior(params)
     if validation is not None:
@@ -39,8 +40,8 @@ def check_arguments(data, params, validation, holdout, lags):
         holdout = 0.0
     if isinstance(holdout, bool) or not isinstance(holdout, (int, float)) or not 0 <= holdout <= 0.9:
         raise ValueError(f"`holdout` = {holdout!r} breaks the rule: must be a fraction in [0, 0.9]")
-    if isinstance(lags, bool) or not isinstance(lags, int) or lags < 1:
-        raise ValueError(f"`lags` = {lags!r} breaks the rule: must be a positive integer")
+    check_int("lags", lags)
+    check_int("max_nfev", max_nfev)
     return params, holdout
 
 

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._validate import check_real
 from ..analysis.reach import reachability
 from ..model.params import MODES, Parameters, check_params
 from ..sim.clock import on_grid
@@ -230,8 +231,8 @@ def run_closed_loop(params, controller, target=(0.0, 0.0), *, sensor=None, t_max
     sensor : PositionSensor, optional
         The plant's sensor; default the controller's.
     t_max : float, optional
-        Give up after this much simulated time (s); default twice the
-        settling budget plus 20 ms.
+        Give up after this much simulated time (s, positive and finite);
+        default twice the settling budget plus 20 ms.
 
     Returns
     -------
@@ -247,6 +248,8 @@ def run_closed_loop(params, controller, target=(0.0, 0.0), *, sensor=None, t_max
     """
 
     check_params(params)
+    if t_max is not None:
+        t_max = check_real("t_max", t_max, "positive", unit="s")  # NaN would remove the limit
     if not isinstance(controller, PositioningController):
         raise TypeError(f"`controller` must be a PositioningController, got {type(controller).__name__}")
     sensor = controller.sensor if sensor is None else sensor

@@ -12,7 +12,7 @@ import numbers
 
 import numpy as np
 
-from .._validate import check_real
+from .._validate import check_int, check_real
 from ..model.plant import NSTATE, SKID, STICK
 from .result import PlantState, SimulationResult
 
@@ -29,16 +29,6 @@ BYTES_PER_SAMPLE = 160
 
 #: Output modes of simulate: every sample of the grid, or the period ends only.
 OUTPUTS = ("samples", "periods")
-
-
-def check_int(name, value, rule, ok):
-    """Return `value` as an int if it is an integer (not a bool) with ok(value) true, else raise."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise TypeError(f"`{name}` must be an integer, got {value!r}")
-    value = int(value)
-    if not ok(value):
-        raise ValueError(f"`{name}` = {value!r} breaks the rule: must be {rule}")
-    return value
 
 
 def check_state_values(state):
