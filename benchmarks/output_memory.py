@@ -1,11 +1,15 @@
-"""Memory of long runs: 200,000 drive periods kept as period ends, and the refusal of a run too large to store.
+"""Memory of long runs: 200,000 drive periods kept as period ends, the refusal of a run too large to
+store, and the bytes a stored sample costs (the figure behind ``sim._checks.BYTES_PER_SAMPLE``).
 
 Each case runs in a fresh process so that its peak resident memory (ru_maxrss) is its own:
 
-    python benchmarks/output_memory.py [--periods 200000]
+    python benchmarks/output_memory.py [--periods 200000] [--samples 1000000]
 
 Prints, per case, the peak RSS (MB), the wall time and what came out; the
-import of the package and numpy alone is measured too, as the floor.
+import of the package and numpy alone is measured too, as the floor. The
+``samples`` case runs at the default output with a sample time that gives
+`--samples` samples and reports the peak of numpy's traced allocations
+(tracemalloc) during the call, per sample.
 """
 
 import argparse
@@ -25,6 +29,16 @@ if kind == "periods":
     r = s.simulate(p, d, "linear", n * d.period, output="periods")
     out.update(success=r.success, samples=int(r.t.size), periods=int(r.period_displacement.size),
                events=int(r.switch_t.size), mean_step_nm=float(r.period_displacement.mean() * 1e9))
+elif kind == "samples":
+    import tracemalloc
+    t_end = 40 * d.period
+    tracemalloc.start()
+    r = s.simulate(p, d, "linear", t_end, sample_time=t_end / n)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    out.update(success=r.success, samples=int(r.t.size), traced_peak_MB=peak / 1e6,
+               bytes_per_sample=peak / r.t.size)
+    del r
 elif kind == "refused":
     try:
         s.simulate(p, d, "linear", n * d.period)
@@ -44,8 +58,9 @@ def run(kind, n):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--periods", type=int, default=200_000)
+    ap.add_argument("--samples", type=int, default=1_000_000)
     args = ap.parse_args()
-    for kind, n in (("floor", 0), ("refused", args.periods), ("periods", args.periods)):
+    for kind, n in (("floor", 0), ("refused", args.periods), ("periods", args.periods), ("samples", args.samples)):
         r = run(kind, n)
         extra = {k: v for k, v in r.items() if k not in ("seconds", "peak_rss_MB")}
         print(f"{kind:>8} {n:>8} periods: peak RSS {r['peak_rss_MB']:7.1f} MB, {r['seconds']:8.3f} s  {extra}")

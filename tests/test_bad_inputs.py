@@ -11,6 +11,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import tracemalloc
 import types
 from pathlib import Path
 
@@ -20,9 +21,11 @@ import pytest
 from stickskid_ctrl import Parameters, PlantState, PositioningController, PositionSensor, Sawtooth, simulate
 from stickskid_ctrl.cli import main
 from stickskid_ctrl.ident import identify_contact, identify_piezo
+from stickskid_ctrl.ident.experiment import Excitation, Experiment, simulate_experiment, with_layer_frequencies
+from stickskid_ctrl.ident.labels import check_labels
 from stickskid_ctrl.positioning import run_closed_loop
 from stickskid_ctrl.ident.dataio import RecordFormatError, ResponseRecord, read_record, write_record
-from stickskid_ctrl.sim import _setup, _stick
+from stickskid_ctrl.sim import _checks, _setup, _stick
 
 P = Parameters.dynamic()
 D = Sawtooth()
@@ -69,6 +72,19 @@ def _record(t0=0.0, n=400, fs=FS, **kw):
 
 def _identify(**kw):
     return lambda: identify_piezo(_record(), Parameters.paper(), **kw)
+
+
+FREE = read_record(Path(__file__).resolve().parents[1] / "identification" / "free_multisine_dynamic.csv")
+
+
+def _swapped(rec, a, b, scale=1.0):
+    cols = {"U": rec.U * scale, **rec.signals}
+    cols[a], cols[b] = cols[b], cols[a]
+    return dataclasses.replace(rec, U=cols["U"], signals={k: cols[k] for k in rec.signals})
+
+
+def _identify_swapped(a, b, scale=1.0):
+    return lambda: identify_piezo(_swapped(FREE, a, b, scale), Parameters.dynamic())
 
 
 STEPS = Path(__file__).resolve().parents[1] / "identification" / "step_maps" / "steps_dynamic.csv"
@@ -181,6 +197,14 @@ CASES = {
     "sidecar stick without a mode": (_read_with(condition={"kind": "stick"}), RecordFormatError,
                                      "column `condition`"),
     "t and U labels swapped": (_read_swapped(), RecordFormatError, "time is strictly increasing"),
+    "U and dz labels swapped": (_identify_swapped("U", "dz"), ValueError,
+                                "columns `U` and `dz` look swapped: dz follows the record's stated excitation"),
+    "U and dx_C labels swapped": (_identify_swapped("U", "dx_C"), ValueError, "columns `U` and `dx_C` look swapped"),
+    "dx_C and dz labels swapped": (_identify_swapped("dx_C", "dz"), ValueError,
+                                   "columns `dz` and `dx_C` look swapped: well below its mode dz has the sign of "
+                                   "q31 d31 U"),
+    "U in millivolts": (_identify_swapped("U", "U", scale=1e3), ValueError,
+                        "column `U` is 1000 times the record's stated excitation"),
     # --- identification options
     "identify max_nfev 0": (_identify(max_nfev=0), ValueError, "`max_nfev` = 0 breaks the rule: must be positive"),
     "identify max_nfev negative": (_identify(max_nfev=-5), ValueError, "`max_nfev` = -5 breaks the rule"),
@@ -370,3 +394,35 @@ def test_numpy_scalars_are_times():
     # a float32 end time is a time like any other (the "must be a finite time" refusal)
     r = simulate(P, D, "linear", np.float32(2 * D.period), sample_time=np.float64(D.period / 4))
     assert r.success and r.period_displacement.size == 1
+
+
+# ------------------------------------------------------------------ swapped labels, on seeded random layers
+@pytest.mark.parametrize("seed", range(4))
+def test_swapped_labels_are_told_from_the_physics_of_random_layers(seed):
+    # modes anywhere in 100 kHz .. 2 MHz with damping 0.3 % .. 50 %, each excitation kind: the record as
+    # simulated passes, with the right prior or a wrong one; each swap is refused naming its two columns
+    rng = np.random.default_rng([seed, 10])
+    f1, f2 = np.exp(rng.uniform(np.log(1e5), np.log(2e6), 2))
+    z1, z2 = np.exp(rng.uniform(np.log(0.003), np.log(0.5), 2))
+    truth = with_layer_frequencies(P, f1, z1, f2, z2)
+    exp = Experiment(excitation=Excitation(("multisine", "prbs", "chirp", "multisine")[seed]), duration=0.2e-3)
+    rec = simulate_experiment(truth, exp, seed=seed)
+    for prior in (truth, Parameters.paper(), P):
+        check_labels(rec, prior)
+    for a, b in (("U", "dz"), ("U", "dx_C"), ("dx_C", "dz")):
+        with pytest.raises(ValueError, match="look swapped") as info:
+            check_labels(_swapped(rec, a, b), P)
+        assert f"`{a}`" in str(info.value) and f"`{b}`" in str(info.value)
+
+
+def test_the_output_budget_counts_what_a_sample_costs():
+    # the refusal's estimate (BYTES_PER_SAMPLE) against the traced peak of a 200,000-sample run
+    t_end = 10 * D.period
+    simulate(P, D, "linear", t_end, sample_time=t_end / 1000)  # compiled and warmed outside the trace
+    tracemalloc.start()
+    r = simulate(P, D, "linear", t_end, sample_time=t_end / 200_000)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert r.success and r.t.size > 200_000
+    # within 10 %: the sample arrays dominate; the events and the result's small arrays are the rest
+    assert 0.9 < peak / r.t.size / _checks.BYTES_PER_SAMPLE < 1.1

@@ -56,6 +56,7 @@ import numpy as np
 from .dataio import SIGNALS
 from .diagnosis import ALIAS_GUARD, check_excitation, diagnose, finite_freqs
 from .fit import Problem
+from .labels import check_labels
 from .model import linear_model, simulate_model
 from .options import FITTABLE, MIXED, check_arguments, first_spec, fit_names, resolve_options
 from .result import (
@@ -234,7 +235,9 @@ def identify_piezo(data, params=None, *, fit=None, gains=False, holdout=0.3, val
         names a diagnosed delay, whose phase lag an alias could fake); an
         estimation record shorter than :data:`~stickskid_ctrl.ident.diagnosis.MIN_PERIODS`
         periods of the slowest mode (from `params` or the first estimate);
-        a mode that no measured signal shows; bad arguments.
+        a mode that no measured signal shows; column labels that look
+        swapped (:func:`~stickskid_ctrl.ident.labels.check_labels`); bad
+        arguments.
     TypeError
         For `data` or `validation` not a ResponseRecord, `params` not Parameters.
     """
@@ -247,6 +250,7 @@ def identify_piezo(data, params=None, *, fit=None, gains=False, holdout=0.3, val
     n_est = data.t.size - round(holdout * data.t.size)
     est = data.segment(0, n_est)
     check_excitation(est)
+    check_labels(data, params)
     check_prior(params, fs, est.duration)
 
     # 1-2: look, first estimate, refusals

@@ -19,13 +19,15 @@ from .result import PlantState, SimulationResult
 __all__ = ["MAX_SAMPLES", "OUTPUTS", "check_int", "check_state_values", "check_options", "initial_state",
            "output_budget"]
 
-#: Default limit on the samples a run stores (``max_samples``): each costs about
-#: 160 bytes while a run ends (the kernel's buffers and the result's arrays), so
-#: 5e6 samples are about 0.8 GB.
+#: Default limit on the samples a run stores (``max_samples``): at
+#: :data:`BYTES_PER_SAMPLE` each, 5e6 samples are about 0.4 GB.
 MAX_SAMPLES = 5_000_000
 
-#: Bytes per stored sample: 9 float64 columns in the kernel's buffers, 11 in the result.
-BYTES_PER_SAMPLE = 160
+#: Bytes per stored sample at the peak of a run: the time, the kernel's 8 output rows and the
+#: phase, 10 8-byte numbers (the result's arrays are views of these; the other mode's coordinate
+#: costs nothing). Measured: 80.0 bytes per sample, the peak of traced allocations over a
+#: 1,000,036-sample run (``python benchmarks/output_memory.py``, case ``samples``).
+BYTES_PER_SAMPLE = 80
 
 #: Output modes of simulate: every sample of the grid, or the period ends only.
 OUTPUTS = ("samples", "periods")

@@ -127,7 +127,7 @@ def simulate(
         that memory stays flat: 200,000 periods in well under 400 MB.
     max_samples : int
         Refuse, before any work, a run that would store more samples than
-        this (default 5,000,000, about 0.8 GB); the message says which
+        this (default 5,000,000, about 0.4 GB); the message says which
         option to use.
 
     Returns
