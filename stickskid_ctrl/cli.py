@@ -114,16 +114,20 @@ def _add_demo(sub):
     s.add_argument("--out", default=".", help="folder for fig14_linear.png and fig14_angular.png (default: .)")
     s.add_argument("--params", default="paper", help="'paper' (default), 'dynamic' or a Parameters JSON file")
     s.add_argument("--set", action="append", metavar="NAME=VALUE", help="change one parameter (SI units)")
+    s.add_argument("--sample-time", type=float, default=5e-9, metavar="S",
+                   help="output sample interval (s, default 5e-9: the quasi-static layer rings at ~12 MHz in "
+                        "stick, coarser samples alias it in the figure; the steps do not depend on it)")
 
 
 def _run_demo(args):
+    if not (args.sample_time > 0 and np.isfinite(args.sample_time)):
+        raise CLIError(f"--sample-time must be a positive number of seconds, got {args.sample_time!r}")
     p = _params_from(args)
     out = _out_dir(args.out)
     d = Sawtooth()
     print(f"Fig. 14: {d.amplitude:g} V sawtooth at {d.frequency:g} Hz, 3 periods, parameters '{args.params}'")
     for mode, unit, scale in (("linear", "nm", 1e9), ("angular", "urad", 1e6)):
-        # 5 ns samples: the quasi-static layer rings at ~12 MHz in stick; coarser samples alias it
-        r = simulate(p, d, mode, 3 * d.period, sample_time=5e-9)
+        r = simulate(p, d, mode, 3 * d.period, sample_time=args.sample_time)
         if not r.success:
             raise CLIError(f"{mode} run failed: {r.message}")
         steps = ", ".join(f"{s * scale:.3f}" for s in r.period_displacement)

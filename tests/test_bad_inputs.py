@@ -304,6 +304,7 @@ def _cli_cases(tmp):
         "--amplitude nan": (["simulate", "--amplitude", "nan"], "`amplitude` = nan"),
         "--mode sideways": (["simulate", "--mode", "sideways"], "--mode must be"),
         "demo --out a file": (["demo", "--out", str(afile)], "exists and is not a folder"),
+        "demo --sample-time 0": (["demo", "--sample-time", "0"], "--sample-time must be a positive number"),
         "identify a missing record": (["identify", str(tmp / "none.csv"), "--out", str(tmp / "f.json")], "none.json"),
         "identify --out a folder": (["identify", str(tmp / "none.csv"), "--out", str(tmp)], "is a folder"),
         "identify --out unwritable": (["identify", str(tmp / "none.csv"), "--out", "/proc/x/f.json"],
@@ -322,7 +323,7 @@ def _cli_cases(tmp):
     "mu_c=0", "sigma0=1e16", "--set NAME without =", "--set N=abc", "--set N=nan", "--params broken.json",
     "--params a JSON list", "--params missing file", "--periods abc", "--periods 0", "--sample-time 1e-13",
     "--sample-time nan", "--output every", "--out is a file", "--out unwritable", "--fall-time beyond the period",
-    "--amplitude nan", "--mode sideways", "demo --out a file", "identify a missing record",
+    "--amplitude nan", "--mode sideways", "demo --out a file", "demo --sample-time 0", "identify a missing record",
     "identify --out a folder", "identify --out unwritable", "track without --theta", "track --x abc",
     "track --model missing", "map --amplitude a:b", "linearise --mode sideways", "no command",
 ])

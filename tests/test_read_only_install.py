@@ -1,8 +1,9 @@
 """A read-only install with no writable home imports and runs: numba's cache goes where it can be written.
 
-The demo itself, which compiles every kernel of the fresh install (30-40 s of
-CPU), runs with the slow tests (``pytest -m slow``); the default suite
-compiles one small function.
+The demo runs there in the default suite with its kernels as Python
+(``NUMBA_DISABLE_JIT``), and the default suite compiles and caches one small
+function there; the demo compiled, which compiles every kernel of the fresh
+install (30-40 s of CPU), runs with the slow tests (``pytest -m slow``).
 
 The package is installed (not editable) into a temporary folder that is then
 made read-only: ``chmod a-w``, and, since root writes through that, a file
@@ -96,6 +97,24 @@ def test_read_only_install_imports_and_compiles(read_only_site):
     assert r.stdout.split()[:2] == ["redirected", "0.25"], r.stdout  # g(0) = mu_s, compiled and cached
     assert "stick-skid micropositioner toolkit" in r.stdout  # `stickskid --help`
     _check_cached_in_scratch(r, scratch, site)
+
+
+def test_read_only_install_runs_the_demo_uncompiled(read_only_site):
+    # the demo's whole path (import, both runs, the steps printed, the figures written) from the
+    # read-only install with no writable home; its kernels run as Python (NUMBA_DISABLE_JIT), since
+    # compiling them all costs 30-40 s of CPU (that run, compiled and cached, is the slow test below)
+    tmp, site = read_only_site
+    env, scratch = _env(tmp, site)
+    env["NUMBA_DISABLE_JIT"] = "1"
+    figs = scratch / "figs-uncompiled"
+    r = subprocess.run([sys.executable, "-c", CLI, "demo", "--out", str(figs), "--sample-time", "2e-6"], env=env,
+                       cwd=scratch, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    # the paper's steps (docs/model.md §10: about 37.5 nm and 75 urad a period) and both figures
+    assert "linear: steps [37." in r.stdout and "angular: steps [" in r.stdout, r.stdout
+    assert all((figs / f"fig14_{m}.png").stat().st_size > 10_000 for m in ("linear", "angular"))
+    assert not [p for p in site.rglob("*") if p.suffix in (".nbi", ".nbc", ".pyc")]  # the install is untouched
+    assert (tmp / "home-is-a-file").is_file()
 
 
 @pytest.mark.slow  # compiles every kernel of a fresh install: 30-40 s of CPU

@@ -190,7 +190,7 @@ def integrate(pb, md, st, smp):  # noqa: C901 - the hybrid loop: one piece, its 
             # exact linear stick over the rest of the segment, or up to |T| = mu_s N
             U0 = u0 + r * (t - ts)
             tau, switched, T_end = stick_segment(t, t_stop - t, y, U0, ku[k + 1], muN, md, w, p0, p1, zt, cnt,
-                                                 pb.max_steps - naccept - nreject)
+                                                 float(pb.max_steps - naccept - nreject))
             if not switched and tau < t_stop - t:
                 status = MAX_STEPS  # the budget ran out inside the segment; the state stays at t
                 break

@@ -70,14 +70,15 @@ def state_at(tau, md, w, p0, p1, zt, y):
 
 
 @njit(cache=True, error_model="numpy")
-def stick_segment(t, L, y, U0, U1, muN, md, w, p0, p1, zt, cnt, limit):
+def stick_segment(t, L, y, U0, U1, muN, md, w, p0, p1, zt, cnt, limit=math.inf):
     """Propagate the linear stick phase over [t, t + L] (U affine from U0 to U1).
 
     Returns (tau_end, event, T_end): event is True when |T| reached mu_s N at
     t + tau_end. The modal amplitudes w and particular solution p0 + p1 tau
     are left in w, p0, p1 for the samples; y is not touched. cnt[0] counts
     the bound checks and T evaluations; once it reaches `limit` (the run's
-    step budget) the segment stops where it is: tau_end < L without an event.
+    step budget; default none) the segment stops where it is: tau_end < L
+    without an event.
     """
     lam, beta = md.lam, md.beta
     qT, dT = md.Cout[0], md.Dout[0]
