@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -168,6 +169,7 @@ _CSV = (("t", "s"), ("U", "V"), ("phi", "rad"), ("phi_dot", "rad/s"), ("dx_C", "
 #: Samples held in memory at once while the CSV streams (about 30 MB), and the periods the figure shows.
 _PIECE_SAMPLES = 200_000
 _PLOT_PERIODS = 20
+_ROW_BYTES = 190  # about: 11 columns at %.10g and their commas
 
 
 def _run_simulate(args):
@@ -191,8 +193,14 @@ def _run_simulate(args):
                        f"{_PIECE_SAMPLES}: use --sample-time {d.period / _PIECE_SAMPLES:.3g} or more, or "
                        f"--output periods")
     rows = args.periods * per_period
-    if rows * 190 > 100e6:  # about 190 bytes per CSV row
-        print(f"writing about {rows:.3g} rows ({rows * 190 / 1e6:.0f} MB) of CSV; --sample-time or --output "
+    size = rows * _ROW_BYTES
+    free = shutil.disk_usage(out).free
+    if size > free:
+        raise CLIError(f"the CSV would take about {size / 1e6:.3g} MB ({rows:.3g} rows), more than the "
+                       f"{free / 1e6:.3g} MB free under {out}: fewer --periods, a larger --sample-time or "
+                       "--output periods")
+    if size > 100e6:
+        print(f"writing about {rows:.3g} rows ({size / 1e6:.0f} MB) of CSV; --sample-time or --output "
               "periods thin it")
     csv = out / f"trajectory_{args.mode}.csv"
     png = out / f"trajectory_{args.mode}.png"
@@ -208,10 +216,12 @@ def _run_simulate(args):
     _save(first.plot, png, (8, 8))
     unit, scale = ("nm", 1e9) if args.mode == "linear" else ("urad", 1e6)
     steps = np.concatenate(run["steps"]) * scale
-    print(f"{args.periods} periods, {args.mode}: mean step {steps.mean():.4f} {unit} "
-          f"(min {steps.min():.4f}, max {steps.max():.4f}); total {run['position'] * scale:.3f} {unit}; "
-          f"{run['switches']} phase switches; {run['wall']:.2f} s wall "
-          f"({args.periods / run['wall']:.0f} periods/s)")
+    # a run that failed in its first period has no step to summarise
+    summary = (f"mean step {steps.mean():.4f} {unit} (min {steps.min():.4f}, max {steps.max():.4f})" if steps.size
+               else "no drive period completed")
+    print(f"{run['periods']} of {args.periods} periods, {args.mode}: {summary}; total "
+          f"{run['position'] * scale:.3f} {unit}; {run['switches']} phase switches; {run['wall']:.2f} s wall "
+          f"({run['periods'] / max(run['wall'], 1e-9):.0f} periods/s)")
     if run["message"]:
         print(f"warning: {run['message']}", file=sys.stderr)
     shown = "" if args.periods <= _PLOT_PERIODS else f" (the figure: the first {_PLOT_PERIODS} periods)"
@@ -351,6 +361,9 @@ def _run_track(args):
 
 
 # ------------------------------------------------------------------- map
+_MAX_GRID = 10_000  # points per axis of a step map: each a run of several drive periods
+
+
 def _grid(text, flag):
     """'0:150:31' (start:stop:count, ends included) or '1000,5000,9800' -> list of floats."""
     try:
@@ -358,6 +371,9 @@ def _grid(text, flag):
             start, stop, count = text.split(":")
             if int(count) < 1:
                 raise ValueError
+            if int(count) > _MAX_GRID:
+                raise CLIError(f"{flag} COUNT = {int(count)} breaks the rule: at most {_MAX_GRID} points per axis "
+                               "(each point is a run of the plant)")
             return np.linspace(float(start), float(stop), int(count)).tolist()
         return [float(v) for v in text.split(",")]
     except ValueError:

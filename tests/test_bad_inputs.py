@@ -6,6 +6,7 @@ One table of (what is called, the exception expected, a fragment of its message)
 
 import dataclasses
 import json
+import math
 import signal
 import subprocess
 import sys
@@ -18,7 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stickskid_ctrl import Parameters, PlantState, PositioningController, PositionSensor, Sawtooth, simulate
+from stickskid_ctrl import (Parameters, PiecewiseLinear, PlantState, PositioningController, PositionSensor, Sawtooth,
+                            measure_steps, simulate)
 from stickskid_ctrl.cli import main
 from stickskid_ctrl.ident import identify_contact, identify_piezo
 from stickskid_ctrl.ident.experiment import Excitation, Experiment, simulate_experiment, with_layer_frequencies
@@ -156,6 +158,28 @@ CASES = {
     "sample_time 0": (_run(sample_time=0.0), ValueError, "`sample_time` = 0.0 s breaks the rule"),
     "output unknown": (_run(output="every"), ValueError, "`output` = 'every' breaks the rule"),
     "stick_solver unknown": (_run(stick_solver="euler"), ValueError, "`stick_solver` must be"),
+    "drive returns a string": (_run(drive=lambda t: "12 V", t_end=1e-5), TypeError,
+                               "`drive` must return a voltage (a real number, V); at t = 0.0 s it returned '12 V'"),
+    "drive not callable": (_run(drive=5.0), TypeError, "`drive` must be a Sawtooth, a PiecewiseLinear or a callable"),
+    "drive beyond the layer's tilt": (_run(drive=Sawtooth(amplitude=1e300)), ValueError,
+                                      "`drive` reaches |U| = 1e+300 V, where the layer has no tilt"),
+    "callable drive of 3 MV": (_run(drive=lambda t: 3e6, t_end=1e-5), ValueError,
+                               "its voltage must stay below ri / (q33 |d33|) = 2e+06 V"),
+    "zero-amplitude sawtooth": (lambda: Sawtooth(amplitude=0.0), ValueError, "`amplitude` = 0.0 V breaks the rule"),
+    "sawtooth frequency NaN": (lambda: Sawtooth(frequency=float("nan")), ValueError, "`frequency` = nan Hz"),
+    "t_end inf": (_run(t_end=math.inf), ValueError, "`t_end` = inf s breaks the rule"),
+    "rtol NaN": (_run(rtol=float("nan")), ValueError, "`rtol` = nan breaks the rule"),
+    "mode in capitals": (lambda: simulate(P, D, "LINEAR", T3), ValueError, "`mode` must be one of"),
+    "max_samples a bool": (_run(max_samples=True), TypeError, "`max_samples` must be an integer, got True"),
+    "breakpoints with NaN": (lambda: PiecewiseLinear([0, 1e-4, 2e-4], [0, np.nan, 0]), ValueError, "must be finite"),
+    "breakpoints going back": (lambda: PiecewiseLinear([0, 2e-4, 1e-4], [0, 1, 0]), ValueError, "strictly increasing"),
+    "from_json NaN field": (lambda: Parameters.from_json('{"N": NaN}'), ValueError, "`N` = nan breaks the rule"),
+    "from_json 1e400": (lambda: Parameters.from_json('{"N": 1e400}'), ValueError, "`N` = inf breaks the rule"),
+    "from_json empty string": (lambda: Parameters.from_json(""), ValueError, "the empty string ''"),
+    "record of NaN": (lambda: ResponseRecord(t=np.arange(9) / FS, U=np.ones(9), signals={"dz": np.full(9, np.nan)},
+                                             sample_rate=FS), ValueError, "`dz` has non-finite values"),
+    "measure_steps periods 0": (lambda: measure_steps(P, "linear", D, periods=0), ValueError,
+                                "`periods` = 0.0 breaks the rule"),
     # --- output bounded before the run
     "t_end 1e300": (_run(t_end=1e300), ValueError, "more than `max_samples` = 5000000"),
     "sample_time 1e-13": (_run(sample_time=1e-13), ValueError, "pass output='periods'"),
@@ -297,6 +321,13 @@ def _cli_cases(tmp):
         "--periods 0": (["simulate", "--periods", "0"], "--periods must be a positive integer"),
         "--sample-time 1e-13": (["simulate", "--sample-time", "1e-13"], "--sample-time 1e-13 s gives"),
         "--sample-time nan": (["simulate", "--sample-time", "nan"], "--sample-time must be a positive number"),
+        "--amplitude 1e300": (["simulate", "--amplitude", "1e300"], "where the layer has no tilt"),
+        "--periods 1e11 (the disk)": (["simulate", "--periods", "100000000000"], "MB free under"),
+        "--periods -5": (["simulate", "--periods", "-5"], "--periods must be a positive integer, got -5"),
+        "--set =1": (["simulate", "--set", "=1"], "unknown parameter ''"),
+        "--params ''": (["simulate", "--params", ""], "not 'paper', 'dynamic' or an existing Parameters JSON file"),
+        "map of 1e8 amplitudes": (["map", "--amplitude", "1:2:100000000"], "at most 10000 points per axis"),
+        "track beyond the travel": (["track", "--x", "1e10", "--theta", "0"], "beyond the stated travel"),
         "--output every": (["simulate", "--output", "every"], "--output must be 'samples' or 'periods'"),
         "--out is a file": (["simulate", "--out", str(afile)], "exists and is not a folder"),
         "--out unwritable": (["simulate", "--out", "/proc/stickskid-out"], "cannot write there"),
@@ -322,7 +353,8 @@ def _cli_cases(tmp):
 @pytest.mark.parametrize("case", [
     "mu_c=0", "sigma0=1e16", "--set NAME without =", "--set N=abc", "--set N=nan", "--params broken.json",
     "--params a JSON list", "--params missing file", "--periods abc", "--periods 0", "--sample-time 1e-13",
-    "--sample-time nan", "--output every", "--out is a file", "--out unwritable", "--fall-time beyond the period",
+    "--sample-time nan", "--amplitude 1e300", "--periods 1e11 (the disk)", "--periods -5", "--set =1",
+    "--params ''", "map of 1e8 amplitudes", "track beyond the travel", "--output every", "--out is a file", "--out unwritable", "--fall-time beyond the period",
     "--amplitude nan", "--mode sideways", "demo --out a file", "demo --sample-time 0", "identify a missing record",
     "identify --out a folder", "identify --out unwritable", "track without --theta", "track --x abc",
     "track --model missing", "map --amplitude a:b", "linearise --mode sideways", "no command",

@@ -415,6 +415,8 @@ class Parameters:
         """
         text = str(source)
         where = "JSON text"
+        if not text.strip():
+            raise ValueError(f"Parameters JSON: got the empty string {source!r}, neither JSON text nor a file name")
         if not text.lstrip().startswith(("{", "[")):
             where = f"file {str(source)!r}"
             text = Path(source).read_text(encoding="utf-8-sig")

@@ -13,11 +13,12 @@ import numbers
 import numpy as np
 
 from .._validate import check_int, check_real
+from ..model.piezo import static_phi
 from ..model.plant import NSTATE, SKID, STICK
 from .result import PlantState, SimulationResult
 
 __all__ = ["MAX_SAMPLES", "OUTPUTS", "check_int", "check_state_values", "check_options", "initial_state",
-           "output_budget"]
+           "output_budget", "check_drive_range", "volts"]
 
 #: Default limit on the samples a run stores (``max_samples``): at
 #: :data:`BYTES_PER_SAMPLE` each, 5e6 samples are about 0.4 GB.
@@ -105,6 +106,27 @@ def output_budget(t0, t_end, sample_time, period, output, max_samples):
                      f"more than `max_samples` = {max_samples}: {hint}")
 
 
+def check_drive_range(params, u_max):
+    """Refuse a drive whose peak voltage `u_max` (V) gives the layer no tilt (docs/model.md §3)."""
+    try:
+        static_phi(params, u_max)
+    except ValueError:
+        raise ValueError(f"`drive` reaches |U| = {u_max!r} V, where the layer has no tilt: sin(phi) = "
+                         f"q33 d33 U / ri = {params.q33 * params.d33 * u_max / params.ri:.3g} (docs/model.md §3); "
+                         f"its voltage must stay below ri / (q33 |d33|) = "
+                         f"{params.ri / abs(params.q33 * params.d33):.3g} V") from None
+
+
+def volts(drive, t):
+    """drive(t) as a float, or a TypeError naming `drive` if it returned no voltage."""
+    v = drive(t)
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        raise TypeError(f"`drive` must return a voltage (a real number, V); at t = {float(t)!r} s it returned "
+                        f"{v!r}") from None
+
+
 def initial_state(initial, params, drive, mode):
     """The start state of a run: rest, or `initial` checked against this run (see PlantState)."""
     if isinstance(initial, SimulationResult):
@@ -123,7 +145,7 @@ def initial_state(initial, params, drive, mode):
                          f"{'; ...' if len(diff) > 3 else ''}); pass `initial=state.detach()` to continue it "
                          "with these on purpose")
     if math.isfinite(initial.U):
-        u0 = float(drive(initial.t))
+        u0 = volts(drive, initial.t)
         if not abs(u0 - initial.U) <= 1e-6 * max(1.0, abs(u0), abs(initial.U)):
             raise ValueError(f"`drive` starts at U = {u0!r} V at t = {initial.t!r} s where the run of `initial` "
                              f"ended at U = {initial.U!r} V: the layer would see a voltage step; start the new "

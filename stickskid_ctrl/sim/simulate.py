@@ -167,10 +167,11 @@ def simulate(
 
     u_ref = getattr(drive, "u_max", None)
     if u_ref is None:
-        probe = np.array([float(drive(tt)) for tt in np.linspace(t0, t_end, 257)])
+        probe = np.array([_checks.volts(drive, tt) for tt in np.linspace(t0, t_end, 257)])
         if not np.all(np.isfinite(probe)):
             raise ValueError("`drive` returned a non-finite voltage")
         u_ref = float(np.max(np.abs(probe)))
+    _checks.check_drive_range(params, u_ref)
     u_ref = max(u_ref, 1.0)
     py = not hasattr(drive, "knots")
     p, lin = _setup.setup(params, mode, float(u_ref), stick_solver, py)
@@ -198,7 +199,15 @@ def simulate(
                        float(h0), float(initial.s_ref))
 
     wall = time.perf_counter()
-    (t_f, y_f, ph_f, off_f, h_f, s_f), ev_f, kinds, stats = _engine.run(pb, lin, st, smp, drive if py else None)
+    try:
+        (t_f, y_f, ph_f, off_f, h_f, s_f), ev_f, kinds, stats = _engine.run(pb, lin, st, smp, drive if py else None)
+    except SystemError as exc:  # Ctrl-C inside the compiled kernel: numba reports it as a SystemError
+        cause = exc.__context__
+        while cause is not None and not isinstance(cause, KeyboardInterrupt):
+            cause = cause.__context__
+        if cause is not None:
+            raise KeyboardInterrupt from None
+        raise
     wall = time.perf_counter() - wall
     return _result(params, drive, mode, t_out, bounds, smp, (t_f, y_f, ph_f, off_f, h_f, s_f), ev_f, kinds, stats,
                    lin, wall, max_events, max_steps)
