@@ -27,7 +27,8 @@ from . import _checks, _engine, _output, _setup
 from .drive import as_drive
 from .result import _SWITCHES, SWITCH_KINDS, PlantState, SimulationResult, concatenate
 
-__all__ = ["simulate", "simulate_pieces", "SimulationResult", "PlantState", "SWITCH_KINDS", "concatenate"]
+# PlantState and SimulationResult are importable from here too; they are documented once, in sim.result
+__all__ = ["simulate", "simulate_pieces", "SWITCH_KINDS", "concatenate"]
 
 
 @functools.lru_cache(maxsize=256)
