@@ -270,6 +270,13 @@ def test_a_layer_without_transversal_effect_runs(mode):
     assert np.allclose(r.period_displacement, ref.period_displacement, rtol=1e-3)
 
 
+def test_a_layer_without_transversal_effect_runs_on_the_command_line(tmp_path, capsys):
+    # `stickskid simulate --set d31=0` ended in a ZeroDivisionError traceback
+    assert main(["simulate", "--set", "d31=0", "--params", "paper", "--periods", "2", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "2 of 2 periods, linear: mean step 37." in out  # the paper's step (docs/model.md §10)
+
+
 def test_a_record_starting_at_100_s_reads_back_as_written(tmp_path):
     # 8 significant digits cannot tell 100.0000002 s from 100 s: t gets the digits its interval needs
     rec = _record(t0=100.0)
@@ -404,13 +411,13 @@ def test_the_exact_stick_path_stops_at_the_step_budget():
     y[md.act] = 1e-4 * np.arange(1, na + 1)  # a state off rest: the modes' bound exceeds |T| itself
     w, p0, p1, zt = (np.zeros(na, dtype=np.complex128) for _ in range(4))
     cnt = np.zeros(1)
-    _stick.stick_segment(0.0, 1e-8, y, 0.0, 0.0, 1e300, md, w, p0, p1, zt, cnt, 10)  # compile; no crossing
+    _stick.stick_segment(0.0, 1e-8, y, 0.0, 0.0, 1e300, md, w, p0, p1, zt, cnt, 10.0)  # fills w, p0, p1
     bound0 = max(abs(md.Dout[0] * 0.0 + (md.Cout[0] @ p0).real), 0.0) + np.sum(np.abs(md.Cout[0] * w))
     T0 = abs((md.Cout[0] @ (w + p0)).real)
     assert bound0 > (1 + 1e-9) * T0  # so a mu_s N between them keeps the loop on the fine grid
     cnt[0] = 0.0
     tau, event, _ = _stick.stick_segment(0.0, 1e-4, y, 0.0, 0.0, 0.5 * (T0 + bound0), md, w, p0, p1, zt, cnt,
-                                         100_000)
+                                         1e5)
     assert not event and tau < 1e-4 and cnt[0] == 100_000
 
 
