@@ -228,7 +228,7 @@ CASES = {
                                    "columns `dz` and `dx_C` look swapped: well below its mode dz has the sign of "
                                    "q31 d31 U"),
     "U in millivolts": (_identify_swapped("U", "U", scale=1e3), ValueError,
-                        "column `U` is 1000 times the record's stated excitation"),
+                        "column `U` peaks at 1e+04 V from the offset, 1000 times the record's stated excitation"),
     # --- identification options
     "identify max_nfev 0": (_identify(max_nfev=0), ValueError, "`max_nfev` = 0 breaks the rule: must be positive"),
     "identify max_nfev negative": (_identify(max_nfev=-5), ValueError, "`max_nfev` = -5 breaks the rule"),
@@ -440,15 +440,17 @@ def test_numpy_scalars_are_times():
 @pytest.mark.parametrize("seed", range(4))
 def test_swapped_labels_are_told_from_the_physics_of_random_layers(seed):
     # modes anywhere in 100 kHz .. 2 MHz with damping 0.3 % .. 50 %, each excitation kind: the record as
-    # simulated passes, with the right prior or a wrong one; each swap is refused naming its two columns
+    # simulated passes (and its segments), with the right prior or a wrong one; each swap is refused naming its two columns
     rng = np.random.default_rng([seed, 10])
     f1, f2 = np.exp(rng.uniform(np.log(1e5), np.log(2e6), 2))
     z1, z2 = np.exp(rng.uniform(np.log(0.003), np.log(0.5), 2))
     truth = with_layer_frequencies(P, f1, z1, f2, z2)
-    exp = Experiment(excitation=Excitation(("multisine", "prbs", "chirp", "multisine")[seed]), duration=0.2e-3)
+    exp = Experiment(excitation=Excitation(("multisine", "prbs", "chirp", "multisine")[seed]), duration=0.2e-3,
+                     log_start=(0.0, 0.0, 0.0, 0.05e-3)[seed])  # the last logged late: the drive starts at t = 0
     rec = simulate_experiment(truth, exp, seed=seed)
     for prior in (truth, Parameters.paper(), P):
         check_labels(rec, prior)
+    check_labels(rec.segment(300, rec.t.size), P)
     for a, b in (("U", "dz"), ("U", "dx_C"), ("dx_C", "dz")):
         with pytest.raises(ValueError, match="look swapped") as info:
             check_labels(_swapped(rec, a, b), P)

@@ -7,8 +7,10 @@ Two checks, each cheap (no fit, no simulation):
   as :func:`~stickskid_ctrl.ident.experiment.simulate_experiment` and the
   lab's sidecars write them) says what `U` is, sample by sample. A `U` that
   does not follow it (correlation below :data:`MIN_CORRELATION`), while
-  another column does, is that column's label swapped with `U`'s; a `U`
-  that follows it at another scale has the wrong unit.
+  another column does, is that column's label swapped with `U`'s (the
+  drive is taken from the first sample, and from t = 0 for a record logged
+  late); a `U` that follows it but peaks above its amplitude has the wrong
+  unit.
 * **Each layer equation has its own sign** (docs/model.md §3). Free of the
   spindle, well below a mode, dz and phi follow ``q33 d33 U`` and dx_C follows
   ``q31 d31 U``. When the prior gives these opposite signs (PIC 151:
@@ -41,7 +43,7 @@ __all__ = ["MIN_CORRELATION", "check_labels"]
 #: better than 1e-6 (the file's 8 digits), a response of the layer to it stays below about 0.9
 #: (its modes' phase shift), so 0.99 leaves room for a lab amplifier's distortion.
 MIN_CORRELATION = 0.99
-#: Largest relative departure of U's scale from the stated amplitude before its unit is suspect.
+#: Largest relative excess of U's peak over the stated amplitude before its unit is suspect.
 SCALE_TOLERANCE = 0.1
 
 _AXIAL = ("phi", "dz")
@@ -49,15 +51,21 @@ _TRANSVERSAL = ("dx_C",)
 _FIELDS = {f.name for f in dataclasses.fields(Excitation)}
 
 
-def _stated_drive(rec):
-    # the drive the record says it applied, or None if it does not say it in full
+def _stated_drives(rec):
+    # the drive the record says it applied, from its first sample or from t = 0 (a record logged
+    # late, or a segment of one); none if it does not say it in full
     exc = rec.excitation
     if not isinstance(exc, dict) or set(exc) != _FIELDS:
-        return None
+        return []
     try:
-        return Excitation(**exc).samples(rec.t)
+        exc = Excitation(**exc)
+        drives = [exc.samples(rec.t)]
+        n0 = round(rec.t[0] * rec.sample_rate)
+        if 0 < n0 <= 10 * rec.t.size:
+            drives.append(exc.samples(np.arange(n0 + rec.t.size) / rec.sample_rate)[n0:])
     except (TypeError, ValueError):
-        return None
+        return []
+    return [d for d in drives if np.ptp(d) > 0]
 
 
 def _correlation(a, b):
@@ -67,26 +75,26 @@ def _correlation(a, b):
 
 
 def _check_drive(rec):
-    expected = _stated_drive(rec)
-    if expected is None or not np.ptp(expected) > 0:
+    drives = _stated_drives(rec)
+    if not drives:
         return
     what = f"{rec.excitation['kind']} of {rec.excitation['amplitude']!r} V"
-    r_u = _correlation(rec.U, expected)
+    r_u = max(_correlation(rec.U, d) for d in drives)
     if r_u < MIN_CORRELATION:
-        r = {n: _correlation(y, expected) for n, y in rec.signals.items()}
+        # another column that follows the stated drive is the swap; none: the record's drive may
+        # start elsewhere than it says, which is no reason to refuse it
+        r = {n: max(_correlation(y, d) for d in drives) for n, y in rec.signals.items()}
         best = max(r, key=r.get) if r else None
         if best is not None and r[best] >= MIN_CORRELATION:
             raise ValueError(f"columns `U` and `{best}` look swapped: {best} follows the record's stated excitation "
                              f"({what}; correlation {r[best]:.4f}), U does not ({r_u:.3f}); check the record's "
                              "labels (the CSV header)")
-        raise ValueError(f"column `U` does not follow the record's stated excitation ({what}; correlation "
-                         f"{r_u:.3f}, at least {MIN_CORRELATION} expected) and no other column does: check "
-                         "the record's labels and its `excitation`")
-    e = expected - expected.mean()
-    scale = float(np.dot(rec.U - rec.U.mean(), e) / np.dot(e, e))
-    if abs(scale - 1.0) > SCALE_TOLERANCE:
-        raise ValueError(f"column `U` is {scale:.4g} times the record's stated excitation ({what}): check the "
-                         "unit of U (volts)")
+        return
+    # a multisine is scaled to its amplitude over the whole drive, so a segment peaks lower, never higher
+    peak = float(np.max(np.abs(rec.U - rec.excitation["offset"])))
+    if peak > (1 + SCALE_TOLERANCE) * rec.excitation["amplitude"]:
+        raise ValueError(f"column `U` peaks at {peak:.4g} V from the offset, {peak / rec.excitation['amplitude']:.4g} "
+                         f"times the record's stated excitation ({what}): check the unit of U (volts)")
 
 
 def _low_gain_sign(u, y, fs, f_mode):
