@@ -408,7 +408,7 @@ def test_the_exact_stick_path_stops_at_the_step_budget():
     md = md._replace(dtmin=1e-28)
     na = md.lam.shape[0]
     y = np.zeros(5)
-    y[md.act] = 1e-4 * np.arange(1, na + 1)  # a state off rest: the modes' bound exceeds |T| itself
+    y[md.act] = 1e-4 * np.arange(1, md.act.size + 1)  # a state off rest: the modes' bound exceeds |T| itself
     w, p0, p1, zt = (np.zeros(na, dtype=np.complex128) for _ in range(4))
     cnt = np.zeros(1)
     _stick.stick_segment(0.0, 1e-8, y, 0.0, 0.0, 1e300, md, w, p0, p1, zt, cnt, 10.0)  # fills w, p0, p1
