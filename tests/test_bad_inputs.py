@@ -393,6 +393,8 @@ def test_cli_ctrl_c_ends_with_one_line_and_keeps_the_rows(tmp_path):
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
+    # a fresh process may first say, once, that it compiles the kernels (a stale or empty cache)
+    err = "".join(line for line in err.splitlines(keepends=True) if "compiling the simulation kernels" not in line)
     assert err.count("\n") == 1 and "interrupted after" in err and "Traceback" not in err
     lines = csv.read_text().splitlines()
     assert len(lines) > 100 and all(line.count(",") == 10 for line in lines)
