@@ -51,7 +51,7 @@ def main():
         worst = max(worst, err)
         print(f"  {FREQUENCIES[i]:6g} Hz, direction {int(m.direction[k]):+d}: map {m.threshold[i, j, k]:.3f} V, "
               f"bisection to 0.05 V {ref:.3f} V, difference {err:.3f} V")
-    print(f"largest threshold difference {worst:.3f} V (requirement: 0.5 V)")
+    print(f"largest threshold difference {worst:.3f} V (target: within 0.5 V)")
 
 
 if __name__ == "__main__":
