@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 from enum import IntEnum
 
+from ._pi import TO_EXIT, TO_HOLD, pi_tick
+
 __all__ = ["FIRST_CHUNK", "SupervisorState", "STATES"]
 
 #: Longest first coarse chunk of a move (periods): the plant's step may differ from the model's.
@@ -144,26 +146,16 @@ class _Axis:
         e = self.target - x
         if self.e_prev is None:
             self.e_prev = e  # bumpless: no proportional kick on entry
-        # gains designed for the model's static gain; scaled to the learnt one
-        k = d.dc_gain / self.obs.fine_gain if self.obs.fine_gain * d.dc_gain > 0 else 1.0
-        du = k * (d.kp * (e - self.e_prev) + d.ki * dt * e)
+        # gains designed for the model's static gain, scaled to the learnt one; the one PI of both paths
+        u, self.sat, self.settle, verdict = pi_tick(
+            self.U, e, self.e_prev, self.obs.fine_gain, d.dc_gain, d.kp, d.ki, dt, d.slew_limit,
+            d.u_range[0], d.u_range[1], self.tol, s, self.sat, self.settle)
         self.e_prev = e
-        lim = d.slew_limit * dt
-        du = min(max(du, -lim), lim)
-        lo, hi = d.u_range
-        u = min(max(self.U + du, lo), hi)
-        push = (u >= hi and e * d.dc_gain > 0) or (u <= lo and e * d.dc_gain < 0)
-        # pushing at a bound with the error outside the hold band: the target is beyond the window
-        self.sat = self.sat + 1 if (push and abs(e) > 0.25 * self.tol + 2 * s) else 0
-        if self.sat >= 3:
+        if verdict == TO_EXIT:
             self.set_state(t, SupervisorState.EXIT)
-        elif abs(e) <= 0.25 * self.tol and s <= 0.25 * self.tol:
-            self.settle += 1
-            if self.settle >= 2:
-                self.set_state(t, SupervisorState.HOLD)
-                u = self.U
-        else:
-            self.settle = 0
+        elif verdict == TO_HOLD:
+            self.set_state(t, SupervisorState.HOLD)
+            u = self.U
         return u
 
     def exit_tick(self, dt):

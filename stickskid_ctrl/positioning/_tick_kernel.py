@@ -32,6 +32,7 @@ from ..sim._events import first_nonfinite
 from ..sim._output import NROWS, ROW_POS, ROW_U, sample_grid, store
 from ..sim._stick import state_at, stick_samples, stick_segment
 from ._kalman import _fine_span
+from ._pi import NONE, pi_tick
 from .drive_log import _interp
 
 _N, _MUS = PACK_INDEX["N"], PACK_INDEX["mu_s"]
@@ -87,25 +88,10 @@ def _pi_tick(m, dt, xs, Ps, Hs, fp, st, ist):
     e_prev = st[m, S_E_PREV]
     if math.isnan(e_prev):
         e_prev = e  # bumpless entry
-    g, dc = fp[m, F_G] + xs[m][xs[m].shape[0] - 1, 0], fp[m, F_DC]
-    k = dc / g if g * dc > 0 else 1.0
-    du = k * (fp[m, F_KP] * (e - e_prev) + fp[m, F_KI] * dt * e)
-    lim = fp[m, F_SLEW] * dt
-    du = min(max(du, -lim), lim)
-    lo, hi = fp[m, F_LO], fp[m, F_HI]
-    u = min(max(U + du, lo), hi)
-    push = (u >= hi and e * dc > 0) or (u <= lo and e * dc < 0)
-    tol = fp[m, F_TOL]
-    sat = ist[m, I_SAT] + 1 if (push and abs(e) > 0.25 * tol + 2 * s) else 0
-    settle = ist[m, I_SETTLE]
-    change = False
-    if sat >= 3:
-        change = True  # -> exit
-    elif abs(e) <= 0.25 * tol and s <= 0.25 * tol:
-        settle += 1
-        change = settle >= 2  # -> hold
-    else:
-        settle = 0
+    g = fp[m, F_G] + xs[m][xs[m].shape[0] - 1, 0]
+    u, sat, settle, verdict = pi_tick(U, e, e_prev, g, fp[m, F_DC], fp[m, F_KP], fp[m, F_KI], dt, fp[m, F_SLEW],
+                                      fp[m, F_LO], fp[m, F_HI], fp[m, F_TOL], s, ist[m, I_SAT], ist[m, I_SETTLE])
+    change = verdict != NONE
     return u, e, sat, settle, change
 
 

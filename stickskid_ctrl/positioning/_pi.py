@@ -1,0 +1,69 @@
+"""The fine PI tick of the supervisor, written once for the Python and the compiled loop.
+
+:meth:`~stickskid_ctrl.positioning._axis._Axis.fine_tick` (one tick at a time)
+and :mod:`~stickskid_ctrl.positioning._tick_kernel` (many ticks in one
+compiled call) both call :func:`pi_tick`, so the two paths take the same
+decisions to the bit.
+"""
+
+from numba import njit
+
+__all__ = ["NONE", "TO_EXIT", "TO_HOLD", "pi_tick"]
+
+NONE, TO_EXIT, TO_HOLD = 0, 1, 2  # what the tick asks of the supervisor's state
+
+
+@njit(cache=True)
+def pi_tick(U, e, e_prev, gain, dc_gain, kp, ki, dt, slew, lo, hi, tol, s, sat, settle):
+    """One tick of the fine PI in velocity form, with its limits and the band counts.
+
+    Parameters
+    ----------
+    U : float
+        Voltage now (V).
+    e, e_prev : float
+        Error target - estimate now and at the last tick (m or rad).
+    gain, dc_gain : float
+        Learnt fine gain and the design model's static gain (m/V or rad/V): the
+        gains, designed for `dc_gain`, are scaled by ``dc_gain / gain``.
+    kp, ki : float
+        Proportional (V per m or rad) and integral (V per m s or rad s) gains.
+    dt : float
+        Tick (s).
+    slew : float
+        Slew limit (V/s).
+    lo, hi : float
+        Voltage window (V).
+    tol, s : float
+        Tolerance and the estimate's standard deviation (m or rad).
+    sat, settle : int
+        Ticks spent pushing at a bound outside the hold band, and ticks inside it.
+
+    Returns
+    -------
+    u : float
+        New voltage (V).
+    sat, settle : int
+        Updated counts.
+    verdict : int
+        ``NONE``, ``TO_EXIT`` (three ticks pushing at a bound: the target is
+        beyond the window) or ``TO_HOLD`` (two ticks inside a quarter tolerance
+        with a certain estimate).
+    """
+    k = dc_gain / gain if gain * dc_gain > 0 else 1.0
+    du = k * (kp * (e - e_prev) + ki * dt * e)
+    lim = slew * dt
+    du = min(max(du, -lim), lim)
+    u = min(max(U + du, lo), hi)
+    push = (u >= hi and e * dc_gain > 0) or (u <= lo and e * dc_gain < 0)
+    sat = sat + 1 if (push and abs(e) > 0.25 * tol + 2 * s) else 0
+    verdict = NONE
+    if sat >= 3:
+        verdict = TO_EXIT
+    elif abs(e) <= 0.25 * tol and s <= 0.25 * tol:
+        settle += 1
+        if settle >= 2:
+            verdict = TO_HOLD
+    else:
+        settle = 0
+    return u, sat, settle, verdict
