@@ -3,8 +3,10 @@
 A step map (``NAME.csv`` + ``NAME.json``, the step-map format of README.md here) is
 :func:`stickskid_ctrl.step_map` of a known plant on the hybrid plant, measured with a seeded
 relative noise on every period's step (:meth:`stickskid_ctrl.StepData.from_map`); the sidecar's
-``truth`` holds the Parameters that made it. Running this script again rewrites the same files
-(same seeds, same solver).
+``truth`` holds the Parameters that made it. Each has a skid record beside it (``NAME_skids.csv``,
+:meth:`stickskid_ctrl.SkidRecord.simulate`): the position through 4 skids of 150 V at 9800 Hz,
+forward, sampled at 100 MHz with 0.3 pm of seeded white noise. Running this script again rewrites
+the same files (same seeds, same solver).
 
 Run: ``python identification/make_step_maps.py``.
 """
@@ -14,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from stickskid_ctrl import (Experiment, Parameters, StepData, simulate_experiment, step_map, with_layer_frequencies,
-                            write_record)
+from stickskid_ctrl import (Experiment, Parameters, Sawtooth, SkidRecord, StepData, simulate_experiment, step_map,
+                            with_layer_frequencies, write_record)
 
 HERE = Path(__file__).resolve().parent / "step_maps"
 
@@ -35,11 +37,19 @@ STEP_MAPS = {
 }
 
 
+# the skid record beside each map: drive, periods, sample rate (Hz), noise per sample (m)
+RECORD = (Sawtooth(amplitude=150.0, frequency=9800.0), 4, 1e8, 3e-13)
+
+
 def main():
     for name, (truth, amps, freqs, loads, noise, seed, text) in STEP_MAPS.items():
         m = step_map(truth, "linear", amps, freqs, loads, workers=1, progress=False)
-        data = StepData.from_map(m, noise=noise, seed=seed)
-        data.meta["description"] = f"synthetic ({text}): {100 * noise:g} % Gaussian noise on every period's step"
+        drive, periods, rate, sensor = RECORD
+        rec = SkidRecord.simulate(dataclasses.replace(truth, N=loads[0]), "linear", drive, periods=periods,
+                                  sample_rate=rate, noise_std=sensor, seed=seed + 100)
+        data = dataclasses.replace(StepData.from_map(m, noise=noise, seed=seed), skid_record=rec)
+        data.meta["description"] = (f"synthetic ({text}): {100 * noise:g} % Gaussian noise on every period's step; "
+                                    f"the skid record with {sensor * 1e12:g} pm of white noise per sample")
         path = HERE / f"{name}.csv"
         data.write(path, truth=truth)
         ths = ", ".join(f"{t['amplitude']:.2f}" for t in data.thresholds)

@@ -5,9 +5,10 @@ from .experiment import Excitation, Experiment, Sensor, simulate_experiment, wit
 from .identify import PiezoIdentification, identify_piezo
 from .contact import (ContactIdentification, Identifiability, IdentifiabilityError, contact_identifiability,
                       identify_contact)
+from .skid_record import SkidRecord
 from .stepdata import StepData, read_step_data
 
 __all__ = ["ResponseRecord", "RecordFormatError", "read_record", "write_record", "Excitation", "Experiment", "Sensor",
            "simulate_experiment", "with_layer_frequencies", "identify_piezo", "PiezoIdentification",
-           "StepData", "read_step_data", "ContactIdentification", "Identifiability", "IdentifiabilityError",
+           "StepData", "SkidRecord", "read_step_data", "ContactIdentification", "Identifiability", "IdentifiabilityError",
            "contact_identifiability", "identify_contact"]

@@ -44,7 +44,7 @@ Examples
 >>> identify_contact(data, Parameters.dynamic(), fit=("mu_s", "mu_c"), workers=1)
 Traceback (most recent call last):
 ...
-stickskid_ctrl.ident.contact.IdentifiabilityError: these step data leave `mu_c` free ...
+stickskid_ctrl.ident.identifiability.IdentifiabilityError: these step data leave `mu_c` free ...
 """
 
 from __future__ import annotations
@@ -60,17 +60,20 @@ import scipy.optimize
 from .._validate import check_int
 from ..model.params import Parameters
 from .identify import ParameterEstimate, nrmse_fit
-from .step_model import StepMapModel, jacobian, start_values
+from .identifiability import REL_TOL, Identifiability, IdentifiabilityError, identifiability_report, remedy
+from .step_model import StepMapModel, differences, jacobian, scan_ratio, start_values
 from .stepdata import StepData, read_step_data
 
-__all__ = ["CONTACT_FITTABLE", "ContactIdentification", "Identifiability", "IdentifiabilityError",
+__all__ = ["CONTACT_FITTABLE", "LAYER_FITTABLE", "ContactIdentification", "Identifiability", "IdentifiabilityError",
            "contact_identifiability", "identify_contact"]
 
 #: Parameters identify_contact can be asked to fit (the contact's, and the axial gain q33).
 CONTACT_FITTABLE = ("mu_s", "mu_c", "sigma0", "sigma1", "sigma2", "v_s", "q33")
-_UNITS = {"mu_s": "-", "mu_c": "-", "sigma0": "1/m", "sigma1": "s/m", "sigma2": "s/m", "v_s": "m/s", "q33": "-"}
-#: A combination is fixed by the data when its relative standard error is below this (10 %).
-REL_TOL = 0.1
+#: The layer's coefficients, which identify_contact can also be asked to fit: a skid record sees its ringing
+#: at the picometre, finer than a logged response fixes it, and the sliding friction hides under it.
+LAYER_FITTABLE = ("a1", "b1", "a2", "b2")
+_UNITS = {"mu_s": "-", "mu_c": "-", "sigma0": "1/m", "sigma1": "s/m", "sigma2": "s/m", "v_s": "m/s", "q33": "-",
+          "a1": "s^2", "b1": "s", "a2": "s^2", "b2": "s"}
 # relative change of each parameter for the identifiability differences: large enough that the
 # parts-per-million effects of the sliding contact stand above the solver's rounding (1e-8 of a step)
 PROBE = 0.05
@@ -78,101 +81,21 @@ PROBE = 0.05
 # a row whose step a layer's ringing makes jump with the contact does not drag the fit; and the
 # search box around the start (ln units), whose thresholds already match the measured ones
 LOSS, F_SCALE, SEARCH = "soft_l1", 3.0, 0.25
+# the box of the parameters the start does not adjust (the sliding contact's), ln units: a factor e
+SEARCH_SLIDING = 1.0
+# the least squares stops when the cost changes by less than this (relative; chi2 by ~1e-3 for thousands
+# of residuals): near the optimum a ringing layer's jumps would have it walk on tiptoe along their edge
+# for tens of maps
+FTOL = 1e-6
 # a fit whose chi2 / dof exceeds this is reported as failed (its residuals are not the noise)
 CHI2_MAX = 3.0
 # relative step of the fit's finite differences, in ln(value): small enough to stay on one side of
-# the thresholds, large enough against the solver's tolerance (rtol 1e-6)
-DIFF_STEP = 1e-3
-
-
-def _remedy(name, prior):
-    """The measurement that would fix `name`, with the size of its effect on the steps where useful."""
-    p = prior
-    k = p.q33 * p.e * p.s11 / (2 * p.ri * p.S)
-    dphi = k * p.rs * p.mu_c * p.N / p.ri
-    share = dphi / (p.q33 * p.d33 / p.ri)   # as volts of amplitude
-    texts = {
-        "mu_c": (f"the sliding friction force (T = mu_c N at sliding speeds >> v_s), e.g. a drag test of the "
-                 f"hemisphere on the spindle; positions hardly see it: the sliding torque rs mu_c N turns phi by "
-                 f"{dphi:.2g} rad, the step of {share * 1e3:.2g} mV of amplitude"),
-        "sigma0": ("the presliding stiffness: the tangential force against the few-nanometre displacement before "
-                   "gross sliding, at forces below mu_s N"),
-        "sigma1": "the presliding damping: the decay of the contact's tangential vibration in stick",
-        "sigma2": "the friction force against sliding speed (a Stribeck curve up to well above v_s)",
-        "v_s": "the friction force against sliding speed around v_s (a Stribeck curve)",
-        "mu_s": ("steps within about 30 % above each curve's threshold, or the thresholds themselves "
-                 "(they move as mu_s N / q33)"),
-        "q33": "steps far above the threshold at two or more amplitudes (their slope is gain q33 d33 / ri)",
-    }
-    return texts[name]
-
-
-class IdentifiabilityError(ValueError):
-    """A parameter asked for is left free by the data.
-
-    Attributes
-    ----------
-    free : tuple of str
-        The parameters refused.
-    report : Identifiability
-    """
-
-    def __init__(self, free, report, message):
-        self.free = tuple(free)
-        self.report = report
-        super().__init__(message)
-
-
-@dataclass(frozen=True)
-class Identifiability:
-    """What a step map fixes: singular values of the weighted Jacobian in ln(parameter).
-
-    Attributes
-    ----------
-    names : tuple of str
-        Parameters probed (the columns).
-    singular_values : ndarray, shape (p,)
-        Decreasing; ``1 / s`` is the relative standard error of the
-        combination ``directions[i]`` (with weights 1 / stderr).
-    directions : ndarray, shape (p, p)
-        Row i: the exponents of the combination prod(v ** e) that
-        ``singular_values[i]`` measures (unit vector, largest entry positive).
-    relative_stderr : ndarray, shape (p,)
-        Relative standard error of each parameter: for a fixed one with the
-        weak combinations held, for a free one with everything free.
-    sensitivity : ndarray, shape (p,)
-        Largest change of a predicted step per relative change of each
-        parameter, over the rows, relative to the largest step of the row's curve.
-    fixed, free : tuple of str
-        A parameter is free when more than half of it (the norm of its
-        exponents) lies in the combinations the data fix worse than `tol`.
-    tol : float
-    """
-
-    names: tuple
-    singular_values: np.ndarray
-    directions: np.ndarray
-    relative_stderr: np.ndarray
-    sensitivity: np.ndarray
-    fixed: tuple
-    free: tuple
-    tol: float
-
-    def combinations(self) -> list:
-        """Each combination as text, ``"mu_s^+0.71 q33^-0.70: 1.2 %"``, best fixed first."""
-        out = []
-        for s, v in zip(self.singular_values, self.directions):
-            terms = " ".join(f"{n}^{e:+.2f}" for n, e in zip(self.names, v) if abs(e) >= 0.05)
-            rel = 1.0 / s if s > 0 else math.inf
-            out.append(f"{terms}: {100 * rel:.3g} %" + ("" if rel < self.tol else " (free)"))
-        return out
-
-    def __str__(self):
-        lines = [f"{'':>7} {'rel. stderr':>12} {'max d ln step / d ln p':>24}"]
-        for n, se, sens in zip(self.names, self.relative_stderr, self.sensitivity):
-            lines.append(f"{n:>7} {100 * se:11.3g}% {sens:24.3g}{'' if se < self.tol else '   free'}")
-        lines.append("combinations (singular directions): " + "; ".join(self.combinations()))
-        return "\n".join(lines)
+# most of the jumps of a ringing layer's steps (a few tenths of a percent of mu_s / q33 apart), large
+# enough against the map's solver tolerance (rtol 1e-6); the sliding contact's parameters change the
+# skid record by parts per million of the positions: a step of 1 % of them stands 1e3 above its solver
+DIFF_STEP = 2e-4
+DIFF_STEP_SLIDING = 1e-2
+_SLIDING = ("mu_c", "sigma0", "sigma1", "sigma2", "v_s")
 
 
 @dataclass(frozen=True)
@@ -265,30 +188,6 @@ class ContactIdentification:
         return fig
 
 
-def _report(names, J, sens, tol):
-    """Singular directions of J; a parameter is free when it lies mostly (> half) in the weak ones.
-
-    A direction is weak when the data fix it worse than `tol` (1 / s > tol).
-    A fixed parameter's relative standard error is computed in the strong
-    directions (the weak combinations held at the prior); a free one's over
-    all of them (large or infinite).
-    """
-    _, s, vt = np.linalg.svd(J, full_matrices=False)
-    vt = vt * np.where(vt[np.arange(vt.shape[0]), np.argmax(np.abs(vt), axis=1)] < 0, -1.0, 1.0)[:, None]
-    with np.errstate(divide="ignore"):
-        inv2 = np.where(s > 0, 1.0 / s, np.inf) ** 2
-    strong = inv2 < tol**2
-    share = np.sqrt(np.sum(vt[~strong] ** 2, axis=0))
-    free_mask = share > 0.5
-    with np.errstate(invalid="ignore"):
-        se_strong = np.sqrt(np.sum(vt[strong] ** 2 * inv2[strong, None], axis=0))
-        se_all = np.sqrt(np.sum(np.where(vt**2 > 0, vt**2 * inv2[:, None], 0.0), axis=0))
-    marginal = np.where(free_mask, se_all, se_strong)
-    fixed = tuple(n for n, f in zip(names, free_mask) if not f)
-    free = tuple(n for n, f in zip(names, free_mask) if f)
-    return Identifiability(tuple(names), s, vt, marginal, sens, fixed, free, tol)
-
-
 def _as_data(steps):
     if isinstance(steps, StepData):
         return steps
@@ -305,11 +204,79 @@ def _check_names(arg, names):
         if n == "N":
             raise ValueError(f"`{arg}` has 'N': the load is an input of each row (the table's `load` column), "
                              "not fitted; a step map fixes only mu_s N")
-        if n not in CONTACT_FITTABLE:
-            raise ValueError(f"`{arg}` has {n!r}; the parameters a step map can inform are {CONTACT_FITTABLE}")
+        if n not in CONTACT_FITTABLE + LAYER_FITTABLE:
+            raise ValueError(f"`{arg}` has {n!r}; the parameters a step map can inform are "
+                             f"{CONTACT_FITTABLE + LAYER_FITTABLE}")
     if len(set(names)) != len(names):
         raise ValueError(f"`{arg}` = {names!r} breaks the rule: no name twice")
     return names
+
+
+def _fit(model, names, start, max_nfev):
+    """The least squares from `start`: the skid record first, a scan along mu_s / q33 if still bad, then the whole.
+
+    In ln(mu_s / q33) and ln(q33) when both are fitted: the steps scale with
+    q33 along the valley of constant thresholds (step_model.along_valley),
+    and only the ratio moves the rows across the jumps of a ringing layer.
+    Returns the values, scipy's result and the differences' steps (ln units).
+    """
+    to_z = np.eye(len(names))
+    if "mu_s" in names and "q33" in names:
+        to_z[names.index("mu_s"), names.index("q33")] = -1.0
+    to_x = np.linalg.inv(to_z)
+    rel = np.array([DIFF_STEP_SLIDING if n in _SLIDING else DIFF_STEP for n in names])
+    box = np.array([SEARCH_SLIDING if n in _SLIDING else SEARCH for n in names])
+
+    def solve(z0, steps, nfev):
+        # in y = z - z0 + 1: the tolerances relative to moves from the start, not to ln(a1) = -32
+        def fun(y):
+            return model.residuals(np.exp(to_x @ (z0 + y - 1.0)), steps=steps)
+
+        res = scipy.optimize.least_squares(fun, np.ones_like(z0), jac=lambda y: differences(fun, y, rel),
+                                           method="trf", max_nfev=nfev, loss=LOSS if steps else "linear",
+                                           f_scale=F_SCALE, bounds=(1.0 - box, 1.0 + box), xtol=1e-12, ftol=FTOL)
+        res.x = z0 + res.x - 1.0
+        return res
+
+    def joint(z0, nfev):
+        # with a record: the map's residuals linear about each iterate (differences of two maps), the
+        # record's and the thresholds' exact; up to three iterates, the best by the exact cost kept
+        def map_part(y):
+            return model.residuals(np.exp(to_x @ (z0 + y - 1.0)), record=False)
+
+        def rec_part(y):
+            return model.record_residuals(np.exp(to_x @ (z0 + y - 1.0)))
+
+        y1, best = np.ones_like(z0), None
+        for _ in range(3):
+            m1, jm = map_part(y1), differences(map_part, y1, rel)
+            res = scipy.optimize.least_squares(
+                lambda y, m1=m1, jm=jm, y1=y1: np.concatenate((m1 + jm @ (y - y1), rec_part(y))), y1,
+                jac=lambda y, jm=jm: np.vstack((jm, differences(rec_part, y, rel))), method="trf", max_nfev=nfev,
+                loss=LOSS,
+                f_scale=F_SCALE, bounds=(1.0 - box, 1.0 + box), xtol=1e-12, ftol=FTOL)
+            exact = _robust_cost(np.concatenate((map_part(res.x), rec_part(res.x))))
+            if best is None or exact < best[0]:
+                best = (exact, res)
+            if exact <= 2 * res.cost * (1 + 1e-3) + 1.0:  # the map's linearisation held
+                break
+            y1 = res.x
+        res = best[1]
+        res.x = z0 + res.x - 1.0
+        return res
+
+    z0 = to_z @ np.log(np.asarray(start, dtype=float))
+    if model.data.skid_record is not None:
+        # the record's simulation costs a hundredth of the map's and fixes mu_s and q33 far better
+        z0 = solve(z0, False, 20 * max_nfev).x
+    z0 = to_z @ np.log(np.asarray(scan_ratio(model, list(np.exp(to_x @ z0)), CHI2_MAX), dtype=float))
+    res = solve(z0, True, max_nfev) if model.data.skid_record is None else joint(z0, 20 * max_nfev)
+    return np.exp(to_x @ res.x), res, rel
+
+
+def _robust_cost(r):
+    """Twice scipy's cost of the residuals `r` under the fit's loss (soft l1 of scale F_SCALE)."""
+    return float(np.sum(2 * F_SCALE**2 * (np.sqrt(1 + (r / F_SCALE) ** 2) - 1)))
 
 
 def contact_identifiability(steps, prior, names=CONTACT_FITTABLE, *, tol=REL_TOL, workers=None, progress=False):
@@ -343,7 +310,7 @@ def contact_identifiability(steps, prior, names=CONTACT_FITTABLE, *, tol=REL_TOL
     names = _check_names("names", names)
     model = StepMapModel(data, prior, names, workers, progress)
     J, sens = jacobian(model, start_values(model, [getattr(prior, n) for n in names]), PROBE)
-    return _report(names, J, sens, tol)
+    return identifiability_report(names, J, sens, tol)
 
 
 def identify_contact(steps, prior, fit=("mu_s",), *, tol=REL_TOL, max_nfev=40, workers=None, progress=False):
@@ -358,7 +325,7 @@ def identify_contact(steps, prior, fit=("mu_s",), *, tol=REL_TOL, max_nfev=40, w
         Layer, geometry, material and the contact's starting values; its N
         is replaced by each row's load.
     fit : sequence of str
-        Parameters to fit, among :data:`CONTACT_FITTABLE` (default mu_s).
+        Parameters to fit, among :data:`CONTACT_FITTABLE` and :data:`LAYER_FITTABLE` (default mu_s).
     tol : float
         Largest relative standard error of a parameter the data fix
         (default 0.1); one above it is refused.
@@ -393,31 +360,25 @@ def identify_contact(steps, prior, fit=("mu_s",), *, tol=REL_TOL, max_nfev=40, w
     model = StepMapModel(data, prior, names, workers, progress)
     start = start_values(model, [getattr(prior, n) for n in names])
     J0, sens = jacobian(model, start, PROBE)
-    report = _report(names, J0, sens, tol)
+    report = identifiability_report(names, J0, sens, tol)
     if report.free:
         fixed = "; ".join(c for c in report.combinations() if "(free)" not in c) or "nothing"
         lines = [f"these step data leave {', '.join(f'`{n}`' for n in report.free)} free (relative standard "
                  f"error {', '.join(f'{100 * report.relative_stderr[names.index(n)]:.3g} %' for n in report.free)}, "
                  f"above {100 * tol:g} %; largest relative change of a step per relative change "
                  f"{', '.join(f'{report.sensitivity[names.index(n)]:.2g}' for n in report.free)}); they fix: {fixed}"]
-        lines += [f"to fix `{n}`: {_remedy(n, prior)}" for n in report.free]
+        lines += [f"to fix `{n}`: {remedy(n, prior, data)}" for n in report.free]
         raise IdentifiabilityError(report.free, report, ". ".join(lines))
 
-    x0 = np.log(np.asarray(start, dtype=float))
-
-    def fun(x):
-        return model.residuals(np.exp(x))
-
-    res = scipy.optimize.least_squares(fun, x0, method="trf", diff_step=DIFF_STEP, x_scale=1.0, max_nfev=max_nfev,
-                                       loss=LOSS, f_scale=F_SCALE, bounds=(x0 - SEARCH, x0 + SEARCH))
-    values = np.exp(res.x)
+    model.linearise_sliding(start, PROBE, _SLIDING + LAYER_FITTABLE)
+    values, res, rel = _fit(model, names, start, max_nfev)
     predicted, _ = model.predict(values)
     n = data.amplitude.size
     r_all = model.residuals(values)
     r, used = r_all[:n], model.steps
     dof = max(int(np.count_nonzero(used)) + r_all.size - n - len(names), 1)
     chi2 = float((np.sum(r[used] ** 2) + np.sum(r_all[n:] ** 2)) / dof)
-    J, _ = jacobian(model, values, DIFF_STEP)
+    J, _ = jacobian(model, values, rel)
     try:
         cov = np.linalg.inv(J.T @ J) * max(chi2, 1e-300)
     except np.linalg.LinAlgError:

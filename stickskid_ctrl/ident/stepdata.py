@@ -29,6 +29,7 @@ Examples
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +40,7 @@ from ..analysis.step_map import STEP_MAP_FORMAT, STEP_MAP_VERSION, STEP_UNITS, T
 from ..model.params import MODES, Parameters
 from ..sim.drive import Sawtooth
 from .dataio import RecordFormatError, parse_csv_body, read_csv_lines, read_sidecar, sidecar_truth
+from .skid_record import SkidRecord, read_skid_record
 
 __all__ = ["StepData", "read_step_data"]
 
@@ -77,6 +79,9 @@ class StepData:
         The CSV read.
     meta : dict
         The rest of the sidecar (instrument and noise descriptions).
+    skid_record : SkidRecord or None
+        A high-rate position record around the skids of one row's drive
+        (the sidecar's ``skid_record``), the data that see the sliding friction.
     """
 
     mode: str
@@ -94,6 +99,7 @@ class StepData:
     truth: Parameters | None = None
     source: str | None = None
     meta: dict = field(default_factory=dict)
+    skid_record: SkidRecord | None = None
 
     @classmethod
     def from_map(cls, step_map, *, noise=0.0, seed=None):
@@ -131,10 +137,23 @@ class StepData:
         return [(f, n, int(d), np.array(rows)) for (f, n, d), rows in keys.items()]
 
     def write(self, path, *, unit=None, digits=8, truth=None):
-        """Write as ``path`` (CSV) and its JSON sidecar; `truth` (Parameters) goes into the sidecar."""
+        """Write as ``path`` (CSV) and its JSON sidecar; `truth` (Parameters) goes into the sidecar.
+
+        A skid record goes beside it as ``NAME_skids.csv``, named in the sidecar.
+        """
         truth = truth if truth is not None else self.truth
+        extra = dict(self.meta)
+        if self.skid_record is not None:
+            path = Path(path)
+            extra["skid_record"] = self.skid_record.write(path.with_name(f"{path.stem}_skids.csv"))
         write_step_table(path, self.mode, self.table(), drive=self.drive, skip=self.skip, thresholds=self.thresholds,
-                         unit=unit, digits=digits, truth=truth, extra=self.meta)
+                         unit=unit, digits=digits, truth=truth, extra=extra)
+
+    def has_stepping_row(self, amplitude, frequency, load, direction):
+        """Whether the table has the row (amplitude V, frequency Hz, load N, direction) and it steps."""
+        same = (np.isclose(self.amplitude, amplitude, rtol=1e-9, atol=0) & np.isclose(self.frequency, frequency,
+                rtol=1e-9, atol=0) & np.isclose(self.load, load, rtol=1e-9, atol=0) & (self.direction == direction))
+        return bool(np.any(same & self.steps_reliably))
 
 
 # ----------------------------------------------------------------- reading
@@ -263,13 +282,17 @@ def read_step_data(path) -> StepData:
                     drive=_drive(side, meta), skip=skip, thresholds=list(meta.get("thresholds") or []), truth=truth,
                     source=str(path),
                     meta={k: v for k, v in meta.items() if k not in ("format", "version", "mode", "columns", "rows",
-                                                                    "drive", "skip", "thresholds", "truth")})
+                                                                    "drive", "skip", "thresholds", "truth",
+                                                                    "skid_record")})
     for f, n, d, rows in data.curve_keys():
         if not steps[rows].any():
             raise RecordFormatError(path, "every curve has at least one row that steps", line=int(rows[0]) + 2,
                                     detail=f"the curve {f:g} Hz, {n:g} N, direction {d:+d} (lines {rows[0] + 2}.."
                                            f"{rows[-1] + 2}) never steps")
     _check_thresholds(path, side, data)
+    if meta.get("skid_record") is not None:
+        rec = read_skid_record(side, meta["skid_record"], mode, data.drive, data.has_stepping_row)
+        data = dataclasses.replace(data, skid_record=rec)
     return data
 
 
