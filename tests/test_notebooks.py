@@ -16,8 +16,8 @@ EXPECTED_TEXT = {
     "identification.ipynb": ["refused: the estimation record lasts", "steps with the fitted set",
                              "the model explains the log: True", "as if clean: refused", "lags the drive"],
     "closed_loop_tuning.ipynb": [],
-    "step_modelling.ipynb": ["refused: these step data leave `mu_c` free", "reached the target on the hidden plant",
-                             "truth inside the 95 % intervals: {'mu_s': True, 'q33': True}"],
+    "step_modelling.ipynb": ["refused: these step data leave `mu_c` free", "give a skid record at >=",
+                             "reached the target on the hidden plant", "truth inside the 95 % intervals: True"],
 }
 
 

@@ -5,8 +5,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from stickskid_ctrl import (IdentifiabilityError, Parameters, StepData, contact_identifiability, identify_contact,
-                            step_map)
+from stickskid_ctrl import (IdentifiabilityError, Parameters, Sawtooth, SkidRecord, StepData, contact_identifiability,
+                            identify_contact, step_map, with_layer_frequencies)
 
 P = Parameters.dynamic()
 AMPS = np.linspace(0.0, 60.0, 13)   # 5 V apart, the threshold (12.3 V) inside
@@ -43,9 +43,29 @@ def test_mu_c_is_refused_naming_it_and_the_measurement_that_fixes_it(measured):
     msg = str(info.value)
     assert info.value.free == ("mu_c",)
     assert "leave `mu_c` free" in msg and "sliding friction force" in msg and "mu_s^+1.00" in msg
+    assert "give a skid record at >= " in msg and "MHz" in msg
 
 
-@pytest.mark.parametrize("fit, match", [(("N",), "the load is an input"), (("a2",), "can inform"),
+def test_mu_c_from_a_skid_record_on_a_layer_tuned_to_nothing():
+    # a layer whose ringing decides the re-stick (640 / 410 kHz, zeta 0.03), mu_c 0.8 mu_s; its skid
+    # record (two skids of 60 V at 9800 Hz, 50 MHz, 0.3 pm of noise) with a map of 9 amplitudes; the
+    # prior 30 % off in mu_s, mu_c and q33. The record sees mu_c through the bending of the layer by the
+    # sliding torque (about 0.4 pm per unit ln mu_c); the map through the threshold (mu_s N / q33)
+    truth = dataclasses.replace(with_layer_frequencies(P, 640e3, 0.03, 410e3, 0.03), mu_c=0.8 * P.mu_s)
+    m = step_map(truth, "linear", np.linspace(0.0, 60.0, 9), workers=1, progress=False)
+    rec = SkidRecord.simulate(truth, "linear", Sawtooth(amplitude=60.0), periods=2, sample_rate=5e7,
+                              noise_std=3e-13, seed=4)
+    data = dataclasses.replace(StepData.from_map(m, noise=0.02, seed=4), skid_record=rec)
+    prior = dataclasses.replace(truth, mu_s=1.3 * truth.mu_s, mu_c=0.7 * truth.mu_c, q33=0.7 * truth.q33)
+    res = identify_contact(data, prior, fit=("mu_s", "mu_c", "q33"), workers=1)
+    assert res.success and "mu_c" in res.identifiability.fixed
+    for name in ("mu_s", "mu_c", "q33"):
+        e = res.estimates[name]
+        z = np.log(e.value / getattr(truth, name)) / (e.stderr / e.value)
+        assert abs(z) < 3.5 and abs(e.value / getattr(truth, name) - 1) < 0.05, (name, e)
+
+
+@pytest.mark.parametrize("fit, match", [(("N",), "the load is an input"), (("d33",), "can inform"),
                                         ((), "at least one"), (("mu_s", "mu_s"), "no name twice")])
 def test_bad_fit_lists_are_refused(measured, fit, match):
     with pytest.raises(ValueError, match=match):
