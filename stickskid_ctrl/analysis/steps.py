@@ -17,7 +17,9 @@ makes two skids, changes nothing in its definition: the step is read once
 the hemisphere sticks again, before the next abrupt slope. A drive steps
 reliably when, after the first ``skip`` periods from rest, every period
 skids, sticks again before the next abrupt slope, steps in the drive's
-direction, and the steps agree within ``spread`` of their mean.
+direction, the steps agree within ``spread`` of their mean, and their mean
+is at least :data:`MIN_STEP_FRACTION` of the stick's travel (rs times the
+ramp's swing of phi: a skid that gives back nearly all of it does not step).
 """
 
 from __future__ import annotations
@@ -35,7 +37,8 @@ from ..sim.simulate import PlantState, simulate
 from .limits import _ramp_force, stick_limit_slope
 from .linear import equilibrium_state, operating_point
 
-__all__ = ["analytic_step_gain", "analytic_threshold", "hybrid_skid_slope", "StepMeasurement", "measure_steps"]
+__all__ = ["analytic_step_gain", "analytic_threshold", "hybrid_skid_slope", "StepMeasurement", "measure_steps",
+           "MIN_STEP_FRACTION"]
 
 
 def analytic_step_gain(params, mode):
@@ -260,8 +263,14 @@ def _windows(drive, periods):
     return drive.t0 + first + drive.period * np.arange(periods + 1)
 
 
-def _verdict(drive, unit_scale, all_steps, skids, reversals, sticks, skip, spread, failed):
-    """The reason a measurement is not a reliable step ('' when it is)."""
+#: A step under this fraction of the stick's travel (the ramp's swing, :func:`analytic_step_gain` times
+#: the amplitude) is not a reliable step: the skid gave back nearly all of the ramp, a few picometres
+#: just above the threshold of a layer that rings into the re-stick.
+MIN_STEP_FRACTION = 0.01
+
+
+def _verdict(drive, unit_scale, all_steps, skids, reversals, sticks, skip, spread, failed, travel):
+    """The reason a measurement is not a reliable step ('' when it is); `travel` is the stick's (m or rad)."""
     unit, scale = unit_scale
     n = all_steps.size
     meas = slice(skip, n)
@@ -283,6 +292,9 @@ def _verdict(drive, unit_scale, all_steps, skids, reversals, sticks, skip, sprea
     if wrong:
         return f"periods {wrong} of {n} step against the drive's direction ({drive.direction:+d})"
     mean = float(np.mean(s))
+    if abs(mean) < MIN_STEP_FRACTION * travel:
+        return (f"the steps ({mean * scale:.3g} {unit}) are under {100 * MIN_STEP_FRACTION:g} % of the stick's "
+                f"travel ({travel * scale:.4g} {unit}): the skid gives back nearly all of the ramp")
     sp = float((s.max() - s.min()) / abs(mean))
     if sp > spread:
         return (f"the steps spread {100 * sp:.1f} % of their mean ({s.min() * scale:.4g} to "
@@ -383,7 +395,8 @@ def measure_steps(params, mode, drive, periods=6, *, skip=1, spread=0.1, initial
     rest, skids, reversals, restick, sticks, failed = _run_windows(params, mode, drive, periods, state)
     all_steps = np.diff(rest)
     scale = ("nm", 1e9) if mode == "linear" else ("urad", 1e6)
-    reason = _verdict(drive, scale, all_steps, skids, reversals, sticks, skip, spread, failed)
+    travel = analytic_step_gain(params, mode) * drive.amplitude
+    reason = _verdict(drive, scale, all_steps, skids, reversals, sticks, skip, spread, failed, travel)
     steps = all_steps[skip:]
     ok = steps[np.isfinite(steps)]
     return StepMeasurement(mode=mode, drive=drive, steps=steps, all_steps=all_steps,

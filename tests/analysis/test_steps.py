@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from stickskid_ctrl import Parameters, Sawtooth, simulate
+from stickskid_ctrl import Parameters, Sawtooth, simulate, with_layer_frequencies
 from stickskid_ctrl.analysis.reach import reachability
-from stickskid_ctrl.analysis.steps import analytic_step_gain, measure_steps
+from stickskid_ctrl.analysis.steps import MIN_STEP_FRACTION, analytic_step_gain, measure_steps
 
 
 def mid_ramp_steps(params, mode, drive, n):
@@ -104,3 +104,16 @@ def test_a_plant_that_never_sticks_again_is_refused_in_those_words(wide_box):
     assert not r.covered and r.threshold == np.inf
     assert "not steppable" in r.message and "never re-sticks" in r.message
     assert "reversals" in r.message and "lull 2 us" in r.message
+
+
+def test_a_step_the_skid_nearly_gives_back_is_not_reliable():
+    # just above the threshold of a layer that rings into the re-stick (640 / 410 kHz, zeta 0.03) the
+    # hemisphere skids every period and sticks again almost where the ramp started: a few picometres
+    # of the 3.75 nm the ramp rolled. Not a step the supervisor or a step map can use: it must be at
+    # least 1 % of the stick's travel (analytic_step_gain times the amplitude)
+    p = with_layer_frequencies(Parameters.dynamic(), 640e3, 0.03, 410e3, 0.03)
+    travel = analytic_step_gain(p, "linear") * 15.0
+    m = measure_steps(p, "linear", Sawtooth(amplitude=15.0))
+    assert np.all(m.skids[1:] == 1) and 0 < abs(m.mean) < MIN_STEP_FRACTION * travel
+    assert not m.reliable and "under 1 % of the stick's travel" in m.reason
+    assert measure_steps(p, "linear", Sawtooth(amplitude=20.0)).reliable
