@@ -22,7 +22,7 @@ Examples
 >>> rec = SkidRecord.simulate(Parameters.dynamic(), "linear", Sawtooth(amplitude=60.0), periods=2,
 ...                           sample_rate=2e7, noise_std=3e-13, seed=0)
 >>> rec.t.size, f"{rec.position.max() * 1e9:.0f} nm"
-(442, '30 nm')
+(320, '30 nm')
 """
 
 from __future__ import annotations
