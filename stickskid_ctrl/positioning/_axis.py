@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from enum import IntEnum
 
-from ._pi import TO_EXIT, TO_HOLD, pi_tick
+from ._pi import HOLD_BAND, TO_EXIT, TO_HOLD, pi_tick
 
 __all__ = ["FIRST_CHUNK", "SupervisorState", "STATES"]
 
@@ -165,5 +165,5 @@ class _Axis:
     def hold_check(self, t):
         x, s = self.obs.estimate(t, U=self.U)
         # in hold the estimate is certain (std < tol / 4): a drift past a quarter tol is real
-        if abs(self.target - x) > 0.25 * self.tol:
+        if abs(self.target - x) > HOLD_BAND * self.tol:
             self.set_state(t, SupervisorState.FINE)

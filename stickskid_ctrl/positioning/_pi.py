@@ -8,9 +8,12 @@ decisions to the bit.
 
 from numba import njit
 
-__all__ = ["NONE", "TO_EXIT", "TO_HOLD", "pi_tick"]
+__all__ = ["HOLD_BAND", "NONE", "TO_EXIT", "TO_HOLD", "pi_tick"]
 
 NONE, TO_EXIT, TO_HOLD = 0, 1, 2  # what the tick asks of the supervisor's state
+#: Half-width of the hold band as a fraction of the tolerance: an error (and a standard deviation)
+#: inside it is held; an estimate drifting out of it in hold is real.
+HOLD_BAND = 0.25
 
 
 @njit(cache=True)
@@ -56,11 +59,11 @@ def pi_tick(U, e, e_prev, gain, dc_gain, kp, ki, dt, slew, lo, hi, tol, s, sat, 
     du = min(max(du, -lim), lim)
     u = min(max(U + du, lo), hi)
     push = (u >= hi and e * dc_gain > 0) or (u <= lo and e * dc_gain < 0)
-    sat = sat + 1 if (push and abs(e) > 0.25 * tol + 2 * s) else 0
+    sat = sat + 1 if (push and abs(e) > HOLD_BAND * tol + 2 * s) else 0
     verdict = NONE
     if sat >= 3:
         verdict = TO_EXIT
-    elif abs(e) <= 0.25 * tol and s <= 0.25 * tol:
+    elif abs(e) <= HOLD_BAND * tol and s <= HOLD_BAND * tol:
         settle += 1
         if settle >= 2:
             verdict = TO_HOLD

@@ -32,7 +32,7 @@ from ..sim._events import first_nonfinite
 from ..sim._output import NROWS, ROW_POS, ROW_U, sample_grid, store
 from ..sim._stick import state_at, stick_samples, stick_segment
 from ._kalman import _fine_span
-from ._pi import NONE, pi_tick
+from ._pi import HOLD_BAND, NONE, pi_tick
 from .drive_log import _interp
 
 _N, _MUS = PACK_INDEX["N"], PACK_INDEX["mu_s"]
@@ -102,7 +102,7 @@ def _hold_ends(t, g, xs, Ps, Hs, fp, st):
     certain = True
     for m in range(2):
         x, s = _estimate(m, xs, Ps, Hs, fp, st, st[m, S_U])
-        if abs(fp[m, F_TARGET] - x) > 0.25 * fp[m, F_TOL]:
+        if abs(fp[m, F_TARGET] - x) > HOLD_BAND * fp[m, F_TOL]:
             return True  # back to fine
         since = max(since, fp[m, F_HOLD_SINCE])
         certain = certain and s <= g[G_VERIFY] * fp[m, F_TOL]
