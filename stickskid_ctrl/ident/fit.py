@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.optimize
-import scipy.signal
 
 from ._lsq import lstsq_tall, matvec
 from .model import SampledResponse, linear_model, measurement_model
@@ -37,6 +36,13 @@ MAX_TAU_SAMPLES = 5.0
 _TAU_NONE = 1e-3
 # Responses kept by Problem.deterministic (the point of a Jacobian and a few steps).
 _CACHED = 4
+#: Tolerances of the least-squares passes (relative change of the cost, of theta, scaled
+#: gradient). At the weights of the innovations the cost is about half the rows (3500 for
+#: two signals of 3500 samples) and a move of one standard error raises it by 1/2: a step
+#: that lowers it by 1e-10 of itself is 7e-7 of that rise, which leaves the fit a few 1e-3
+#: standard errors from the optimum (even at a linear convergence rate of 0.9); the steps
+#: a tolerance of 1e-12 adds move no estimate by more.
+LSQ_TOL = 1e-10
 
 
 @dataclass(frozen=True)
@@ -227,9 +233,9 @@ class Problem:
             e = (self.Y[:, i] - forced[:, i]) / self.scale[i]
             Bi = basis[:, i, :] / self.scale[i]
             if name in polys:
-                e = scipy.signal.lfilter(polys[name], [1.0], e)
+                e = _whiten(polys[name], e)
                 if Bi.shape[1]:
-                    Bi = scipy.signal.lfilter(polys[name], [1.0], Bi, axis=0)
+                    Bi = _whiten(polys[name], Bi)
             lo = self._first_row(i, name)
             r_parts.append(e[lo:self.n_fit])
             b_parts.append(Bi[lo:self.n_fit])
@@ -268,6 +274,16 @@ class Problem:
         return out
 
 
+def _whiten(a, x):
+    """A(q) x along the first axis, zero before the first sample: what
+    ``scipy.signal.lfilter(a, [1], x, axis=0)`` gives, by the p + 1 shifted sums (lfilter
+    runs an FIR column by column through apply_along_axis, slower than the model)."""
+    out = a[0] * x
+    for j in range(1, a.size):
+        out[j:] += a[j] * x[:-j]
+    return out
+
+
 def least_squares_fit(problem, theta, max_nfev, passes=6, jac="3-point"):
     """Minimise the problem's residual, re-weighting each signal by its innovation rms (up to `passes` times).
 
@@ -290,7 +306,7 @@ def least_squares_fit(problem, theta, max_nfev, passes=6, jac="3-point"):
     for _ in range(passes):
         s = problem.scale.copy()
         res = scipy.optimize.least_squares(problem.residual, theta, jac=jac, x_scale=1.0, max_nfev=max_nfev,
-                                           xtol=1e-12, ftol=1e-12, gtol=1e-12, **kwargs)
+                                           xtol=LSQ_TOL, ftol=LSQ_TOL, gtol=LSQ_TOL, **kwargs)
         nfev += res.nfev
         theta = res.x
         inn = problem.innovations(theta)

@@ -234,20 +234,17 @@ class SampledResponse:
             m = math.floor(dly)
             frac = dly - m
             if frac == 0:
-                Xi = np.empty_like(X)
-                Xi[m:] = X[:u.size - m]
-                Xi[:m] = X[0]
-            else:  # the state (1 - frac) of an interval after sample k - m - 1
+                y = (X @ C[i]).real
+                Y[m:, i] = y[:u.size - m]
+                Y[:m, i] = y[0]
+            else:  # the state (1 - frac) of an interval after sample k - m - 1, seen through row i of C
                 Phi, G1, G2 = self._step(1.0 - frac, hold)
                 j = np.arange(u.size) - m - 1
                 jj = np.maximum(j, 0)
                 uj, du = u[jj], u[np.minimum(jj + 1, u.size - 1)] - u[jj]
-                if self.modal:
-                    Xi = X[jj] * Phi + np.outer(uj, G1) + np.outer(du, G2)
-                else:
-                    Xi = np.einsum("kj,ij->ki", X[jj], Phi) + np.outer(uj, G1) + np.outer(du, G2)
-                Xi[j < 0] = X[0]
-            Y[:, i] = np.einsum("kj,j->k", Xi, C[i]).real
+                c_phi = Phi * C[i] if self.modal else Phi.T @ C[i]
+                Y[:, i] = ((X @ c_phi)[jj] + uj * (G1 @ C[i]) + du * (G2 @ C[i])).real
+                Y[j < 0, i] = (X[0] @ C[i]).real
         return Y
 
     def free_response(self, n, delays=None, states=None):
@@ -268,12 +265,22 @@ class SampledResponse:
         for i, dly in enumerate(delays):
             ok = k >= dly
             if self.modal:  # (k - d >= 0: no exponent of a fast sensor pole overflows)
-                E = np.exp(np.outer(k[ok] - dly, self.lam))
-                out[ok, i] = np.einsum("kj,jl->kl", E * self.c[i], self.to_modal[:, :states]).real
+                out[ok, i] = (_powers(k[ok][0] - dly if np.any(ok) else 0.0, int(np.sum(ok)), self.lam)
+                              @ (self.c[i][:, None] * self.to_modal[:, :states])).real
             else:
                 back = self.Cb[i] @ scipy.linalg.expm(-self.Ab * dly)
                 out[ok, i] = np.einsum("kjl,j->kl", P[ok], back)[:, :states]
         return out
+
+
+def _powers(t0, count, lam, block=64):
+    """``exp(lam (t0 + q))`` for q = 0 .. count - 1, shape (count, lam.size): an exponential per
+    block of `block` samples times one per place in the block (Re lam <= 0 and t0 >= 0: no
+    overflow; relative error a few eps)."""
+    n_blocks = -(-count // block)
+    inner = np.exp(np.outer(np.arange(block), lam))
+    outer = np.exp(np.outer(t0 + block * np.arange(n_blocks), lam))
+    return (outer[:, None, :] * inner[None, :, :]).reshape(n_blocks * block, lam.size)[:count]
 
 
 def simulate_model(params, condition, signals, U, sample_rate, *, input_hold="linear", delay=None, sensor=None):
