@@ -41,8 +41,12 @@ STEP_MAPS = {
 RECORD = (Sawtooth(amplitude=150.0, frequency=9800.0), 4, 1e8, 3e-13)
 
 
-def main():
+def main(out=HERE, names=None):
+    """Write the step maps `names` (default all) and the hidden plant's layer record into the folder `out`."""
+    out = Path(out)
     for name, (truth, amps, freqs, loads, noise, seed, text) in STEP_MAPS.items():
+        if names is not None and name not in names:
+            continue
         m = step_map(truth, "linear", amps, freqs, loads, workers=1, progress=False)
         drive, periods, rate, sensor = RECORD
         rec = SkidRecord.simulate(dataclasses.replace(truth, N=loads[0]), "linear", drive, periods=periods,
@@ -50,14 +54,16 @@ def main():
         data = dataclasses.replace(StepData.from_map(m, noise=noise, seed=seed), skid_record=rec)
         data.meta["description"] = (f"synthetic ({text}): {100 * noise:g} % Gaussian noise on every period's step; "
                                     f"the skid record with {sensor * 1e12:g} pm of white noise per sample")
-        path = HERE / f"{name}.csv"
+        path = out / f"{name}.csv"
         data.write(path, truth=truth)
         ths = ", ".join(f"{t['amplitude']:.2f}" for t in data.thresholds)
         print(f"{path.name}: {data.step.size} rows; thresholds {ths} V; {path.stat().st_size / 1024:.0f} kB")
+    if names is not None and "free_multisine_hidden" not in names:
+        return
     # the hidden plant's logged response: the layer identified from it (identify_piezo)
     rec = simulate_experiment(HIDDEN, Experiment(duration=0.6e-3), seed=13)
     rec.sensor["description"] = "synthetic (the hidden plant's actuator free of the spindle, 10 V multisine, 1 % noise)"
-    path = HERE / "free_multisine_hidden.csv"
+    path = out / "free_multisine_hidden.csv"
     write_record(rec, path, digits=6)
     print(f"{path.name}: {rec.t.size} samples of {', '.join(rec.signal_names)}; {path.stat().st_size / 1024:.0f} kB")
 

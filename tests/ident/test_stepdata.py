@@ -1,6 +1,8 @@
 """Step-map files: round trip, the noise of a synthetic measurement, and bad files refused by file, line and rule."""
 
+import importlib.util
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -91,3 +93,20 @@ def test_a_curve_with_no_step_at_all_is_refused(written):
     with pytest.raises(RecordFormatError, match=r"steps.csv:2:.*1000 Hz, 0.02 N, direction \+1 \(lines 2..6\) "
                                                 r"never steps; rule: every curve has at least one row that steps"):
         read_step_data(written)
+
+
+def test_the_hidden_plants_dataset_is_what_its_script_writes(tmp_path):
+    # identification/make_step_maps.py rewrites the committed files: the table and sidecar byte for byte, the
+    # skid record to 1e-3 pm (its last digit, 1e-5 pm, is the record solver's rounding at rtol 1e-10: 1e-15 of
+    # its 40 nm; 1e-3 pm is 300 times under the record's 0.3 pm of noise)
+    here = Path(__file__).resolve().parents[2] / "identification"
+    spec = importlib.util.spec_from_file_location("make_step_maps", here / "make_step_maps.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    script.main(tmp_path, names=["steps_hidden"])
+    for name in ("steps_hidden.csv", "steps_hidden.json"):
+        assert (tmp_path / name).read_bytes() == (here / "step_maps" / name).read_bytes(), name
+    new, old = (np.loadtxt(d / "steps_hidden_skids.csv", delimiter=",", skiprows=1)
+                for d in (tmp_path, here / "step_maps"))
+    assert new.shape == old.shape and np.array_equal(new[:, 0], old[:, 0])
+    assert np.max(np.abs(new[:, 1] - old[:, 1])) < 1e-3
