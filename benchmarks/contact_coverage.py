@@ -1,19 +1,24 @@
 """Benchmark: the contact fitted from noisy step maps, over many noise seeds.
 
 For each plant, the step map of the requirements (31 amplitudes 0..150 V x 1000, 5000, 9800 Hz x both
-directions, linear mode) and a skid record (the position through 4 skids of 150 V at 9800 Hz, forward,
+directions, linear mode) and a skid record (the position through 4 skids, or --skids, of 150 V at 9800 Hz, forward,
 at 100 MHz) are computed once on the hybrid plant; each seed measures the map with 2 % Gaussian noise
 on every period's step (StepData.from_map) and the record with 0.3 pm of white noise per sample, and
 fits mu_s, mu_c and q33 from a prior 30 % off (mu_s x 1.3, q33 x 0.7, mu_c x 0.7). Reported: the
 errors, the coverage of the 95 % intervals, chi2, the fit time, and that mu_c is refused without the
 record (naming the rate it needs).
 
-    python benchmarks/contact_coverage.py [--plants dynamic,untuned] [--seeds 50] [--workers 1] [--out DIR]
+    python benchmarks/contact_coverage.py [--plants dynamic,untuned] [--seeds 50] [--skids 4] [--workers 1] [--out DIR]
+    python benchmarks/contact_coverage.py --summary DIR [--skids 4]
 
-Each fit runs in one process (workers=1 inside); --workers sets how many fits run at once.
+Each fit runs in one process (workers=1 inside); --workers sets how many fits run at once. With --out,
+each plant's fits go to DIR/contact_PLANT_Kskids.csv one row per fit as it ends (its wall and CPU time, and the
+machine's 1-minute load average when it ended), and a rerun with the same --out resumes where it
+stopped; --summary DIR prints the table of the rows written so far without fitting.
 """
 
 import argparse
+import csv
 import dataclasses
 import os
 import time
@@ -54,9 +59,10 @@ def measured(m, clean, seed):
 def fit_task(item, rng):
     truth, m, clean, seed = item
     data = measured(m, clean, seed)
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.process_time()
     res = identify_contact(data, prior_of(truth), fit=FIT, workers=1)
-    row = {"fit_time": time.perf_counter() - t, "success": res.success, "chi2": res.chi2, "nfev": res.nfev}
+    row = {"fit_time": time.perf_counter() - t, "fit_cpu": time.process_time() - cpu,
+           "load_1min": os.getloadavg()[0], "success": res.success, "chi2": res.chi2, "nfev": res.nfev}
     for n in FIT:
         e = res.estimates[n]
         row[f"{n}_error"] = e.value / getattr(truth, n) - 1
@@ -65,20 +71,64 @@ def fit_task(item, rng):
     return row
 
 
+def summary(name, rows):
+    """Print the errors, coverages, chi2 and fit times of the fits in `rows` (dicts as fit_task returns)."""
+    if not rows:
+        print(f"{name}: no fits yet")
+        return
+    ok = np.array([bool(r["success"]) for r in rows])
+    print(f"{name}: {len(rows)} seeds")
+    for n in FIT:
+        err = np.abs([r[f"{n}_error"] for r in rows])
+        cov = np.array([bool(r[f"{n}_covered"]) for r in rows])
+        se = np.median([r[f"{n}_rel_se"] for r in rows])
+        print(f"  {n}: |error| median {100 * np.median(err):.3g} %, worst {100 * err.max():.3g} %, "
+              f"within 5 %: {np.sum(err < 0.05)}/{err.size}; 95 % coverage {cov.sum()}/{cov.size} "
+              f"({100 * cov.mean():.0f} %); median relative se {100 * se:.3g} %")
+    wall, cpu = [np.array([r[k] for r in rows]) for k in ("fit_time", "fit_cpu")]
+    load = np.array([r["load_1min"] for r in rows])
+    print(f"  {ok.sum()}/{ok.size} fits `success`, chi2/dof median {np.median([r['chi2'] for r in rows]):.3g}, "
+          f"worst {max(r['chi2'] for r in rows):.3g}; map evaluations median {np.median([r['nfev'] for r in rows]):.0f}, "
+          f"worst {max(r['nfev'] for r in rows)}")
+    print(f"  fit time: wall median {np.median(wall):.1f} s, worst {wall.max():.1f} s; CPU median "
+          f"{np.median(cpu):.1f} s, worst {cpu.max():.1f} s; 1-minute load average at the fits' ends "
+          f"{load.min():.1f}-{load.max():.1f} (median {np.median(load):.1f}) on {os.cpu_count()} cores", flush=True)
+
+
+def read_rows(path):
+    """The fits written so far to a campaign CSV, as dicts of numbers and bools."""
+    def value(text):
+        if text in ("True", "False"):
+            return text == "True"
+        try:
+            return float(text)
+        except ValueError:
+            return text
+    with open(path, newline="") as fh:
+        return [{k: value(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--plants", default="dynamic,untuned")
     ap.add_argument("--seeds", type=int, default=50)
+    ap.add_argument("--skids", type=int, default=4, help="skids (periods) in the skid record")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", default=None, help="folder for one CSV of runs per plant (resumable)")
+    ap.add_argument("--summary", default=None, help="folder of a run: print its table so far, fit nothing")
     a = ap.parse_args()
+    if a.summary is not None:
+        for name in a.plants.split(","):
+            path = Path(a.summary) / f"contact_{name}_{a.skids}skids.csv"
+            summary(name, read_rows(path) if path.exists() else [])
+        return
     for name in a.plants.split(","):
         truth = PLANTS[name]
         t = time.perf_counter()
         m = step_map(truth, "linear", AMPLITUDES, FREQUENCIES, workers=1, progress=False)
         print(f"{name}: map of {m.mean.size} points in {time.perf_counter() - t:.1f} s; thresholds "
               f"{np.round(m.threshold.ravel(), 2).tolist()} V", flush=True)
-        clean = SkidRecord.simulate(truth, "linear", RECORD_DRIVE, periods=4, sample_rate=RECORD_RATE,
+        clean = SkidRecord.simulate(truth, "linear", RECORD_DRIVE, periods=a.skids, sample_rate=RECORD_RATE,
                                     noise_std=RECORD_NOISE, seed=0)
         clean = dataclasses.replace(clean, position=clean.predict(truth))
         try:
@@ -88,23 +138,12 @@ def main():
         except IdentifiabilityError as err:
             msg = str(err)
             print(f"  mu_c refused without the record: ...{msg[msg.index('to fix `mu_c`'):][:200]}...")
-        out = None if a.out is None else Path(a.out) / f"contact_{name}.csv"
+        out = None if a.out is None else Path(a.out) / f"contact_{name}_{a.skids}skids.csv"
         if out is not None:
             out.parent.mkdir(parents=True, exist_ok=True)
         rows = run_campaign(fit_task, [(truth, m, clean, s) for s in range(a.seeds)], workers=a.workers, out=out,
                             resume=out is not None and out.exists())
-        ok = np.array([r["success"] for r in rows])
-        for n in FIT:
-            err = np.abs([r[f"{n}_error"] for r in rows])
-            cov = np.mean([r[f"{n}_covered"] for r in rows])
-            se = np.median([r[f"{n}_rel_se"] for r in rows])
-            print(f"  {n}: |error| median {100 * np.median(err):.2f} %, worst {100 * err.max():.2f} %, "
-                  f"within 5 %: {100 * np.mean(err < 0.05):.0f} %; 95 % coverage {100 * cov:.0f} %; "
-                  f"median relative se {100 * se:.2f} %")
-        times = [r["fit_time"] for r in rows]
-        print(f"  {a.seeds} fits: {100 * ok.mean():.0f} % success, chi2/dof median "
-              f"{np.median([r['chi2'] for r in rows]):.2f}; fit time median {np.median(times):.1f} s, "
-              f"worst {max(times):.1f} s", flush=True)
+        summary(name, rows)
 
 
 if __name__ == "__main__":
