@@ -1,7 +1,9 @@
 """Shared fixtures: named plants drawn from the wide box of plausible devices."""
 
 import dataclasses
+import importlib.util
 import os
+from pathlib import Path
 from types import SimpleNamespace
 
 # one BLAS thread: the fits' small factorisations (an SVD of a 4000 x 10 Jacobian, 1 ms alone)
@@ -43,3 +45,17 @@ def wide_box():
 def late_controller(wide_box):
     """The default controller designed on the wide box's late-skid plant (a few seconds: designed once)."""
     return PositioningController(wide_box.late)
+
+
+@pytest.fixture(scope="session")
+def identification_script():
+    """A loader: ``identification_script(name)`` is the module of ``identification/NAME.py`` (a dataset generator)."""
+    here = Path(__file__).resolve().parents[1] / "identification"
+
+    def load(name):
+        spec = importlib.util.spec_from_file_location(name, here / f"{name}.py")
+        script = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(script)
+        return script
+
+    return load

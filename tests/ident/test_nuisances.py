@@ -8,7 +8,6 @@ with an interval that holds the truth.
 """
 
 import dataclasses
-import importlib.util
 import json
 import math
 from pathlib import Path
@@ -241,14 +240,11 @@ def test_sidecar_lab_fields_round_trip_and_are_used(tmp_path):
     _check_layer(res, LAYER)
 
 
-def test_lab_dataset_is_regenerated_by_its_script(tmp_path):
+def test_lab_dataset_is_regenerated_by_its_script(tmp_path, identification_script):
     # the committed lab log is what identification/make_datasets.py writes: the CSV byte for
     # byte, the sidecar to the last digits of its noise figures (the solver's rounding)
     here = Path(__file__).resolve().parents[2] / "identification"
-    spec = importlib.util.spec_from_file_location("make_datasets", here / "make_datasets.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-    script.main(tmp_path, names=["lab_multisine"])
+    identification_script("make_datasets").main(tmp_path, names=["lab_multisine"])
     assert (tmp_path / "lab_multisine.csv").read_bytes() == (here / "lab_multisine.csv").read_bytes()
     new, old = (json.loads((d / "lab_multisine.json").read_text()) for d in (tmp_path, here))
     std_new, std_old = new["sensor"].pop("noise_std"), old["sensor"].pop("noise_std")

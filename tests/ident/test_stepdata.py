@@ -1,6 +1,5 @@
 """Step-map files: round trip, the noise of a synthetic measurement, and bad files refused by file, line and rule."""
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -95,15 +94,12 @@ def test_a_curve_with_no_step_at_all_is_refused(written):
         read_step_data(written)
 
 
-def test_the_hidden_plants_dataset_is_what_its_script_writes(tmp_path):
+def test_the_hidden_plants_dataset_is_what_its_script_writes(tmp_path, identification_script):
     # identification/make_step_maps.py rewrites the committed files: the table and sidecar byte for byte, the
     # skid record to 1e-3 pm (its last digit, 1e-5 pm, is the record solver's rounding at rtol 1e-10: 1e-15 of
     # its 40 nm; 1e-3 pm is 300 times under the record's 0.3 pm of noise)
     here = Path(__file__).resolve().parents[2] / "identification"
-    spec = importlib.util.spec_from_file_location("make_step_maps", here / "make_step_maps.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-    script.main(tmp_path, names=["steps_hidden"])
+    identification_script("make_step_maps").main(tmp_path, names=["steps_hidden"])
     for name in ("steps_hidden.csv", "steps_hidden.json"):
         assert (tmp_path / name).read_bytes() == (here / "step_maps" / name).read_bytes(), name
     new, old = (np.loadtxt(d / "steps_hidden_skids.csv", delimiter=",", skiprows=1)
