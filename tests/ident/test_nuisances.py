@@ -15,6 +15,7 @@ from pathlib import Path
 import control
 import numpy as np
 import pytest
+import scipy.linalg
 
 from stickskid_ctrl import Parameters
 from stickskid_ctrl.ident.dataio import read_record, write_record
@@ -113,6 +114,25 @@ def test_free_response_matches_python_control():
     ref = control.initial_response(control.ss(A, B[:, None], C, 0), np.arange(n) / FS, X0=x0).outputs
     y = np.einsum("kis,s->ik", model.free_response(n), x0)
     assert np.allclose(y, ref, rtol=0, atol=1e-9 * np.max(np.abs(ref)))
+
+
+def test_delayed_free_response_is_the_matrix_exponential():
+    # signal i answers the state x0 at the first sample from t = d_i on: C_i expm(A (t - d_i)) x0,
+    # here by scipy's Pade exponential of the balanced matrix, not the modal form
+    n, ts, delays = 300, 1 / FS, (2.37, 0.6)
+    A, B, C = measurement_model(LAYER, FREE, ["dx_C", "dz"], {"dz": (1 / (2 * math.pi * 2e6), 1)})
+    model = SampledResponse(A, B, C, ts)
+    rng = np.random.default_rng(2)
+    x0 = rng.standard_normal(4) * np.array([1e-6, 1e0, 1e-9, 1e-3])  # the layer's states only
+    y = np.einsum("kis,s->ik", model.free_response(n, delays, 4), x0)
+    Ab, T = scipy.linalg.matrix_balance(A * ts, permute=False)
+    x = np.concatenate((x0, [0.0]))
+    for i, d in enumerate(delays):
+        k = np.arange(n)
+        ok = k >= d
+        ref = np.array([C[i] @ T @ scipy.linalg.expm(Ab * (kk - d)) @ np.linalg.solve(T, x) for kk in k[ok]])
+        assert np.allclose(y[i, ok], ref, rtol=0, atol=1e-9 * np.max(np.abs(ref)))  # both exact to ~1e-12
+        assert np.all(y[i, ~ok] == 0)  # before the delayed first sample: nothing yet
 
 
 # ------------------------------------------------------------ the records
