@@ -22,12 +22,19 @@ from .nuisance import fit_ar, reflection_coefficients
 from .options import full_spec
 from .result import nrmse_fit, residual_diagnostics
 
-__all__ = ["covariances", "explains", "fit_with_nuisances"]
+__all__ = ["ORDER_EVIDENCE", "covariances", "explains", "fit_with_nuisances"]
 
 #: Level of the Wald test that keeps a detected nuisance.
 _KEEP_LEVEL = 1e-3
 #: Most model runs of a fit on the way to the model kept.
 _QUICK_NFEV = 40
+#: Evidence, n ln(RSS_1 / RSS_2), above which a detected sensor is taken as second order: the
+#: two orders hold one parameter each, so this is the difference of their BIC, 10 a Bayes factor
+#: of about 150 ("very strong"). Below it the data do not tell the orders apart and the first,
+#: the default, is kept: a 280 kHz mode seen through a sensor of 1.7 MHz or more (evidence about
+#: 1 between the orders) took the Butterworth on the toss of the noise and its damping 3
+#: standard errors off; a 2 MHz sensor in front of a 640 kHz mode gives evidence of hundreds.
+ORDER_EVIDENCE = 10.0
 #: Family-wise level of the whiteness tests of one fit: a fit the model explains is called
 #: unexplained with probability at most this (Bonferroni: each of m signals is tested at
 #: _WHITE_P / m, see explains). A false alarm is the white noise itself failing the test,
@@ -168,16 +175,18 @@ def _sensor_orders(est, n_est, fit, opts, prob, res, max_nfev):
 
     First order and the Butterworth second order hold one parameter each (the
     bandwidth), so BIC and the likelihood ratio both reduce to the residual
-    sums: each signal's sensor becomes second order when its whitened residual
-    sum is smaller so (the layer refitted with every detected sensor second
-    order). Returns (problem, result, nfev)."""
+    sums: each signal's sensor becomes second order when n ln(RSS_1 / RSS_2)
+    over its n whitened residuals exceeds :data:`ORDER_EVIDENCE` (the layer
+    refitted with every detected sensor second order). Returns (problem,
+    result, nfev)."""
     auto = [n for n, o in prob.spec.sensor_fit.items() if n in opts["sensor_auto"] and o == 1]
     if not auto:
         return prob, res, 0
     spec2 = dataclasses.replace(prob.spec, sensor_fit={**prob.spec.sensor_fit, **{n: 2 for n in auto}})
     prob2, res2, nfev = _fit(est, n_est, fit, spec2, _values(prob, res.x), max_nfev, quick=True)
     inn1, inn2 = prob.innovations(res.x), prob2.innovations(res2.x)
-    second = [n for n in auto if np.sum(inn2[n][0] ** 2) < np.sum(inn1[n][0] ** 2)]
+    second = [n for n in auto
+              if inn1[n][0].size * np.log(np.sum(inn1[n][0] ** 2) / np.sum(inn2[n][0] ** 2)) > ORDER_EVIDENCE]
     if not second:
         return prob, res, nfev
     if len(second) == len(auto):
@@ -193,8 +202,13 @@ def fit_with_nuisances(est, n_est, fit, opts, spec, start, max_nfev, lags):
     The detectable nuisances enter in two stages, the cheap first: the
     initial state, offsets and drifts (linear, solved inside) and the noise
     models; then, if the data still demand more, the delays and sensor
-    bandwidths (each a parameter of the outer fit). The models tried on the
-    way are fitted quickly; the one kept, fully."""
+    bandwidths (each a parameter of the outer fit). A signal whose delay is
+    estimated gets a sensor too, even when the model already explains the data:
+    a first-order sensor's phase lag is a delay's at low frequency, so a delay
+    alone takes it up and the residuals pass, but its gain droop is not (2 % at
+    a fifth of the bandwidth), which the delay leaves to the damping (a 640 kHz
+    mode's 2 % too high, 13 standard errors, with the residuals white). The
+    models tried on the way are fitted quickly; the one kept, fully."""
     prob, res, nfev = _fit(est, n_est, fit, spec, start, max_nfev)
     final = True
     stages = [full_spec(spec, opts, est.signal_names, lags_too=False),
@@ -208,6 +222,12 @@ def fit_with_nuisances(est, n_est, fit, opts, spec, start, max_nfev, lags):
         prob, res, more = _fit(est, n_est, fit, stage, _values(prob, res.x), max_nfev, quick=True)
         nfev += more
         prob, res, more = _with_noise_models(est, n_est, fit, prob.spec, prob, res, opts, max_nfev)
+        nfev += more
+        final = False
+    behind = {n: 1 for n in prob.spec.delay_fit if n in opts["sensor_auto"] and n not in prob.spec.sensor_fit}
+    if behind:  # a lag the delay took up may be a sensor's: fit both, the Wald tests keep what the data tell
+        prob, res, more = _fit(est, n_est, fit, dataclasses.replace(
+            prob.spec, sensor_fit={**prob.spec.sensor_fit, **behind}), _values(prob, res.x), max_nfev, quick=True)
         nfev += more
         final = False
     for _ in range(2):  # drop what the data do not tell from zero; once more after the refit

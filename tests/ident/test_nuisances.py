@@ -228,6 +228,22 @@ def test_sensor_bandwidth_on_request(sensor_records):
         assert e.ci95[0] < 2e6 < e.ci95[1] or abs(math.log(e.value / 2e6)) < 4 * e.stderr / e.value, n
 
 
+def test_sensor_behind_a_delay_is_found_though_the_delay_alone_passes():
+    # a 3.1 MHz first-order sensor behind a 0.45 us delay, 3 % white noise: a delay alone takes up
+    # the sensor's phase lag (about tau at low frequency) and leaves residuals that pass the
+    # whiteness test, but not its gain droop, 2 % at 640 kHz ((f / fc)^2 / 2), which the damping
+    # then takes (zeta1 8 standard errors high); fitted with the sensor, the layer is right
+    rec = simulate_experiment(LAYER, Experiment(duration=0.6e-3, noise=0.03,
+                                                sensor=Sensor(bandwidth=3.1e6, delay=0.45e-6)), seed=3)
+    res = identify_piezo(rec, Parameters.paper(), initial="rest", trend="none", noise="white")
+    assert res.success, res.message
+    assert res.model["delay"] == {"dx_C": "estimated", "dz": "estimated"}
+    assert res.model["sensor"]["dx_C"] == "estimated, order 1"  # (dx_C sees 640 kHz, a fifth of fc)
+    _check_layer(res, LAYER)
+    e = res.nuisances["bandwidth[dx_C]"]
+    assert abs(math.log(e.value / 3.1e6)) < 4 * e.stderr / e.value
+
+
 @pytest.mark.parametrize("order", [1, 2])
 def test_sensor_order_is_decided_by_the_data(order, sensor_records):
     # nothing said about the sensor (the other nuisances ruled out, to keep the fit short):
