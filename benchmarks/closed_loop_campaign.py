@@ -39,6 +39,9 @@ stick travel short of the smallest step), runs within tolerance, worst
 errors and settling against the budget.
 
     python benchmarks/closed_loop_campaign.py --box wide [--plants 200] [--seed 0] [--out wide.csv]
+
+``--only 22 74`` runs those plants of the wide campaign alone (the same draws,
+targets and sensor seeds as in the whole campaign), one line each.
 """
 
 import argparse
@@ -151,7 +154,7 @@ def wide_run(item, rng):
     target = (rng.uniform(-10e-6, 10e-6), rng.uniform(-1e-3, 1e-3))
     row = {"plant": item, "steppable": steps_uniformly(draw), "accepted": False, "refused": "", "ok": None,
            "error_x": None, "error_theta": None, "settling_ratio": None, "wall_time": None, "t_end": None,
-           "message": ""}
+           "message": "", "own_design": ""}
     try:
         ctl = PositioningController(draw)
     except ValueError as exc:
@@ -162,7 +165,14 @@ def wide_run(item, rng):
     try:
         r = run_closed_loop(plant, ctl, target=target, sensor=sensor)
     except ValueError as exc:
-        return {**row, "message": f"perturbed plant refused: {exc}"}
+        # the true reason: the perturbed plant with the controller's drive (run_closed_loop's check);
+        # and whether a controller designed on the perturbed plant itself would take it
+        try:
+            PositioningController(plant)
+            own = "accepted"
+        except ValueError as exc2:
+            own = f"refused, {_reason_kind(str(exc2))}"
+        return {**row, "message": f"perturbed plant refused: {exc}", "own_design": own}
     ok = r.success and r.reached and r.settling_time <= r.settling_budget
     return {**row, "ok": bool(ok), "error_x": float(r.final_error[0]), "error_theta": float(r.final_error[1]),
             "settling_ratio": float(r.settling_time / r.settling_budget), "wall_time": float(r.wall_time),
@@ -195,6 +205,9 @@ def wide_report(rows):
     ran = [r for r in acc if r["ok"] is not None]
     plant_refused = [r for r in acc if r["ok"] is None]
     print(f"runs: {len(ran)}; perturbed plant refused by the loop: {len(plant_refused)}")
+    for r in plant_refused:
+        print(f"    plant {r['plant']}: {_reason_kind(r['message'])}; designed on the perturbed plant itself: "
+              f"{r.get('own_design') or '?'}; {r['message'][:240]}")
     if ran:
         ok = [r for r in ran if r["ok"]]
         ex = np.array([abs(r["error_x"]) for r in ran])
@@ -243,8 +256,17 @@ def main():
     ap.add_argument("--box", choices=("narrow", "wide"), default="narrow",
                     help="narrow: the dynamic set and its perturbations; wide: random plants of the wide box")
     ap.add_argument("--plants", type=int, default=200, help="plants drawn with --box wide")
+    ap.add_argument("--only", type=int, nargs="+", default=None,
+                    help="with --box wide: run these plant indices only, in this process, one line each")
     args = ap.parse_args()
     start = time.perf_counter()
+    if args.box == "wide" and args.only:
+        rows = []
+        for i in args.only:  # run i of the whole campaign: its rng is default_rng([seed, i])
+            rows.append(wide_run(i, np.random.default_rng([args.seed, i])))
+            print(rows[-1], flush=True)
+        wide_report(rows)
+        return
     if args.box == "wide":
         rows = run_campaign(wide_run, list(range(args.plants)), seed=args.seed, workers=args.workers,
                             scheduler=args.scheduler, out=args.out, resume=args.resume)

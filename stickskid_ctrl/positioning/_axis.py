@@ -12,6 +12,7 @@ import math
 from enum import IntEnum
 
 from ._pi import HOLD_BAND, TO_EXIT, TO_HOLD, pi_tick
+from ._step_learning import StepLearner
 
 __all__ = ["FIRST_CHUNK", "SupervisorState", "STATES"]
 
@@ -52,9 +53,15 @@ class _Axis:
         self.settle = 0
         self.hold_since = None
         self.fine_from = -math.inf  # no fine voltage before this time (a skid may still run)
+        self.dwell_until = -math.inf  # no coarse chunk before this time (its last chunk is not seen yet)
         self.steps_commanded = 0
         self.floor = ctl.floor[mode]  # raised when steps near it go missing on the plant
+        r = ctl.reach[mode]
+        self.steps = StepLearner(self, ctl.drives[mode], ctl.skid_time[mode], ctl.amplitude,
+                                 r.step_amplitudes)
+        self.lowest = min(r.threshold, ctl.amplitude)  # the floor: not below the model's threshold
         self._sequence = None  # (estimate before, move planned, largest amplitude) of the coarse chunks since
+        self._full_planned = None  # the learnt full step when the last chunk was planned
         self.history = []  # (t, state)
 
     def set_state(self, t, state):
@@ -72,19 +79,30 @@ class _Axis:
     def next_chunk(self, t):
         """(n periods, amplitude V, direction) of the next coarse chunk, or None when in the fine window."""
         ctl = self.ctl
-        x, _ = self.obs.estimate(t)
+        x, std = self.obs.estimate(t)
         kappa = self.obs.kappa
         g = self.obs.fine_gain
         lo, hi = ctl.u_range
         half = 0.5 * abs(g) * (hi - lo)
         D = self.target - x - g * 0.5 * (lo + hi)  # aim at the middle of the fine window
         enter = 0.5 * half  # hysteresis: fine mode leaves only when its voltage saturates
+        missing = self.steps.observe(x, std)
+        if missing is not None:  # a single step the plant did not make: it does not skid there
+            self.lowest = max(self.lowest, min(1.05 * missing, ctl.amplitude))
+            self.floor = min(ctl.amplitude, max(self.floor, 1.15 * missing))
         if self.obs.kind == "fine":
             self._learn_floor(x)
         if abs(D) <= enter:
+            self.steps.planned(t, x, 0, ctl.amplitude, 1)
             return None
-        chunk = self._plan(abs(D), 1 if D > 0 else -1, enter)
+        way = 1 if D > 0 else -1
+        if (self.floor > self.lowest and self.steps.seen_near(self.floor, way)
+                and self.steps.step(self.floor, way) > half):
+            # a step seen at the floor does not fit in the fine window: lower it along the learnt curve
+            self.floor = max(self.steps.amplitude_for(half, self.lowest, way), self.lowest)
+        chunk = self._plan(abs(D), way, enter)
         n, A, sgn = chunk
+        self.steps.planned(t, x, n, A, sgn)
         x0, planned, a_max = self._sequence
         self._sequence = (x0, planned + n * sgn * kappa * self.obs.effective_amplitude(A), max(a_max, A))
         return chunk
@@ -101,28 +119,37 @@ class _Axis:
     def _plan(self, dist, sgn, enter):
         """(n, A, direction) of the chunk towards a distance `dist` away in direction `sgn`."""
         ctl = self.ctl
-        kappa = self.obs.kappa
         D = sgn * dist
-        # steps on the model's step curve, scaled by the learnt kappa: kappa * a(A)
-        a_of = self.obs.effective_amplitude
-        s_max = kappa * a_of(ctl.amplitude)
+        # steps on the model's step curve, scaled by the learnt kappa and the ratios seen near the floor
+        s_max = self.steps.step(ctl.amplitude, sgn)
         floor = self.floor
-        s_floor = kappa * a_of(floor)
+        s_floor = self.steps.step(floor, sgn)
         if abs(D) >= s_floor:
-            n, A = self._landing(abs(D), s_floor, s_max)
+            n, A = self._landing(abs(D), s_floor, s_max, sgn)
             # long runs in one chunk; the last three periods one by one, re-planned; the first chunk
             # of a move at most FIRST_CHUNK periods, so the plant's own step is learnt before a long run
             chunk = n - 3 if n > 4 else 1
-            if self.steps_commanded == 0:
+            if not self._step_learnt():
                 chunk = min(chunk, FIRST_CHUNK)
             return chunk, A, sgn
         if abs(abs(D) - s_floor) <= enter:
             return 1, floor, sgn
         # a step back, sized so that two steps at the floor land: 2 s_floor - |D| (> s_floor)
-        back = min(2.0 * s_floor - abs(D), s_max)
-        return 1, min(max(self.obs.amplitude_for(back / kappa), floor), ctl.amplitude), -sgn
+        back = min(2.0 * s_floor - abs(D), self.steps.step(ctl.amplitude, -sgn))
+        return 1, self.steps.amplitude_for(back, floor, -sgn), -sgn
 
-    def _landing(self, dist, s_floor, s_max):
+    def _step_learnt(self):
+        """The learnt full step moved by under 5 % since the last chunk was planned (False before the first).
+
+        Near the skid threshold the plant's step at a given amplitude may be many times the model's:
+        until the estimate has settled, chunks stay short (at most FIRST_CHUNK periods), so a long run
+        never goes out on a step still being learnt.
+        """
+        full, before = self.steps.step(self.ctl.amplitude), self._full_planned
+        self._full_planned = full
+        return before is not None and abs(full - before) <= 0.05 * abs(full)
+
+    def _landing(self, dist, s_floor, s_max, sgn):
         """(n, amplitude V) of the n steps, each in [s_floor, s_max], whose sum comes nearest `dist`.
 
         n = ceil(dist / s_max) steps land exactly when they can each be at
@@ -132,8 +159,7 @@ class _Axis:
         ctl = self.ctl
         n = math.ceil(dist / s_max - 1e-9)
         if n * s_floor <= dist * (1 + 1e-9) or n == 1:
-            A = self.obs.amplitude_for(dist / (n * self.obs.kappa))
-            return n, min(max(A, self.floor), ctl.amplitude)
+            return n, self.steps.amplitude_for(dist / n, self.floor, sgn)
         if dist - (n - 1) * s_max <= n * s_floor - dist:
             return n - 1, ctl.amplitude
         return n, self.floor

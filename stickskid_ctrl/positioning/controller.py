@@ -173,7 +173,7 @@ class PositioningController:
             raise TypeError(f"`drive` must be a Sawtooth or None, got {type(drive).__name__}")
         self.observer_options = dict(observer_options or {})
         self.reach, self.fine, self.kappa, self.floor, self.drives, self.drive_design = {}, {}, {}, {}, {}, {}
-        self.skid_time, self.late_skid = {}, {}
+        self.skid_time, self.late_skid, self.dwell = {}, {}, {}
         check_latency(self.sensor.latency, bandwidth, self.control_period)  # before the costly work below
         for mode in MODES:
             if drive is None:
@@ -195,6 +195,10 @@ class PositioningController:
             d = self.drives[mode]
             self.skid_time[mode] = min(2.0 * r.restick_time, d.period - d.fall_time)
             self.late_skid[mode] = max(self.skid_time[mode] - self.drives[mode].lull, 0.0)
+            # under one stick reading in four periods: the coarse filter cannot see the steps; each chunk
+            # is followed by a dwell at 0 V until eight stick readings after its last skid have arrived
+            blind = d.period - d.fall_time - max(self.skid_time[mode], d.lull) < 0.25 * self.sensor.period
+            self.dwell[mode] = (self.late_skid[mode] + self.sensor.latency + 8.0 * self.sensor.period) if blind else 0.0
             self.kappa[mode] = r.full_step / self.amplitude
             floor = min(self.amplitude, r.threshold * (1.0 + self.threshold_margin))
             if r.step_at(floor) > 0.5 * r.stick_travel:
@@ -305,6 +309,8 @@ class Session:
     def _coarse_axis(self, t, axes):
         """(axis, chunk) of the mode that steps next, or (None, None): modes in order, one at a time."""
         coarse = next((a for a in axes if a.state == SupervisorState.COARSE), None)
+        if coarse is not None and t < coarse.dwell_until - 1e-12:
+            return coarse, None  # the dwell after a chunk the coarse filter cannot see
         if coarse is not None:
             chunk = self._take_coarse(t, coarse)
             if chunk is not None:
@@ -324,10 +330,14 @@ class Session:
         return None, None
 
     def _coarse_span(self, t, axis, chunk):
-        """n sawtooth periods of the stepping mode (the others hold their voltage)."""
+        """n sawtooth periods of the stepping mode (the others hold their voltage), or its dwell (chunk None)."""
+        if chunk is None:
+            return axis.dwell_until, {}
         n, A, sgn = chunk
         saw = dataclasses.replace(self.ctl.drives[axis.mode], amplitude=A, direction=sgn, t0=t)
         axis.steps_commanded += n
+        if self.ctl.dwell[axis.mode] > 0.0:
+            axis.dwell_until = t + n * saw.period + self.ctl.dwell[axis.mode]
         return t + n * saw.period, {axis.mode: saw}
 
     def _finished(self, t, axes):

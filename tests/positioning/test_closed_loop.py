@@ -164,6 +164,7 @@ class _StubObserver:
     def __init__(self, x, s, kappa=2.5e-10, g=4e-11):
         self.x, self.s, self.kappa, self.fine_gain, self.n_updates = x, s, kappa, g, 10
         self.kind = "fine"
+        self.t = 0.0  # the filter's time: no reading after any skid, so no step is seen
 
     def estimate(self, t=None, U=None):
         return self.x + self.fine_gain * (U or 0.0), self.s
@@ -218,9 +219,9 @@ def test_landing_between_whole_numbers_of_steps_takes_the_nearer():
     ax = c.start((0.0, 0.0)).axes["linear"]
     ax.obs = _StubObserver(0.0, 1e-10)
     ax.floor = 120.0
-    assert ax._landing(45e-9, 30e-9, 37.5e-9) == (1, 150.0)
-    assert ax._landing(55e-9, 30e-9, 37.5e-9) == (2, 120.0)
-    assert ax._landing(70e-9, 30e-9, 37.5e-9) == (2, pytest.approx(140.0))
+    assert ax._landing(45e-9, 30e-9, 37.5e-9, 1) == (1, 150.0)
+    assert ax._landing(55e-9, 30e-9, 37.5e-9, 1) == (2, 120.0)
+    assert ax._landing(70e-9, 30e-9, 37.5e-9, 1) == (2, pytest.approx(140.0))
 
 
 def test_floor_rises_when_the_steps_near_it_do_not_move_the_plant(ctl):

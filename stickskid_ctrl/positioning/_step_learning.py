@@ -1,0 +1,166 @@
+"""The plant's step at the amplitudes the supervisor uses, learnt from the single steps it sees.
+
+The observer scales the model's step curve by one learnt factor (its step
+per volt kappa, learnt mostly from the long runs at the full amplitude). Near
+the skid threshold that is not enough: the threshold moves with mu_s N / q33,
+and a shift of the threshold changes the step at a given amplitude many-fold
+(a plant whose threshold is lower than the model's steps much more just
+above the model's threshold, one whose threshold is higher does not skid
+there at all). The landing steps (one period at a time) are where this
+matters, and each of them is seen: :class:`StepLearner` compares the
+estimate after the readings that follow a single step's skid with what the
+observer predicted, and keeps the step the plant made at that amplitude.
+
+The learnt step at an amplitude A is the observer's ``kappa * a(A)`` times a
+ratio interpolated between the ratios seen (one at the amplitude of the
+long runs, which kappa has learnt); a step under half the prediction is a
+missing skid (the floor goes up).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["StepLearner"]
+
+
+class StepLearner:
+    """Steps seen at the amplitudes used by one mode's supervisor; the step curve they correct.
+
+    Parameters
+    ----------
+    axis : object
+        The mode's supervisor: its ``obs``, the
+        :class:`~stickskid_ctrl.positioning.observer.AxisObserver` (its
+        kappa, its step curve, its filter time), read when needed.
+    drive : Sawtooth
+        The mode's full forward drive (period, fall time, lull).
+    skid_time : float
+        Readings up to this long (s) after an abrupt slope are skid readings.
+    full : float
+        The full amplitude (V).
+    amplitudes : array_like
+        The amplitudes (V) of the model's step curve.
+    """
+
+    def __init__(self, axis, drive, skid_time, full, amplitudes):
+        self._axis = axis
+        self.amplitudes = np.asarray(amplitudes, dtype=float)
+        self.drive = drive
+        self.full = float(full)
+        self.after = max(skid_time, drive.lull)  # from the end of an abrupt slope to the first stick reading
+        self._bins = {}  # amplitude band (1 % of the full amplitude) -> [sum of amplitudes, skids], seen
+        self._ata, self._atd = {}, {}  # normal equations of the steps per band
+        self.seen = {1: {}, -1: {}}  # per direction, mean amplitude of a band (V) -> step made / prediction
+        self.long_amplitude = None  # amplitude of the last long run (kappa is learnt there)
+        self._pending = []  # (first, last blank end (s), n, amplitude, direction) of the chunks not yet all seen
+        self._expect = None  # (estimate expected at the next plan, the observer's time then)
+
+    @property
+    def obs(self):
+        return self._axis.obs
+
+    # ------------------------------------------------------------ the curve
+    def predicted(self, amplitude):
+        """The observer's own prediction of a step at `amplitude` (V): kappa a(A) (m or rad)."""
+        return self.obs.kappa * self.obs.effective_amplitude(amplitude)
+
+    def _ratios(self, direction):
+        seen = self.seen[direction]
+        amps = sorted(seen)
+        return np.array(amps), np.array([seen[a] for a in amps])
+
+    def step(self, amplitude, direction=1):
+        """The step (m or rad, magnitude) expected at `amplitude` (V) in `direction` (+1 or -1): the
+        prediction times the ratio learnt in that direction (a plant may step unequally both ways)."""
+        base = self.predicted(amplitude)
+        if not self.seen[direction]:
+            return base
+        amps, ratios = self._ratios(direction)
+        return base * max(float(np.interp(amplitude, amps, ratios)), 0.05)  # a missing step: raised floor
+
+    def seen_near(self, amplitude, direction=1):
+        """A step in `direction` has been seen within 2 % of the full amplitude of `amplitude` (V)."""
+        return any(abs(a - amplitude) <= 0.02 * self.full for a in self.seen[direction])
+
+    def amplitude_for(self, size, lowest, direction=1):
+        """The amplitude (V) in [lowest, full] whose expected step in `direction` is `size` (the curve made
+        non-decreasing)."""
+        grid = np.unique(np.clip(np.concatenate(([lowest, self.full], list(self.seen[direction]),
+                                                 self.amplitudes)), lowest, self.full))
+        steps = np.maximum.accumulate([self.step(a, direction) for a in grid])
+        return float(np.interp(size, steps, grid))
+
+    # ------------------------------------------------------------ learning
+    def _blank_ends(self, t0, n, direction):
+        """Ends (s) of the blanked time after the first and the last skid of a chunk started at t0."""
+        d = self.drive
+        first = t0 + (d.period - d.lull if direction == 1 else d.fall_time) + self.after
+        return first, first + (n - 1) * d.period
+
+    def _seen_between(self, chunk, t0, t1):
+        """Skids of `chunk` whose blanked time ends in (t0, t1]: the first stick reading after them is in."""
+        first, _, n, _, _ = chunk
+        P = self.drive.period
+        lo = max(int(np.floor((t0 - first) / P + 1e-9)) + 1, 0)
+        hi = min(int(np.floor((t1 - first) / P + 1e-9)), n - 1)
+        return max(hi - lo + 1, 0)
+
+    def planned(self, t, estimate, n, amplitude, direction):
+        """A chunk of `n` periods at `amplitude` (V) in `direction` starts at `t` (s) from `estimate`; n = 0: none."""
+        self._expect = (estimate + n * direction * self.predicted(amplitude), self.obs.t)
+        if n == 0:  # none: to fine mode
+            return
+        first, last = self._blank_ends(t, n, direction)
+        self._pending.append((first, last, n, float(amplitude), direction))
+        if n >= 4:
+            self.long_amplitude = float(amplitude)
+
+    def observe(self, estimate, std):
+        """At a plan, with the present `estimate` and its `std`: learn from the skids seen since the last plan.
+
+        The observer's correction over them, ``estimate - expected``, is
+        ``sum_i d_i k_i (m_i - p_i)`` for the chunks i whose skids were seen
+        (k_i of them, direction d_i, predicted step p_i), m_i the plant's
+        step in the band (direction, amplitude) of chunk i: one equation of a
+        least-squares fit of the steps per band (weighted by the
+        estimate's variance, with a prior of the present prediction +- itself).
+
+        Returns the amplitude (V) of a band whose step is under half the
+        prediction to two standard deviations (its steps go missing), else None.
+        """
+        if self._expect is None:
+            return None
+        expected, t_prev = self._expect
+        self._expect = None
+        t_now = self.obs.t
+        row, delta = {}, estimate - expected
+        for c in self._pending:
+            k = self._seen_between(c, t_prev, t_now)
+            if k:
+                b = (c[4], round(100.0 * c[3] / self.full))  # the band: direction and 1 % of the amplitude
+                row[b] = row.get(b, 0.0) + c[4] * k
+                delta += c[4] * k * self.predicted(c[3])
+                band = self._bins.setdefault(b, [0.0, 0])
+                band[0] += c[3] * k
+                band[1] += k
+        self._pending = [c for c in self._pending if c[1] > t_now]
+        if not row:
+            return None
+        w = 1.0 / max(2.0 * std**2, 1e-300)
+        for b1, a1 in row.items():
+            self._atd[b1] = self._atd.get(b1, 0.0) + w * a1 * delta
+            for b2, a2 in row.items():
+                self._ata[b1, b2] = self._ata.get((b1, b2), 0.0) + w * a1 * a2
+        bands = sorted(self._bins)
+        amps = [self._bins[b][0] / self._bins[b][1] for b in bands]
+        p = np.array([max(self.predicted(a), 1e-300) for a in amps])
+        N = np.array([[self._ata.get((b1, b2), 0.0) for b2 in bands] for b1 in bands]) + np.diag(1.0 / p**2)
+        cov = np.linalg.inv(N)
+        m = cov @ (np.array([self._atd.get(b, 0.0) for b in bands]) + 1.0 / p)
+        self.seen = {1: {}, -1: {}}
+        for b, a, mi, pi in zip(bands, amps, m, p):
+            self.seen[b[0]][a] = float(mi / pi)
+        sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        low = [a for a, mi, si, pi in zip(amps, m, sd, p) if mi + 2.0 * si < 0.5 * pi]
+        return max(low) if low else None
