@@ -17,15 +17,26 @@ voltage alone (fine) and finally holds:
   the frequency stays at its maximum (the settling budget counts steps at
   full frequency). Long runs are sent as one chunk, the last three periods
   one by one, re-planned with what the observer learnt; when no n lands
-  exactly, the nearer of n - 1 full steps and n at the floor. No amplitude
-  goes below the *floor*, the model's skid threshold times
-  ``1 + threshold_margin``: the threshold scales as mu_s N / q33, and the
-  margin covers the plant's uncertainty; lowered where the model's step
-  is half the stick travel when a floor step would not fit in the fine
-  window, and raised 15 % when steps near it go missing (the estimate in
-  stick moved by under half the steps planned). A distance shorter than a
-  step at the floor is covered by one step at the floor when the overshoot
-  lands in the fine window, else by a step back sized so that the next lands.
+  exactly, the nearer of n - 1 full steps and n at the floor. Chunks stay
+  at most ``FIRST_CHUNK`` periods until the learnt full step has settled
+  (moved under 5 % over a chunk). The steps planned are the observer's
+  ``kappa a(A)`` corrected per band of amplitude and direction by the
+  steps seen (:class:`~stickskid_ctrl.positioning._step_learning.StepLearner`:
+  near the threshold a shift of the threshold changes the step at a given
+  amplitude many-fold). No amplitude goes below the *floor*, the model's
+  skid threshold times ``1 + threshold_margin``: the threshold scales as
+  mu_s N / q33, and the margin covers the plant's uncertainty; lowered
+  where the model's step is half the stick travel when a floor step would
+  not fit in the fine window, lowered along the learnt curve (not below
+  the model's threshold) when a step seen at the floor does not fit in it,
+  and raised 15 % when steps near it go missing (the estimate in stick
+  moved by under half the steps planned, or a band's learnt step is under
+  half the prediction). A distance shorter than a step at the floor is
+  covered by one step at the floor when the overshoot lands in the fine
+  window, else by a step back sized so that the next lands. When the
+  drive leaves no stick reading in a period (a skid that runs to the next
+  abrupt slope), each chunk is followed by a dwell at 0 V until stick
+  readings after its last skid have arrived: the steps are seen there.
 * **fine**: a PI in velocity form (so no windup: it integrates the applied
   voltage, clamped to ``u_range``) on the observer's estimate, designed on
   the linear stick model by :func:`design_fine_loop`; the voltage moves as

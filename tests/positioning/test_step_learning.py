@@ -1,0 +1,97 @@
+"""The supervisor's learnt step: recovery of known steps from the observer's corrections, and closed loops
+on plants whose steps near the threshold are far from the model's."""
+
+import dataclasses
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from stickskid_ctrl import Parameters, Sawtooth
+from stickskid_ctrl.positioning.closed_loop import assert_reaches, run_closed_loop
+from stickskid_ctrl.positioning.controller import PositioningController
+from stickskid_ctrl.positioning._step_learning import StepLearner
+
+P = Parameters.dynamic()
+KAPPA = 2.5e-10  # m/V: the stub observer's step per volt (a plain plant: the step is kappa A)
+LATENCY = 40e-6
+
+
+class _Observer:
+    """What the observer's estimate is at a plan: the skids whose blanked time has ended before its last
+    reading are seen (the plant's step), the later ones predicted (kappa A), plus the estimate's noise."""
+
+    def __init__(self, rng, noise):
+        self.kappa, self.t, self.rng, self.noise = KAPPA, -math.inf, rng, noise
+        self.skids = []  # (end of the blanked time, plant's step, predicted step)
+
+    def effective_amplitude(self, A):
+        return A
+
+    def estimate(self, t):
+        self.t = t - LATENCY
+        x = sum(made if end < self.t else pred for end, made, pred in self.skids)
+        return x + self.rng.normal(0.0, self.noise), self.noise
+
+
+def _run_single_steps(made_per_direction, n_plans, noise_fraction, seed=0):
+    """Single-period chunks at 30 V, three forward then three backward, planned one after the other.
+
+    (Strictly alternating steps would be seen in pairs only: a forward skid's blanked time ends as the
+    next period's reverse skid starts, so only their difference would be seen.)"""
+    d = Sawtooth()
+    obs = _Observer(np.random.default_rng(seed), noise_fraction * KAPPA * 30.0)
+    steps = StepLearner(SimpleNamespace(obs=obs), d, 1e-6, 150.0, [20.0, 150.0])
+    t, missing = 0.0, []
+    for k in range(n_plans):
+        x, s = obs.estimate(t)
+        missing.append(steps.observe(x, s))
+        way = 1 if k % 6 < 3 else -1
+        steps.planned(t, x, 1, 30.0, way)
+        # where the observer reads the skid again (the end of its blanked time, as the supervisor reckons it)
+        end = t + (d.period - d.lull if way == 1 else d.fall_time) + max(1e-6, d.lull)
+        obs.skids.append((end, way * made_per_direction[way], way * KAPPA * 30.0))
+        t += d.period
+    return steps, missing
+
+
+def test_learnt_step_recovers_steps_far_from_the_prediction_each_way():
+    # forward the plant steps 11 x the prediction, backward half of it (a threshold shifted below the
+    # model's, and a plant that steps unequally both ways): single steps, three each way in turn, each
+    # seen one or two plans later, some mixed in the corrections with the next; 40 plans, the estimate's
+    # noise 2 % of a prediction: each way's step is a least-squares mean over ~15 corrections, ~1 % of it
+    p = KAPPA * 30.0
+    steps, missing = _run_single_steps({1: 11.0 * p, -1: 0.5 * p}, 40, 0.02)
+    assert steps.step(30.0, 1) == pytest.approx(11.0 * p, rel=0.03)
+    assert steps.step(30.0, -1) == pytest.approx(0.5 * p, rel=0.05)
+    assert all(m is None for m in missing)
+    # the amplitude of a forward step of 5.5 p on the learnt curve: at 30 V the curve is 11 p, at the
+    # floor of the curve (20 V) the prediction: between them, never above 30 V
+    assert 20.0 <= steps.amplitude_for(5.5 * p, 20.0, 1) <= 30.0
+
+
+def test_steps_that_go_missing_are_reported():
+    # the plant does not skid at 30 V either way: within a few plans the band's step is under half the
+    # prediction to two standard deviations
+    steps, missing = _run_single_steps({1: 0.0, -1: 0.0}, 8, 0.02)
+    assert pytest.approx(30.0) in missing and steps.step(30.0, 1) < 0.1 * KAPPA * 30.0
+
+
+@pytest.fixture(scope="module")
+def ctl():
+    return PositioningController(P)
+
+
+@pytest.mark.parametrize("fN, fmu, fq, target", [
+    (0.7, 0.8, 1.1, (3.3e-6, -0.41e-3)),  # threshold 0.51 x the model's: steps near the floor larger
+    (1.3, 1.15, 0.92, (0.8e-6, 0.6e-3)),  # threshold 1.62 x: the floor just above the plant's threshold
+])
+def test_reaches_targets_on_plants_whose_threshold_moved(ctl, fN, fmu, fq, target):
+    # the default controller of the dynamic set on plants at the edges of the box (N +-30 %, mu +-20 %,
+    # q33 +-10 %): the threshold, mu_s N / q33, moves by 0.51 x and 1.62 x, so near the floor the plant's
+    # steps are far from the model's; within the tolerances inside the settling budget
+    c = ctl
+    plant = dataclasses.replace(P, N=P.N * fN, mu_s=P.mu_s * fmu, mu_c=P.mu_c * fmu, q33=P.q33 * fq)
+    r = run_closed_loop(plant, c, target=target, sensor=dataclasses.replace(c.sensor, seed=5))
+    assert_reaches(r, max_settling_time="budget")
