@@ -93,7 +93,6 @@ class _Axis:
         if self.obs.kind == "fine":
             self._learn_floor(x)
         if abs(D) <= enter:
-            self.steps.planned(t, x, 0, ctl.amplitude, 1)
             return None
         way = 1 if D > 0 else -1
         if (self.floor > self.lowest and self.steps.seen_near(self.floor, way)
@@ -102,7 +101,7 @@ class _Axis:
             self.floor = max(self.steps.amplitude_for(half, self.lowest, way), self.lowest)
         chunk = self._plan(abs(D), way, enter)
         n, A, sgn = chunk
-        self.steps.planned(t, x, n, A, sgn)
+        self.steps.planned(t, n, A, sgn)
         x0, planned, a_max = self._sequence
         self._sequence = (x0, planned + n * sgn * kappa * self.obs.effective_amplitude(A), max(a_max, A))
         return chunk

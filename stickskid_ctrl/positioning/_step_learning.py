@@ -54,7 +54,7 @@ class StepLearner:
         self.seen = {1: {}, -1: {}}  # per direction, mean amplitude of a band (V) -> step made / prediction
         self.long_amplitude = None  # amplitude of the last long run (kappa is learnt there)
         self._pending = []  # (first, last blank end (s), n, amplitude, direction) of the chunks not yet all seen
-        self._expect = None  # (estimate expected at the next plan, the observer's time then)
+        self._last = None  # (the estimate of the skids seen, the observer's time) at the last plan
 
     @property
     def obs(self):
@@ -106,10 +106,9 @@ class StepLearner:
         hi = min(int(np.floor((t1 - first) / P + 1e-9)), n - 1)
         return max(hi - lo + 1, 0)
 
-    def planned(self, t, estimate, n, amplitude, direction):
-        """A chunk of `n` periods at `amplitude` (V) in `direction` starts at `t` (s) from `estimate`; n = 0: none."""
-        self._expect = (estimate + n * direction * self.predicted(amplitude), self.obs.t)
-        if n == 0:  # none: to fine mode
+    def planned(self, t, n, amplitude, direction):
+        """A chunk of `n` periods at `amplitude` (V) in `direction` starts at `t` (s); n = 0: none."""
+        if n == 0:
             return
         first, last = self._blank_ends(t, n, direction)
         self._pending.append((first, last, n, float(amplitude), direction))
@@ -119,34 +118,36 @@ class StepLearner:
     def observe(self, estimate, std):
         """At a plan, with the present `estimate` and its `std`: learn from the skids seen since the last plan.
 
-        The observer's correction over them, ``estimate - expected``, is
-        ``sum_i d_i k_i (m_i - p_i)`` for the chunks i whose skids were seen
-        (k_i of them, direction d_i, predicted step p_i), m_i the plant's
-        step in the band (direction, amplitude) of chunk i: one equation of a
+        The estimate less the predictions of the skids it has not read yet
+        moved since the last plan by ``sum_i d_i k_i m_i`` for the chunks i
+        whose skids were read since (k_i of them, direction d_i), m_i the
+        plant's step in the band (direction, amplitude) of chunk i: one equation of a
         least-squares fit of the steps per band (weighted by the
         estimate's variance, with a prior of the present prediction +- itself).
 
-        Returns the amplitude (V) of a band whose step is under half the
-        prediction to two standard deviations (its steps go missing), else None.
+        Returns the highest amplitude (V) of a band whose step is under a
+        tenth of the prediction or within two standard deviations of
+        nothing (its steps go missing), else None.
         """
-        if self._expect is None:
-            return None
-        expected, t_prev = self._expect
-        self._expect = None
         t_now = self.obs.t
-        row, delta = {}, estimate - expected
-        for c in self._pending:
-            k = self._seen_between(c, t_prev, t_now)
-            if k:
-                b = (c[4], round(100.0 * c[3] / self.full))  # the band: direction and 1 % of the amplitude
-                row[b] = row.get(b, 0.0) + c[4] * k
-                delta += c[4] * k * self.predicted(c[3])
-                band = self._bins.setdefault(b, [0.0, 0])
-                band[0] += c[3] * k
-                band[1] += k
+        # the estimate counts the skids it has not read yet at the present prediction: take them out
+        x_seen = estimate - sum(c[4] * (c[2] - self._seen_between(c, c[0] - 1.0, t_now)) * self.predicted(c[3])
+                                for c in self._pending)
+        last, self._last = self._last, (x_seen, t_now)
+        row = {}
+        if last is not None:
+            for c in self._pending:
+                k = self._seen_between(c, last[1], t_now)
+                if k:
+                    b = (c[4], round(100.0 * c[3] / self.full))  # the band: direction and 1 % of the amplitude
+                    row[b] = row.get(b, 0.0) + c[4] * k
+                    band = self._bins.setdefault(b, [0.0, 0])
+                    band[0] += c[3] * k
+                    band[1] += k
         self._pending = [c for c in self._pending if c[1] > t_now]
         if not row:
             return None
+        delta = x_seen - last[0]
         w = 1.0 / max(2.0 * std**2, 1e-300)
         for b1, a1 in row.items():
             self._atd[b1] = self._atd.get(b1, 0.0) + w * a1 * delta
@@ -162,5 +163,7 @@ class StepLearner:
         for b, a, mi, pi in zip(bands, amps, m, p):
             self.seen[b[0]][a] = float(mi / pi)
         sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
-        low = [a for a, mi, si, pi in zip(amps, m, sd, p) if mi + 2.0 * si < 0.5 * pi]
+        # missing: a step under a tenth of the prediction, or within two standard deviations of nothing
+        # (a step much smaller than predicted is still a step: the learnt ratio takes it)
+        low = [a for a, mi, si, pi in zip(amps, m, sd, p) if mi < max(2.0 * si, 0.1 * pi)]
         return max(low) if low else None

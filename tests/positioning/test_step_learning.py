@@ -48,7 +48,7 @@ def _run_single_steps(made_per_direction, n_plans, noise_fraction, seed=0):
         x, s = obs.estimate(t)
         missing.append(steps.observe(x, s))
         way = 1 if k % 6 < 3 else -1
-        steps.planned(t, x, 1, 30.0, way)
+        steps.planned(t, 1, 30.0, way)
         # where the observer reads the skid again (the end of its blanked time, as the supervisor reckons it)
         end = t + (d.period - d.lull if way == 1 else d.fall_time) + max(1e-6, d.lull)
         obs.skids.append((end, way * made_per_direction[way], way * KAPPA * 30.0))
@@ -72,8 +72,8 @@ def test_learnt_step_recovers_steps_far_from_the_prediction_each_way():
 
 
 def test_steps_that_go_missing_are_reported():
-    # the plant does not skid at 30 V either way: within a few plans the band's step is under half the
-    # prediction to two standard deviations
+    # the plant does not skid at 30 V either way: within a few plans the band's step is under a tenth of
+    # the prediction
     steps, missing = _run_single_steps({1: 0.0, -1: 0.0}, 8, 0.02)
     assert pytest.approx(30.0) in missing and steps.step(30.0, 1) < 0.1 * KAPPA * 30.0
 
