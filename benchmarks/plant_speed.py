@@ -2,18 +2,20 @@
 
 Each case simulates periods of the default Sawtooth (150 V, 9800 Hz; real
 time is 9800 periods per second) on one core and prints periods per second
-and the real-time factor (simulated time / wall time). With ``--base PATH``
-(a checkout of an earlier version of this package, e.g. made with
-``git worktree add /tmp/base <commit>``) the same cases run, interleaved
-run by run, in a second process importing the package from PATH, and each
-line shows both figures, their ratio, and how far the period displacements
-of the two versions differ (relative)::
+and the real-time factor (simulated time / CPU time of the run). With
+``--base PATH`` (a checkout of an earlier version of this package, e.g.
+made with ``git worktree add /tmp/base <commit>``; may be given more than
+once) the same cases run, interleaved run by run, in one more process per
+base importing the package from PATH, and each line shows each base's
+figure, the ratio of this code's rate to it, and how far the period
+displacements of the two versions differ (relative)::
 
-    python benchmarks/plant_speed.py [--base PATH] [--periods 1000] [--repeat 5]
+    python benchmarks/plant_speed.py [--base PATH ...] [--periods 1000] [--repeat 5] [--cases 0,1,3]
 
 The figure per case is the best of the repeats (the machine's other load
-only ever slows a run down). Targets: one sample a period >= 5x real time,
-default output >= 2x, the quasi-static paper set >= 1x.
+only ever slows a run down); the load average is printed at the start and
+the end. Targets: one sample a period >= 5x real time, default output >=
+2x, the quasi-static paper set >= 1x.
 """
 
 import argparse
@@ -96,7 +98,7 @@ class _Proc:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--base", help="checkout of the version to compare with")
+    ap.add_argument("--base", action="append", default=[], help="checkout of a version to compare with (repeatable)")
     ap.add_argument("--periods", type=int, default=1000)
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--cases", default="", help="comma-separated case numbers (default: all)")
@@ -106,11 +108,13 @@ def main():
         return _worker()
     here = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
     procs = {"this": _Proc(here)}
-    if a.base:
-        procs["base"] = _Proc(a.base)
+    for j, path in enumerate(a.base):
+        procs[f"base{j + 1}"] = _Proc(path)
     chosen = [int(c) for c in a.cases.split(",") if c] or range(len(CASES))
+    print(f"load average {_load()}; " + "; ".join(f"base{j + 1} = {path}" for j, path in enumerate(a.base)))
     print(f"{'case':52s} {'periods/s':>10s} {'RT factor':>9s} {'target':>7s}"
-          + (f" {'base p/s':>10s} {'ratio':>6s} {'max rel. diff':>13s}" if a.base else ""))
+          + "".join(f" {'base' + str(j + 1) + ' p/s':>11s} {'ratio':>6s} {'max rel. diff':>13s}"
+                    for j in range(len(a.base))))
     for i in chosen:
         label, _, _, _, frac, target = CASES[i]
         n = max(int(a.periods * frac), 10)
@@ -123,13 +127,22 @@ def main():
                 disp[k] = out["disp"]
         rate = n / best["this"]
         line = f"{label:52s} {rate:10.0f} {rate / REAL_TIME:9.3f} {'' if target is None else target:>7}"
-        if a.base:
-            rb = n / best["base"]
-            dif = max(abs(x / y - 1) for x, y in zip(disp["this"], disp["base"]))
-            line += f" {rb:10.0f} {rate / rb:6.2f} {dif:13.2e}"
+        for k in procs:
+            if k != "this":
+                rb = n / best[k]
+                dif = max(abs(x / y - 1) for x, y in zip(disp["this"], disp[k]))
+                line += f" {rb:11.0f} {rate / rb:6.2f} {dif:13.2e}"
         print(line, flush=True)
+    print(f"load average {_load()}")
     for proc in procs.values():
         proc.close()
+
+
+def _load():
+    try:
+        return " ".join(open("/proc/loadavg").read().split()[:3])
+    except OSError:  # not Linux
+        return "unknown"
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Benchmark: which integrator suits the skid phase? scipy's implicit (stiff) methods against RK45.
+"""Benchmark: which integrator suits the skid phase? Implicit and exponential methods against RK45.
 
 The simulator integrates the skid with Dormand-Prince 5(4) (scipy's RK45
 tableau, compiled). This script measures, on the skid of each parameter set
@@ -11,13 +11,30 @@ h * max|Re(lambda)| at RK45's steps, the measure of stiffness: an explicit
 method is stability-limited only when it approaches ~3.3 (DOPRI5's real
 stability boundary).
 
-    python benchmarks/skid_integrators.py
+With ``--exponential`` it measures instead the exponential Rosenbrock
+methods exprb32 and exprb43 (Hochbruck, Ostermann and Schweitzer, SIAM J.
+Numer. Anal. 47, 2009: the Jacobian's linear part, the layer's and the
+hemisphere's ringing included, propagated exactly by phi-functions, only
+the remainder f(y) - J y by quadrature; embedded error estimates of order
+2 and 3) against RK45 on two windows of each set: the slide (from the
+first V_I reversal, or the onset, up to the next event or the drive's
+next kink), where the bristle sits at its sliding deflection and the
+skid is nearly linear, and a half-cycle of the ringing between two
+reversals, where the bristle swings through +-mu_s N. Counted: steps,
+Jacobians, matrix functions (each one exponential of a small augmented
+matrix), right-hand sides, and the error at the window's end against
+DOP853 at rtol 1e-12 (in units of the tolerance's scale, as above)::
 
-The figures are counts, not times (scipy's implicit solvers run in Python;
-the comparison is of work per accuracy).
+    python benchmarks/skid_integrators.py [--exponential]
+
+The figures are counts, not times (scipy's implicit solvers and these
+prototypes run in Python; the comparison is of work per accuracy).
 """
 
+import argparse
+
 import numpy as np
+import scipy.linalg
 from scipy.integrate import solve_ivp
 
 from stickskid_ctrl import Parameters, Sawtooth, simulate
@@ -48,16 +65,140 @@ def jacobian(f, t, y, scale):
     return J
 
 
+def _phis(M, v, kmax=4):
+    """[phi_1(M) v, ..., phi_kmax(M) v] from one exponential of an augmented matrix (Sidje, Expokit)."""
+    n = M.shape[0]
+    A = np.zeros((n + kmax, n + kmax))
+    A[:n, :n] = M
+    A[:n, n] = v
+    A[n:-1, n + 1:] = np.eye(kmax - 1)
+    E = scipy.linalg.expm(A)
+    return [E[:n, n + j] for j in range(kmax)]
+
+
+def exp_rosenbrock(f, t0, y0, t1, rtol, scale, order):
+    """exprb32 (order 3, embedded 2) or exprb43 (order 4, embedded 3) with the usual step control.
+
+    The problem is made autonomous (t a state) and scaled (y / scale, so that the
+    augmented matrices are well conditioned); the Jacobian is by central differences
+    (its 2 (n + 1) right-hand sides are in the f-evals count). Returns (y at t1, counts).
+    """
+    n = y0.size
+    sc = np.append(scale, 1e-9)  # the time state in units of 1 ns
+
+    def F(u):
+        F.n += 1
+        return np.append(f(u[n] * sc[n], u[:n] * sc[:n]), 1.0) / sc
+    F.n = 0
+    counts = dict(steps=0, rejected=0, jacobians=0, matrix_functions=0)
+    u, h = np.append(y0, t0) / sc, (t1 - t0) / 20
+    while u[n] * sc[n] < t1 * (1 - 1e-15):
+        h = min(h, t1 - u[n] * sc[n])
+        Fu = F(u)
+        J = np.empty((n + 1, n + 1))
+        for j in range(n + 1):
+            du = np.zeros(n + 1)
+            du[j] = 1e-3 if j == n else 1e-5 * max(abs(u[j]), 1.0)  # time: 1 ps, inside the drive's segment
+            J[:, j] = (F(u + du) - F(u - du)) / (2 * du[j])
+        counts["jacobians"] += 1
+        while True:
+            p1 = _phis(h * J, Fu, 1)[0]
+            if order == 3:
+                U2 = u + h * p1
+                D2 = F(U2) - Fu - J @ (U2 - u)
+                p3 = _phis(h * J, D2, 3)[2]
+                est = 2 * h * p3
+                new = U2 + est
+                counts["matrix_functions"] += 2
+            else:
+                U2 = u + 0.5 * h * _phis(0.5 * h * J, Fu, 1)[0]
+                D2 = F(U2) - Fu - J @ (U2 - u)
+                c = _phis(h * J, D2)
+                U3 = u + h * p1 + h * c[0]
+                D3 = F(U3) - Fu - J @ (U3 - u)
+                e = _phis(h * J, D3)
+                est = h * (-48 * c[3] + 12 * e[3])
+                new = u + h * p1 + h * (16 * c[2] - 48 * c[3] - 2 * e[2] + 12 * e[3])
+                counts["matrix_functions"] += 4
+            # scaled, atol / scale = rtol: the norm of simulate's error test
+            err = np.max(np.abs(est[:n]) / (rtol * (1 + np.maximum(np.abs(u[:n]), np.abs(new[:n])))))
+            if err <= 1:
+                break
+            counts["rejected"] += 1
+            h *= max(0.2, 0.9 * err ** (-1 / order))
+        u = new
+        counts["steps"] += 1
+        h *= min(10.0, max(0.2, 0.9 * (err if err > 0 else 1e-10) ** (-1 / order)))
+    counts["f_evals"] = F.n
+    return u[:n] * sc[:n], counts
+
+
+def exponential(p, d, name):
+    """Print the counts of RK45, exprb32 and exprb43 on the slide and on a ringing half-cycle of `p`."""
+    r = simulate(p, d, "linear", 2 * d.period, sample_time=d.period)
+    ts, kinds = r.switch_t, r.switch_kind
+    late = ts > d.period  # the second period: settled
+    ts, kinds = ts[late], kinds[late]
+    rev = np.flatnonzero(kinds == SwitchKind.REVERSAL)
+    # the slide: the longest time from an event to the next (from the onset, paper set, or
+    # from the first reversal, dynamic set)
+    gaps = np.where(kinds[:-1] != SwitchKind.SKID_TO_STICK, np.diff(ts), 0.0)
+    i = int(np.argmax(gaps))
+    windows = [("slide", i)]
+    if rev.size > 6:
+        windows.append(("ringing half-cycle", rev[5]))
+    rtol = 1e-6
+    atol = _atol(p, rtol)
+    kink = (np.floor(ts[i] / d.period) + 1) * d.period - (d.period - d.ramp_time - d.fall_time)
+
+    def f(t, y):
+        return rhs(y, d(t), p, "linear", SKID)[0]
+
+    for label, j in windows:
+        start = simulate(p, d, "linear", float(ts[j]) * (1 + 1e-13), sample_time=d.period).final_state
+        t0, y0 = start.t, np.array(start.y)
+        t1 = min(float(ts[j + 1]) * (1 - 1e-9), kink if kink > t0 else np.inf)
+        ref = solve_ivp(f, (t0, t1), y0, method="DOP853", rtol=1e-12, atol=atol * 1e-6).y[:, -1]
+
+        def error(y, ref=ref):
+            return np.max(np.abs(y - ref) / (atol + rtol * np.abs(ref)))
+
+        print(f"{name} set, {label}: {t0 * 1e6:.4f} .. {t1 * 1e6:.4f} us ({(t1 - t0) * 1e9:.1f} ns)")
+        print(f"  {'method':16s} {'steps':>6s} {'rejected':>8s} {'Jacobians':>9s} {'matrix fns':>10s} "
+              f"{'f-evals':>8s} {'max error / atol':>17s}")
+        for tol in (1e-6, 1e-5):
+            sol = solve_ivp(f, (t0, t1), y0, method="RK45", rtol=tol, atol=atol * tol / rtol)
+            print(f"  {'RK45 ' + format(tol, '.0e'):16s} {sol.t.size - 1:6d} {'':>8s} {0:9d} {0:10d} {sol.nfev:8d} "
+                  f"{error(sol.y[:, -1]):17.3g}")
+        # the exponential methods' estimates are pessimistic here: looser tolerances too, to
+        # compare the work at RK45's error
+        for tol in (1e-6, 1e-5, 1e-4, 1e-3):
+            for order in (3, 4):
+                y, c = exp_rosenbrock(f, t0, y0, t1, tol, atol / rtol, order)
+                print(f"  {f'exprb{order}{order - 1} {tol:.0e}':16s} {c['steps']:6d} {c['rejected']:8d} "
+                      f"{c['jacobians']:9d} {c['matrix_functions']:10d} {c['f_evals']:8d} {error(y):17.3g}")
+
+
+def _atol(p, rtol, u=150.0):
+    # simulate's default absolute tolerances at 150 V
+    phi_ref = p.q33 * p.d33 * u / p.ri
+    dx_ref = max(abs(p.q31 * p.d31) * u, 1e-3 * p.rs * phi_ref)
+    w = 2 * np.pi * 1e6
+    return rtol * np.array([phi_ref, phi_ref * w, dx_ref, dx_ref * w, p.mu_s / p.sigma0])
+
+
 def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--exponential", action="store_true", help="exponential Rosenbrock methods against RK45")
+    if ap.parse_args().exponential:
+        for name, p in (("paper", Parameters.paper()), ("dynamic", Parameters.dynamic())):
+            exponential(p, Sawtooth(), name)
+        return
     d = Sawtooth()
     for name, p in (("paper", Parameters.paper()), ("dynamic", Parameters.dynamic())):
         t0, y0, t1 = skid_window(p, d)
         rtol = 1e-6
-        u = 150.0
-        phi_ref = p.q33 * p.d33 * u / p.ri
-        dx_ref = max(abs(p.q31 * p.d31) * u, 1e-3 * p.rs * phi_ref)
-        w = 2 * np.pi * 1e6
-        atol = rtol * np.array([phi_ref, phi_ref * w, dx_ref, dx_ref * w, p.mu_s / p.sigma0])  # simulate's
+        atol = _atol(p, rtol)  # simulate's
 
         def f(t, y, p=p):
             return rhs(y, d(t), p, "linear", SKID)[0]
