@@ -259,6 +259,24 @@ def test_sensor_order_is_decided_by_the_data(order, sensor_records):
     assert abs(math.log(e.value / 2e6)) < 4 * e.stderr / e.value
 
 
+def test_sensor_order_the_data_cannot_tell_stays_first():
+    # dz alone sees a 280 kHz mode through a first-order sensor of 4 MHz: the orders' gains
+    # differ by (f / fc)^2 / 2 = 0.25 % there, and their evidence n ln(RSS1 / RSS2) is a few
+    # units either way (+1.6 on seed 5, where the smaller residual sum was the Butterworth's);
+    # below ORDER_EVIDENCE the first order, the default, is kept, and the damping is right
+    layer = with_layer_frequencies(Parameters.dynamic(), 870e3, 0.012, 280e3, 0.02)
+    (_, _), (f2, z2) = layer.layer_frequencies()
+    for seed in range(6):
+        rec = simulate_experiment(layer, Experiment(duration=0.6e-3, signals=("dz",), sensor=Sensor(bandwidth=4e6)),
+                                  seed=seed)
+        res = identify_piezo(rec, Parameters.paper(), initial="rest", trend="none", delay="none", noise="white")
+        assert res.success, res.message
+        assert res.model["sensor"] == {"dz": "estimated, order 1"}, seed
+        for k, true in (("f2", f2), ("zeta2", z2)):
+            e = res.estimates[k]
+            assert abs(math.log(e.value / true)) < 4 * e.stderr / e.value, (seed, k)  # one seed: |z| < 4
+
+
 def test_sidecar_lab_fields_round_trip_and_are_used(tmp_path):
     sensors = {"dx_C": Sensor(delay=0.4e-6), "dz": Sensor(delay=0.4e-6, bandwidth=2e6, order=2)}
     rec = simulate_experiment(LAYER, Experiment(duration=0.6e-3, sensor=sensors), seed=3)
