@@ -155,7 +155,7 @@ class StepLearner:
                 self._ata[b1, b2] = self._ata.get((b1, b2), 0.0) + w * a1 * a2
         bands = sorted(self._bins)
         amps = [self._bins[b][0] / self._bins[b][1] for b in bands]
-        p = np.array([max(self.predicted(a), 1e-300) for a in amps])
+        p = np.array([max(self.predicted(a), 1e-150) for a in amps])  # 1 / p**2 stays finite
         N = np.array([[self._ata.get((b1, b2), 0.0) for b2 in bands] for b1 in bands]) + np.diag(1.0 / p**2)
         cov = np.linalg.inv(N)
         m = cov @ (np.array([self._atd.get(b, 0.0) for b in bands]) + 1.0 / p)
