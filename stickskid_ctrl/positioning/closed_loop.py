@@ -38,7 +38,8 @@ from ..analysis.reach import reachability
 from ..model.params import MODES, Parameters, check_params
 from ..sim.clock import on_grid
 from ..sim.drive import Sawtooth
-from ..sim.simulate import PlantState, simulate
+from ..sim.simulate import PlantState
+from ..sim.spans import SpanSimulator
 from . import fine_ticks
 from .controller import STATES, PositioningController
 from .sensor import PositionSensor
@@ -111,7 +112,8 @@ class ClosedLoopResult:
     real_time_factor : float
         wall_time / t_end: how many times slower than real time.
     n_simulate : int
-        Calls to :func:`stickskid_ctrl.simulate`.
+        Spans run by :func:`stickskid_ctrl.simulate` (its lean path for a loop,
+        :class:`~stickskid_ctrl.sim.spans.SpanSimulator`).
     params : Parameters
         The plant's parameters (those of the run, not the controller's model).
     """
@@ -309,6 +311,7 @@ class _Loop:
         self.queue = {m: [] for m in MODES}  # (t_k, z) arrays awaiting their latency
         self.rec = {m: {"t": [], "pos": [], "z": [], "U": [], "s": []} for m in MODES}
         self.n_sim = 0
+        self.plant = {m: SpanSimulator(params, m, sensor.period) for m in MODES}  # simulate, checked once
 
     def span(self, drives, t_next, states):
         """Simulate both modes to t_next under their drives; sample and record. Returns a failure or ''."""
@@ -316,7 +319,7 @@ class _Loop:
         for m in MODES:
             r = fine_ticks.stick_span(self.params, drives[m], m, t_next, self.states[m], dt_s)
             if r is None:  # not a stick span (or it leaves stick): the simulator's general path
-                r = simulate(self.params, drives[m], m, t_next, initial=self.states[m], sample_time=dt_s)
+                r = self.plant[m](drives[m], t_next, self.states[m])
                 self.n_sim += 1
             if not r.success:
                 return f"{m} plant: {r.message}"
@@ -332,7 +335,7 @@ class _Loop:
             if isinstance(drives[m], Sawtooth):
                 # a period made its step if the hemisphere skidded in it (a light or undamped
                 # contact may skid more than once in a period: still one step)
-                self.steps_made[m] += int(np.count_nonzero(r.skids_per_period()))
+                self.steps_made[m] += int(np.count_nonzero(r.skids))
             R = self.rec[m]
             for key, v in (("t", tk), ("pos", pos), ("z", z), ("U", r.U[sel]),
                            ("s", np.full(tk.size, int(states[m])))):

@@ -20,15 +20,15 @@ final errors agree to 1e-12; the same to the bit on the tested runs).
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
 
 from ..model.params import MODES
 from ..model.plant import STICK
 from ..sim import _output, _setup
 from ..sim.drive import PiecewiseLinear
+from ..sim._run import first_step
 from ..sim.result import PlantState
+from ..sim.spans import Span
 from . import _tick_kernel as K
 from .controller import SupervisorState
 from .drive_log import _COARSE
@@ -197,17 +197,6 @@ def _stack(rows):
     return out
 
 
-class StickSpan(NamedTuple):
-    """What the closed loop reads of a stick span: samples (s, m or rad, V) and the end state."""
-
-    t: np.ndarray
-    position: np.ndarray
-    U: np.ndarray
-    final_state: PlantState
-    success: bool = True
-    message: str = ""
-
-
 def stick_span(params, drive, mode, t_end, state, sample_time):
     """``simulate(params, drive, mode, t_end, initial=state, sample_time=sample_time)`` for a stick span, lean.
 
@@ -237,12 +226,12 @@ def stick_span(params, drive, mode, t_end, state, sample_time):
     U = cols[_output.ROW_U, :n]
     final = PlantState(float(t_end), y, STICK, state.offset, _step_proposal(state, t_end), state.s_ref, mode,
                        state.gain, state.params, float(U[-1]))
-    return StickSpan(t_out, cols[_output.ROW_POS, :n], U, final)
+    return Span(t_out, cols[_output.ROW_POS, :n], U, final)
 
 
 def _step_proposal(state, t_end):
     # simulate's first step proposal when the state has none, carried unchanged through a stick span
-    return state.h if np.isfinite(state.h) else min(1e-8, (t_end - state.t) / 10)
+    return state.h if np.isfinite(state.h) else first_step(state.t, t_end)
 
 
 def _write_back(session, loop, run, t0, t1, n_ticks):

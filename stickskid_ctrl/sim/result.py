@@ -116,6 +116,18 @@ class PlantState:
         return self.offset + (self.gain * self.y[0] if self.phase == STICK else 0.0)
 
 
+def events_per_period(period_t, period, switch_t, switch_kind, kinds):
+    """Events of the `kinds` in each whole period starting at `period_t` (s) of length `period` (s)."""
+    if period_t.size == 0:
+        return np.zeros(0, dtype=int)
+    edges = np.append(period_t, period_t[-1] + period)
+    t = switch_t[np.isin(switch_kind, kinds) if len(kinds) > 1 else switch_kind == kinds[0]]
+    # np.histogram's bins (the last one closed), counted without its checks: a fifth of the time
+    i = np.searchsorted(edges, t, side="right") - 1
+    i[t == edges[-1]] = edges.size - 2
+    return np.bincount(i[(i >= 0) & (i < edges.size - 1)], minlength=edges.size - 1)
+
+
 @dataclass
 class SimulationResult:
     """A simulated trajectory of the hybrid plant.
@@ -205,14 +217,8 @@ class SimulationResult:
         return np.column_stack([getattr(self, n) for n in STATE_NAMES])
 
     def _events_per_period(self, kinds):
-        if self.period_t.size == 0:
-            return np.zeros(0, dtype=int)
-        edges = np.append(self.period_t, self.period_t[-1] + self.drive.period)
-        t = self.switch_t[np.isin(self.switch_kind, kinds) if len(kinds) > 1 else self.switch_kind == kinds[0]]
-        # np.histogram's bins (the last one closed), counted without its checks: a fifth of the time
-        i = np.searchsorted(edges, t, side="right") - 1
-        i[t == edges[-1]] = edges.size - 2
-        return np.bincount(i[(i >= 0) & (i < edges.size - 1)], minlength=edges.size - 1)
+        return events_per_period(self.period_t, getattr(self.drive, "period", None), self.switch_t,
+                                 self.switch_kind, kinds)
 
     def switches_per_period(self) -> np.ndarray:
         """Stick <-> skid switches (STICK_TO_SKID and SKID_TO_STICK) in each whole period of ``period_t``."""

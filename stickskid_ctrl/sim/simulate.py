@@ -13,7 +13,6 @@ True
 
 from __future__ import annotations
 
-import functools
 import math
 import time
 
@@ -22,25 +21,12 @@ import numpy as np
 from .._terminal import ProgressBar
 from .._validate import check_real
 from ..model.params import check_mode, check_params
-from ..model.plant import STATE_NAMES, Phase
-from . import _checks, _engine, _output, _setup
+from . import _checks, _engine, _output, _run
 from .drive import as_drive
-from .result import _SWITCHES, SWITCH_KINDS, PlantState, SimulationResult, concatenate
+from .result import _SWITCHES, SWITCH_KINDS, PlantState, SimulationResult, concatenate  # noqa: F401 (PlantState: see below)
 
 # PlantState and SimulationResult are importable from here too; they are documented once, in sim.result
 __all__ = ["simulate", "simulate_pieces", "SWITCH_KINDS", "concatenate"]
-
-
-@functools.lru_cache(maxsize=256)
-def _default_atol(params, u_ref, rtol):
-    # Reference magnitudes of each state (docs/model.md §10 orders of magnitude),
-    # times rtol: phi, rates over a 1 us time scale, presliding deflection. (Cached:
-    # Parameters is frozen, and the kernel only reads the array.)
-    phi_ref = params.q33 * params.d33 * u_ref / params.ri
-    # dx_C's own scale, or (d31 = 0: no transversal effect) a thousandth of the rolling one, rs phi
-    dx_ref = max(abs(params.q31 * params.d31) * u_ref, 1e-3 * params.rs * phi_ref)
-    w = 2 * math.pi * 1.0e6
-    return rtol * np.array([phi_ref, phi_ref * w, dx_ref, dx_ref * w, params.mu_s / params.sigma0])
 
 
 #: Drive periods per piece of a long run with output="periods" (or progress=True).
@@ -173,81 +159,22 @@ def simulate(
             raise ValueError("`drive` returned a non-finite voltage")
         u_ref = float(np.max(np.abs(probe)))
     _checks.check_drive_range(params, u_ref)
-    u_ref = max(u_ref, 1.0)
-    py = not hasattr(drive, "knots")
-    p, lin = _setup.setup(params, mode, float(u_ref), stick_solver, py)
-    atol_v = _default_atol(params, float(u_ref), float(rtol)) if atol is None else atol
-
-    # drive knots (the kernel steps onto each), or the ends only for a callable
-    if py:
-        kt, ku = np.array([t0, t_end]), np.zeros(2)
-    else:
-        kt, ku = drive.knots(t0, t_end)
-        kt, ku = np.ascontiguousarray(kt, dtype=np.float64), np.ascontiguousarray(ku, dtype=np.float64)
-
-    # output grid (none but the period boundaries and the ends for output="periods")
-    t_out, bounds = _output.sample_grid(t0, t_end, float(sample_time) if output == "samples" else math.inf,
-                                        float(getattr(drive, "t0", 0.0)),
-                                        math.inf if period is None else float(period))
-    nout = t_out.size
-    smp = _engine.Samples(t_out, np.empty((_output.NROWS, nout)), np.empty(nout, dtype=np.int64))
-
-    if max_events is None:
-        max_events = min(50 * kt.size + 1000, max_samples)
-    pb = _engine.Problem(p, kt, ku, py, float(rtol), atol_v, float(max_step), int(max_events), int(max_steps))
-    h0 = initial.h if math.isfinite(initial.h) else min(1e-8, (t_end - t0) / 10)
-    st = _engine.Start(t0, np.array(initial.y, dtype=np.float64), int(initial.phase), float(initial.offset),
-                       float(h0), float(initial.s_ref))
-
+    run = _run.prepare(params, drive, mode, initial, t_end, max(u_ref, 1.0),
+                       sample_time if output == "samples" else None,
+                       (rtol, atol, max_step, max_events, max_steps, stick_solver), max_samples)
     wall = time.perf_counter()
-    try:
-        (t_f, y_f, ph_f, off_f, h_f, s_f), ev_f, kinds, stats = _engine.run(pb, lin, st, smp, drive if py else None)
-    except SystemError as exc:  # Ctrl-C inside the compiled kernel: numba reports it as a SystemError
-        cause = exc.__context__
-        while cause is not None and not isinstance(cause, KeyboardInterrupt):
-            cause = cause.__context__
-        if cause is not None:
-            raise KeyboardInterrupt from None
-        raise
+    end = _run.kernel(run, drive, checked=True)
     wall = time.perf_counter() - wall
-    return _result(params, drive, mode, t_out, bounds, smp, (t_f, y_f, ph_f, off_f, h_f, s_f), ev_f, kinds, stats,
-                   lin, wall, max_events, max_steps)
+    return _result(params, drive, mode, run, end, wall)
 
 
-def _result(params, drive, mode, t_out, bounds, smp, end, ev_f, kinds, stats, lin, wall, max_events, max_steps):
+def _result(params, drive, mode, run, end, wall):
     """The SimulationResult of a kernel run: views of its buffers, period displacements, the end state."""
-    t_f, y_f, ph_f, off_f, h_f, s_f = end
-    status = int(stats[_engine.S_STATUS])
-    filled = int(stats[_engine.S_NSAMPLES])
-    messages = {
-        _engine.OK: "The solver reached the end of the run.",
-        _engine.MAX_EVENTS: f"Gave up: more than {max_events} phase events (chattering?).",
-        _engine.MAX_STEPS: (f"Gave up at t = {float(t_f)!r} s: more than `max_steps` = {max_steps} integrator steps "
-                            "(Runge-Kutta trials and stick-phase evaluations); pass a larger `max_steps` to go on."),
-        _engine.STEP_TOO_SMALL: "Gave up: the step size fell below the time resolution.",
-    }
-    if status == _engine.NONFINITE:
-        bad = int(stats[_engine.S_BAD_STATE])
-        what = STATE_NAMES[bad] if bad >= 0 else "T"
-        messages[status] = (f"Gave up: {what} or its rate became non-finite between t = "
-                            f"{float(stats[_engine.S_BAD_T0])!r} s and {float(stats[_engine.S_BAD_T1])!r} s, in "
-                            f"{('stick', 'skid')[ph_f]}.")
-    cols = smp.cols[:, :filled]
+    ends, ev_f, kinds, stats = end
+    t_s, cols, final, success, message = _run.outcome(params, drive, mode, run, ends, stats)
     pos = cols[_output.ROW_POS]
-    t_s = t_out[:filled]
-    # displacement over each whole period inside the run
-    done = bounds[bounds <= t_s[-1]] if filled else bounds[:0]  # a failed run stops early
-    if done.size >= 2:
-        idx = np.searchsorted(t_s, done)  # the boundaries are samples, inserted exactly
-        period_t = t_s[idx][:-1]
-        period_disp = np.diff(pos[idx])
-    else:
-        period_t = np.zeros(0)
-        period_disp = np.zeros(0)
-    unused = np.broadcast_to(0.0, (filled,))  # the other mode's coordinate: zero, read-only, no memory
-    U_end = float(cols[_output.ROW_U, -1]) if filled and t_s[-1] == t_f else float(drive(float(t_f)))
-    final = PlantState(float(t_f), y_f, Phase(int(ph_f)), float(off_f), float(h_f), float(s_f), mode,
-                       params.position_gain(mode), params, U_end)
+    period_t, period_disp = _run.periods(run.bounds, t_s, pos)
+    unused = np.broadcast_to(0.0, (t_s.size,))  # the other mode's coordinate: zero, read-only, no memory
     return SimulationResult(
         t=t_s,
         U=cols[_output.ROW_U],
@@ -259,7 +186,7 @@ def _result(params, drive, mode, t_out, bounds, smp, end, ev_f, kinds, stats, li
         x=pos if mode == "linear" else unused,
         theta=pos if mode == "angular" else unused,
         T=cols[_output.ROW_T],
-        phase=smp.phases[:filled],
+        phase=run.smp.phases[:t_s.size],
         period_t=period_t,
         period_displacement=period_disp,
         switch_t=ev_f[0],
@@ -270,9 +197,9 @@ def _result(params, drive, mode, t_out, bounds, smp, end, ev_f, kinds, stats, li
         stats={"nfev": int(stats[_engine.S_NFEV]), "naccept": int(stats[_engine.S_NACCEPT]),
                "nreject": int(stats[_engine.S_NREJECT]), "nroot": int(stats[_engine.S_NROOT]),
                "n_linear_checks": int(stats[_engine.S_NLIN]),
-               "stick_solver": "linear" if lin.use else "rk", "wall_time": wall},
-        success=status == _engine.OK,
-        message=messages[status],
+               "stick_solver": "linear" if run.lin.use else "rk", "wall_time": wall},
+        success=success,
+        message=message,
         final_state=final,
         mode=mode,
         params=params,

@@ -1,0 +1,145 @@
+"""The lean path of a control loop's short spans: :class:`SpanSimulator` and what it returns, :class:`Span`.
+
+A loop continues each mode's plant span after span from the previous span's
+end state, with the same parameters, sample interval and options every
+time. :func:`~stickskid_ctrl.simulate` checks every argument and builds a
+whole :class:`~stickskid_ctrl.sim.result.SimulationResult` on each call; a
+:class:`SpanSimulator` checks the parameters, mode and sample interval once,
+each drive peak voltage once, and builds only the samples, end state and
+skids a loop reads. The kernel run is the same code as :func:`simulate`'s,
+so the numbers are the same bit for bit.
+
+Examples
+--------
+>>> from stickskid_ctrl import Parameters, PlantState, Sawtooth, simulate
+>>> from stickskid_ctrl.sim.spans import SpanSimulator
+>>> p, d = Parameters.dynamic(), Sawtooth(amplitude=100.0)
+>>> spans = SpanSimulator(p, "linear", 1e-6)
+>>> first = spans(d, 2 * d.period, PlantState.rest("linear", params=p))
+>>> then = spans(d, 3 * d.period, first.final_state)
+>>> whole = simulate(p, d, "linear", 3 * d.period, sample_time=1e-6)
+>>> bool(then.position[-1] == whole.position[-1]), then.skids.tolist()
+(True, [1])
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from .._validate import check_real
+from ..model.params import check_mode, check_params
+from ..model.plant import SwitchKind
+from . import _checks, _output, _run
+from .drive import PiecewiseLinear, Sawtooth
+from .result import PlantState, SimulationResult, events_per_period
+from .simulate import simulate
+
+__all__ = ["Span", "SpanSimulator"]
+
+_NO_PERIODS = np.zeros(0, dtype=int)
+_NO_PERIODS.setflags(write=False)
+
+#: simulate's keyword defaults: the options of every span (each written once, in simulate's signature).
+_DEFAULTS = simulate.__kwdefaults__
+_OPTIONS = tuple(_DEFAULTS[k] for k in ("rtol", "atol", "max_step", "max_events", "max_steps", "stick_solver"))
+
+
+class Span(NamedTuple):
+    """What a control loop reads of a simulated span.
+
+    Attributes
+    ----------
+    t : ndarray
+        Sample times (s), as ``SimulationResult.t``.
+    position : ndarray
+        x (m) or theta (rad) at `t`.
+    U : ndarray
+        Drive voltage (V) at `t`.
+    final_state : PlantState
+        Where the span ended; the next span continues it.
+    success : bool
+        The solver reached the end of the span.
+    message : str
+        The solver's message, as ``SimulationResult.message``.
+    skids : ndarray of int
+        Skids starting in each whole drive period of the span, as
+        ``SimulationResult.skids_per_period()`` (empty without whole periods).
+    """
+
+    t: np.ndarray
+    position: np.ndarray
+    U: np.ndarray
+    final_state: PlantState
+    success: bool = True
+    message: str = ""
+    skids: np.ndarray = _NO_PERIODS
+
+    @classmethod
+    def of(cls, result: SimulationResult) -> "Span":
+        """The Span of a SimulationResult."""
+        return cls(result.t, result.position, result.U, result.final_state, result.success, result.message,
+                   result.skids_per_period())
+
+
+class SpanSimulator:
+    """``simulate(params, drive, mode, t_end, initial=state, sample_time=sample_time)`` for a loop's spans, lean.
+
+    The arguments that stay the same over a loop are checked here, once;
+    each drive peak voltage is checked against the layer's range the first
+    time it comes (that span also runs the kernel's argument checks). A call
+    then sets up the kernel run, runs it and returns a :class:`Span`: the
+    same samples, end state and skids as :func:`~stickskid_ctrl.simulate`
+    with its default options, bit for bit. A call whose `state` is not of
+    this plant (other parameters, none, another mode), whose drive is not a
+    Sawtooth or a PiecewiseLinear, or whose `t_end` is not after the state,
+    is :func:`simulate`'s, with all its checks and messages.
+
+    Parameters
+    ----------
+    params : Parameters
+    mode : {"linear", "angular"}
+    sample_time : float
+        Output sample interval (s) on the grid anchored at t = 0, positive.
+
+    Notes
+    -----
+    What is not checked on a span: that the drive starts at the state's
+    voltage (:func:`simulate` refuses a voltage step), and the state's
+    numbers, which a state of these parameters has from the span or
+    :meth:`PlantState.rest <stickskid_ctrl.sim.result.PlantState.rest>` that made it.
+    """
+
+    def __init__(self, params, mode, sample_time):
+        check_params(params)
+        self.params = params
+        self.mode = check_mode(mode)
+        self.sample_time = check_real("sample_time", sample_time, "positive", unit="s")
+        self._peaks = set()  # drive peak voltages (V) already checked
+
+    def __call__(self, drive, t_end, state):
+        """The span from `state` to `t_end` (s, absolute) under `drive`: a :class:`Span`."""
+        if (type(drive) not in (Sawtooth, PiecewiseLinear) or not isinstance(state, PlantState)
+                or state.params is not self.params or state.mode != self.mode
+                or not (isinstance(t_end, float) and state.t < t_end < math.inf)):
+            return Span.of(simulate(self.params, drive, self.mode, t_end, initial=state,
+                                    sample_time=self.sample_time))
+        u_ref = drive.u_max
+        first = u_ref not in self._peaks
+        if first:
+            _checks.check_drive_range(self.params, u_ref)
+            self._peaks.add(u_ref)
+        _checks.output_budget(state.t, t_end, self.sample_time, getattr(drive, "period", None), "samples",
+                              _DEFAULTS["max_samples"])
+        run = _run.prepare(self.params, drive, self.mode, state, t_end, max(u_ref, 1.0), self.sample_time,
+                           _OPTIONS, _DEFAULTS["max_samples"])
+        ends, switch, kinds, stats = _run.kernel(run, drive, checked=first)
+        t, cols, final, success, message = _run.outcome(self.params, drive, self.mode, run, ends, stats)
+        pos = cols[_output.ROW_POS]
+        skids = _NO_PERIODS
+        if type(drive) is Sawtooth:
+            period_t, _ = _run.periods(run.bounds, t, pos)
+            skids = events_per_period(period_t, drive.period, switch[0], kinds, (SwitchKind.STICK_TO_SKID,))
+        return Span(t, pos, cols[_output.ROW_U], final, success, message, skids)
