@@ -12,6 +12,13 @@ idle core gives on a shared machine), the `simulate` calls, the final
 errors, and the ratios base / this code with the difference of the final
 errors. The load average is printed with the figures.
 
+With ``--spans``: the spans of each move that the loop simulates (all but
+the compiled stick and fine spans) replayed in this process, ``--rounds`` x
+``--repeats`` times by turns, through :func:`stickskid_ctrl.simulate` and
+through its lean path :class:`~stickskid_ctrl.sim.spans.SpanSimulator`:
+CPU time per span (min / median of the passes), the kernel's share, the
+ratio, and whether both gave the same numbers bit for bit.
+
 With ``--campaign N``: N moves of random targets (x in +-10 um, theta in
 +-1 mrad) through :func:`stickskid_ctrl.campaign.run_campaign` on 1 and on
 2 local workers and, with dask installed, on a 2-worker Dask
@@ -19,7 +26,7 @@ With ``--campaign N``: N moves of random targets (x in +-10 um, theta in
 results are the same bit for bit.
 
     python benchmarks/closed_loop_speed.py [--base /path/to/checkout ...] [--rounds 2] [--repeats 5]
-        [--campaign 16]
+        [--spans] [--campaign 16]
 """
 
 import argparse
@@ -43,6 +50,11 @@ try:
     from stickskid_ctrl.campaign import available_cores, run_campaign
 except ImportError:  # a base checkout older than the campaign runner: its child measures single moves only
     run_campaign = None
+try:
+    from stickskid_ctrl import simulate
+    from stickskid_ctrl.sim.spans import SpanSimulator
+except ImportError:  # a base checkout older than the lean path of spans: no --spans figures
+    SpanSimulator = None
 
 HERE = Path(__file__).resolve().parents[1]
 MOVES = [(10e-6, 1e-3), (1e-6, 1e-4)]
@@ -139,6 +151,54 @@ def speed_table(bases, rounds, repeats):
                   f"{de[0]:.2e} m, {de[1]:.2e} rad")
 
 
+def spans(rounds, repeats):
+    """Per move, the loop's simulated spans through simulate and through SpanSimulator, side by side."""
+    p, ctl = Parameters.dynamic(), _controller()
+    lean = SpanSimulator.__call__
+    for target in MOVES:
+        calls = []
+
+        def record(self, drive, t_end, state, calls=calls):
+            calls.append((self.mode, self.sample_time, drive, t_end, state))
+            return lean(self, drive, t_end, state)
+
+        SpanSimulator.__call__ = record
+        try:
+            run_closed_loop(p, ctl, target=target)
+        finally:
+            SpanSimulator.__call__ = lean
+
+        def full(calls=calls):
+            return [simulate(p, d, m, te, initial=st, sample_time=dt) for m, dt, d, te, st in calls]
+
+        def short(calls=calls):
+            sims = {m: SpanSimulator(p, m, dt) for m, dt, *_ in calls}  # one per mode, as in a run
+            return [sims[m](d, te, st) for m, dt, d, te, st in calls]
+
+        cpu = {"simulate": [], "SpanSimulator": []}
+        for _ in range(rounds * repeats):  # by turns, so that the load falls on both
+            for name, f in (("simulate", full), ("SpanSimulator", short)):
+                c = time.process_time()
+                out = f()
+                cpu[name].append((time.process_time() - c) / len(calls))
+                if name == "simulate":
+                    ref = out
+        same = all(np.array_equal(a.t, b.t) and np.array_equal(a.position, b.position)
+                   and np.array_equal(a.U, b.U) and np.array_equal(a.final_state.y, b.final_state.y)
+                   and np.array_equal(a.skids_per_period(), b.skids) for a, b in zip(ref, out))
+        kernel = sum(r.stats["wall_time"] for r in ref) / len(calls)
+        print(f"\nspans of the move to ({target[0] * 1e6:g} um, {target[1] * 1e3:g} mrad): {len(calls)} spans, "
+              f"{sum(r.t.size for r in ref) / len(calls):.0f} samples each on average, "
+              f"{'identical' if same else 'DIFFERENT'} bit for bit (load average {load():.2f}):")
+        for name, c in cpu.items():
+            print(f"  {name:13s}: CPU per span min / median {min(c) * 1e6:7.1f} / {statistics.median(c) * 1e6:7.1f} us"
+                  f" (the kernel: {kernel * 1e6:.1f} us)")
+        a, b = cpu["simulate"], cpu["SpanSimulator"]
+        print(f"  ratio simulate / SpanSimulator: min {min(a) / min(b):.2f}x, median "
+              f"{statistics.median(a) / statistics.median(b):.2f}x; per move "
+              f"{(statistics.median(a) - statistics.median(b)) * len(calls) * 1e3:.2f} ms less")
+
+
 def _move(item, rng):
     """A campaign task: one move to the target `item`."""
     cpu = time.process_time()
@@ -203,6 +263,7 @@ def main():
                     help="a checkout of the code to compare with (its root); may be repeated")
     ap.add_argument("--rounds", type=int, default=2, help="turns of each code")
     ap.add_argument("--repeats", type=int, default=5, help="runs of each move per turn")
+    ap.add_argument("--spans", action="store_true", help="the loop's spans through simulate and its lean path")
     ap.add_argument("--campaign", type=int, default=0, help="moves of the 1- against 2-worker campaign (0: none)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
@@ -212,6 +273,8 @@ def main():
         return
     if args.rounds > 0:
         speed_table(args.base, args.rounds, args.repeats)
+    if args.spans:
+        spans(args.rounds, args.repeats)
     if args.campaign:
         campaign(args.campaign, args.seed)
 

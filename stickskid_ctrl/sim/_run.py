@@ -39,17 +39,26 @@ class Run(NamedTuple):
     bounds: np.ndarray
 
 
-def prepare(params, drive, mode, initial, t_end, u_ref, sample_time, options, max_samples):
-    """The kernel's arguments for a checked run from `initial` to `t_end` (sample_time None: period ends only).
+def plant(params, mode, drive, u_ref, options):
+    """(packed parameters, stick Modal, atol array, py) of runs of `drive`'s family with peak `u_ref` (V, >= 1).
 
-    `options` = (rtol, atol or None, max_step, max_events or None, max_steps, stick_solver); `u_ref` (V,
-    at least 1) is the drive's peak voltage.
+    `options` = (rtol, atol or None, max_step, max_events or None, max_steps, stick_solver), checked;
+    py: `drive` is a Python callable.
     """
-    rtol, atol, max_step, max_events, max_steps, stick_solver = options
-    t0 = initial.t
+    rtol, atol, _, _, _, stick_solver = options
     py = not hasattr(drive, "knots")
     p, lin = _setup.setup(params, mode, float(u_ref), stick_solver, py)
-    atol_v = default_atol(params, float(u_ref), float(rtol)) if atol is None else atol
+    return p, lin, default_atol(params, float(u_ref), float(rtol)) if atol is None else atol, py
+
+
+def prepare(plant, drive, initial, t_end, sample_time, options, max_samples):
+    """The kernel's arguments for a checked run from `initial` to `t_end` (sample_time None: period ends only).
+
+    `plant` is :func:`plant`'s for this drive and `options`.
+    """
+    p, lin, atol_v, py = plant
+    rtol, _, max_step, max_events, max_steps, _ = options
+    t0 = initial.t
 
     # drive knots (the kernel steps onto each), or the ends only for a callable
     if py:

@@ -159,9 +159,9 @@ def simulate(
             raise ValueError("`drive` returned a non-finite voltage")
         u_ref = float(np.max(np.abs(probe)))
     _checks.check_drive_range(params, u_ref)
-    run = _run.prepare(params, drive, mode, initial, t_end, max(u_ref, 1.0),
-                       sample_time if output == "samples" else None,
-                       (rtol, atol, max_step, max_events, max_steps, stick_solver), max_samples)
+    options = (rtol, atol, max_step, max_events, max_steps, stick_solver)
+    run = _run.prepare(_run.plant(params, mode, drive, max(u_ref, 1.0), options), drive, initial, t_end,
+                       sample_time if output == "samples" else None, options, max_samples)
     wall = time.perf_counter()
     end = _run.kernel(run, drive, checked=True)
     wall = time.perf_counter() - wall

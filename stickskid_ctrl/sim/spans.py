@@ -117,7 +117,7 @@ class SpanSimulator:
         self.params = params
         self.mode = check_mode(mode)
         self.sample_time = check_real("sample_time", sample_time, "positive", unit="s")
-        self._peaks = set()  # drive peak voltages (V) already checked
+        self._plants = {}  # drive peak voltage (V) -> its kernel set-up, checked
 
     def __call__(self, drive, t_end, state):
         """The span from `state` to `t_end` (s, absolute) under `drive`: a :class:`Span`."""
@@ -127,15 +127,17 @@ class SpanSimulator:
             return Span.of(simulate(self.params, drive, self.mode, t_end, initial=state,
                                     sample_time=self.sample_time))
         u_ref = drive.u_max
-        first = u_ref not in self._peaks
-        if first:
+        plant = self._plants.get(u_ref)
+        if plant is None:  # a new peak voltage: checked, and its kernel set-up cached
             _checks.check_drive_range(self.params, u_ref)
-            self._peaks.add(u_ref)
+            plant = _run.plant(self.params, self.mode, drive, max(u_ref, 1.0), _OPTIONS)
+            if len(self._plants) > 256:
+                self._plants.clear()
         _checks.output_budget(state.t, t_end, self.sample_time, getattr(drive, "period", None), "samples",
                               _DEFAULTS["max_samples"])
-        run = _run.prepare(self.params, drive, self.mode, state, t_end, max(u_ref, 1.0), self.sample_time,
-                           _OPTIONS, _DEFAULTS["max_samples"])
-        ends, switch, kinds, stats = _run.kernel(run, drive, checked=first)
+        run = _run.prepare(plant, drive, state, t_end, self.sample_time, _OPTIONS, _DEFAULTS["max_samples"])
+        ends, switch, kinds, stats = _run.kernel(run, drive, checked=u_ref not in self._plants)
+        self._plants[u_ref] = plant
         t, cols, final, success, message = _run.outcome(self.params, drive, self.mode, run, ends, stats)
         pos = cols[_output.ROW_POS]
         skids = _NO_PERIODS
