@@ -19,9 +19,14 @@ from .result import PlantState
 
 @functools.lru_cache(maxsize=256)
 def default_atol(params, u_ref, rtol):
+    """:func:`reference_atol`, cached (Parameters is frozen, and the kernel only reads the array)."""
+    return reference_atol(params, u_ref, rtol)
+
+
+def reference_atol(params, u_ref, rtol):
+    """simulate's default `atol` for a drive of peak `u_ref` (V)."""
     # Reference magnitudes of each state (docs/model.md §10 orders of magnitude),
-    # times rtol: phi, rates over a 1 us time scale, presliding deflection. (Cached:
-    # Parameters is frozen, and the kernel only reads the array.)
+    # times rtol: phi, rates over a 1 us time scale, presliding deflection.
     phi_ref = params.q33 * params.d33 * u_ref / params.ri
     # dx_C's own scale, or (d31 = 0: no transversal effect) a thousandth of the rolling one, rs phi
     dx_ref = max(abs(params.q31 * params.d31) * u_ref, 1e-3 * params.rs * phi_ref)

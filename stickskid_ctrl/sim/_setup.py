@@ -35,8 +35,7 @@ def stick_modal(params, mode, u_ref, stick_solver, py):
         if stick_solver == "linear":
             raise ValueError("`stick_solver` = 'linear' needs a piecewise-linear drive (Sawtooth, PiecewiseLinear)")
         return _engine.NO_MODAL
-    phi_peak = params.q33 * params.d33 * u_ref / params.ri
-    if stick_solver == "auto" and phi_peak > 1e-3:
+    if stick_solver == "auto" and not small_peak_phi(params, u_ref):
         return _engine.NO_MODAL
     modal, cond = _modal(params, mode)
     if modal is None:
@@ -44,6 +43,11 @@ def stick_modal(params, mode, u_ref, stick_solver, py):
             raise ValueError(f"the linear stick model is not diagonalisable (cond {cond:.3g}); use 'rk'")
         return _engine.NO_MODAL
     return modal
+
+
+def small_peak_phi(params, u_ref):
+    """Whether the peak phi of a drive of peak `u_ref` (V) is small enough for "auto" to take "linear"."""
+    return not params.q33 * params.d33 * u_ref / params.ri > 1e-3
 
 
 @functools.lru_cache(maxsize=64)

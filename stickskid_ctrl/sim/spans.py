@@ -32,7 +32,7 @@ import numpy as np
 from .._validate import check_real
 from ..model.params import check_mode, check_params
 from ..model.plant import SwitchKind
-from . import _checks, _output, _run
+from . import _checks, _output, _run, _setup
 from .drive import PiecewiseLinear, Sawtooth
 from .result import PlantState, SimulationResult, events_per_period
 from .simulate import simulate
@@ -42,7 +42,8 @@ __all__ = ["Span", "SpanSimulator"]
 _NO_PERIODS = np.zeros(0, dtype=int)
 _NO_PERIODS.setflags(write=False)
 
-#: simulate's keyword defaults: the options of every span (each written once, in simulate's signature).
+#: simulate's keyword defaults: the options of every span (each written once, in simulate's signature);
+#: atol None (simulate's default per peak voltage) is what the set-up below assumes.
 _DEFAULTS = simulate.__kwdefaults__
 _OPTIONS = tuple(_DEFAULTS[k] for k in ("rtol", "atol", "max_step", "max_events", "max_steps", "stick_solver"))
 
@@ -117,7 +118,8 @@ class SpanSimulator:
         self.params = params
         self.mode = check_mode(mode)
         self.sample_time = check_real("sample_time", sample_time, "positive", unit="s")
-        self._plants = {}  # drive peak voltage (V) -> its kernel set-up, checked
+        self._u_checked = -math.inf  # the highest drive peak voltage (V) checked against the layer's range
+        self._setups = {}  # small_peak_phi -> (packed parameters, stick Modal)
 
     def __call__(self, drive, t_end, state):
         """The span from `state` to `t_end` (s, absolute) under `drive`: a :class:`Span`."""
@@ -127,17 +129,21 @@ class SpanSimulator:
             return Span.of(simulate(self.params, drive, self.mode, t_end, initial=state,
                                     sample_time=self.sample_time))
         u_ref = drive.u_max
-        plant = self._plants.get(u_ref)
-        if plant is None:  # a new peak voltage: checked, and its kernel set-up cached
+        if not u_ref <= self._u_checked:  # a higher peak voltage than so far: in the layer's range?
             _checks.check_drive_range(self.params, u_ref)
-            plant = _run.plant(self.params, self.mode, drive, max(u_ref, 1.0), _OPTIONS)
-            if len(self._plants) > 256:
-                self._plants.clear()
+            self._u_checked = u_ref
         _checks.output_budget(state.t, t_end, self.sample_time, getattr(drive, "period", None), "samples",
                               _DEFAULTS["max_samples"])
+        u_ref = max(u_ref, 1.0)
+        # the set-up depends on the peak only through the stick solver's choice (and atol: computed)
+        small = _setup.small_peak_phi(self.params, u_ref)
+        checked = small not in self._setups  # a new set-up: the span runs the kernel's argument checks
+        if checked:
+            self._setups[small] = _setup.setup(self.params, self.mode, float(u_ref), _OPTIONS[-1], False)
+        p, lin = self._setups[small]
+        plant = (p, lin, _run.reference_atol(self.params, float(u_ref), float(_OPTIONS[0])), False)
         run = _run.prepare(plant, drive, state, t_end, self.sample_time, _OPTIONS, _DEFAULTS["max_samples"])
-        ends, switch, kinds, stats = _run.kernel(run, drive, checked=u_ref not in self._plants)
-        self._plants[u_ref] = plant
+        ends, switch, kinds, stats = _run.kernel(run, drive, checked=checked)
         t, cols, final, success, message = _run.outcome(self.params, drive, self.mode, run, ends, stats)
         pos = cols[_output.ROW_POS]
         skids = _NO_PERIODS
