@@ -17,7 +17,8 @@ the compiled stick and fine spans) replayed in this process, ``--rounds`` x
 ``--repeats`` times by turns, through :func:`stickskid_ctrl.simulate` and
 through its lean path :class:`~stickskid_ctrl.sim.spans.SpanSimulator`:
 CPU time per span (min / median of the passes), the kernel's share, the
-ratio, and whether both gave the same numbers bit for bit.
+ratio, and whether both gave the same numbers bit for bit; then the whole
+move by turns with its spans through either path (CPU time, ratio).
 
 With ``--campaign N``: N moves of random targets (x in +-10 um, theta in
 +-1 mrad) through :func:`stickskid_ctrl.campaign.run_campaign` on 1 and on
@@ -52,7 +53,7 @@ except ImportError:  # a base checkout older than the campaign runner: its child
     run_campaign = None
 try:
     from stickskid_ctrl import simulate
-    from stickskid_ctrl.sim.spans import SpanSimulator
+    from stickskid_ctrl.sim.spans import Span, SpanSimulator
 except ImportError:  # a base checkout older than the lean path of spans: no --spans figures
     SpanSimulator = None
 
@@ -192,11 +193,32 @@ def spans(rounds, repeats):
               f"{'identical' if same else 'DIFFERENT'} bit for bit (load average {load():.2f}):")
         for name, c in cpu.items():
             print(f"  {name:13s}: CPU per span min / median {min(c) * 1e6:7.1f} / {statistics.median(c) * 1e6:7.1f} us"
-                  f" (the kernel: {kernel * 1e6:.1f} us)")
+                  f" (the kernel, wall time of the last pass: {kernel * 1e6:.1f} us)")
         a, b = cpu["simulate"], cpu["SpanSimulator"]
         print(f"  ratio simulate / SpanSimulator: min {min(a) / min(b):.2f}x, median "
               f"{statistics.median(a) / statistics.median(b):.2f}x; per move "
               f"{(statistics.median(a) - statistics.median(b)) * len(calls) * 1e3:.2f} ms less")
+        whole = {"simulate": [], "SpanSimulator": []}
+        for _ in range(rounds * repeats):  # the whole move, its spans through either path, by turns
+            for name, f in (("simulate", _through_simulate), ("SpanSimulator", lean)):
+                SpanSimulator.__call__ = f
+                try:
+                    c = time.process_time()
+                    r = run_closed_loop(p, ctl, target=target)
+                    whole[name].append(time.process_time() - c)
+                finally:
+                    SpanSimulator.__call__ = lean
+        a, b = whole["simulate"], whole["SpanSimulator"]
+        print(f"  whole move, CPU min / median: spans through simulate {min(a) * 1e3:.2f} / "
+              f"{statistics.median(a) * 1e3:.2f} ms, through SpanSimulator {min(b) * 1e3:.2f} / "
+              f"{statistics.median(b) * 1e3:.2f} ms (real-time factor {min(b) / r.t_end:.3f} / "
+              f"{statistics.median(b) / r.t_end:.3f}); ratio min {min(a) / min(b):.3f}x, median "
+              f"{statistics.median(a) / statistics.median(b):.3f}x")
+
+
+def _through_simulate(self, drive, t_end, state):
+    """SpanSimulator's call through the public simulate (the path before the lean one)."""
+    return Span.of(simulate(self.params, drive, self.mode, t_end, initial=state, sample_time=self.sample_time))
 
 
 def _move(item, rng):
