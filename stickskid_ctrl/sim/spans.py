@@ -80,7 +80,12 @@ class Span(NamedTuple):
 
     @classmethod
     def of(cls, result: SimulationResult) -> "Span":
-        """The Span of a SimulationResult."""
+        """The Span of a SimulationResult.
+
+        Parameters
+        ----------
+        result : SimulationResult
+        """
         return cls(result.t, result.position, result.U, result.final_state, result.success, result.message,
                    result.skids_per_period())
 
@@ -122,7 +127,22 @@ class SpanSimulator:
         self._setups = {}  # small_peak_phi -> (packed parameters, stick Modal)
 
     def __call__(self, drive, t_end, state):
-        """The span from `state` to `t_end` (s, absolute) under `drive`: a :class:`Span`."""
+        """Simulate the span from `state` to `t_end` under `drive`.
+
+        Parameters
+        ----------
+        drive : Sawtooth, PiecewiseLinear or callable
+            The voltage U(t) (V) of the span, starting at the state's voltage.
+        t_end : float
+            End of the span (s), absolute, after ``state.t``.
+        state : PlantState
+            Where the span starts: ``PlantState.rest(mode, params=params)`` or
+            the ``final_state`` of the previous span.
+
+        Returns
+        -------
+        Span
+        """
         if (type(drive) not in (Sawtooth, PiecewiseLinear) or not isinstance(state, PlantState)
                 or state.params is not self.params or state.mode != self.mode
                 or not (isinstance(t_end, float) and state.t < t_end < math.inf)):
