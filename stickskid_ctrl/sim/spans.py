@@ -98,10 +98,10 @@ class SpanSimulator:
     time it comes (that span also runs the kernel's argument checks). A call
     then sets up the kernel run, runs it and returns a :class:`Span`: the
     same samples, end state and skids as :func:`~stickskid_ctrl.simulate`
-    with its default options, bit for bit. A call whose `state` is not of
-    this plant (other parameters, none, another mode), whose drive is not a
-    Sawtooth or a PiecewiseLinear, or whose `t_end` is not after the state,
-    is :func:`simulate`'s, with all its checks and messages.
+    with its default options, bit for bit. A call whose `state` is of other
+    parameters or another mode, whose drive is not a Sawtooth or a
+    PiecewiseLinear, or whose `t_end` is not after the state, is
+    :func:`simulate`'s, with all its checks and messages.
 
     Parameters
     ----------
@@ -113,9 +113,11 @@ class SpanSimulator:
     Notes
     -----
     What is not checked on a span: that the drive starts at the state's
-    voltage (:func:`simulate` refuses a voltage step), and the state's
-    numbers, which a state of these parameters has from the span or
-    :meth:`PlantState.rest <stickskid_ctrl.sim.result.PlantState.rest>` that made it.
+    voltage (:func:`simulate` refuses a voltage step), and the numbers of
+    a state of these parameters, which it has from the run that made it (a
+    state of no run, such as :meth:`PlantState.rest
+    <stickskid_ctrl.sim.result.PlantState.rest>` or a detached one, has its
+    numbers checked as :func:`simulate` checks them).
     """
 
     def __init__(self, params, mode, sample_time):
@@ -144,10 +146,12 @@ class SpanSimulator:
         Span
         """
         if (type(drive) not in (Sawtooth, PiecewiseLinear) or not isinstance(state, PlantState)
-                or state.params is not self.params or state.mode != self.mode
+                or (state.params is not self.params and state.params is not None) or state.mode != self.mode
                 or not (isinstance(t_end, float) and state.t < t_end < math.inf)):
             return Span.of(simulate(self.params, drive, self.mode, t_end, initial=state,
                                     sample_time=self.sample_time))
+        if state.params is None:  # a state of no run (rest, or detached): its numbers, as simulate checks them
+            _checks.check_state_values(state)
         u_ref = drive.u_max
         if not u_ref <= self._u_checked:  # a higher peak voltage than so far: in the layer's range?
             _checks.check_drive_range(self.params, u_ref)

@@ -7,6 +7,7 @@ ramps in stick, on the dynamic set and on seeded plants of the perturbed box
 the closed loop is specified for (N +-30 %, mu +-20 %, q33 +-10 %).
 """
 
+import dataclasses
 import math
 
 import numpy as np
@@ -82,6 +83,13 @@ def test_a_state_of_other_parameters_gets_simulates_refusal():
     ref = simulate(p, d, "linear", 2 * d.period, initial=state.detach(), sample_time=DT)
     np.testing.assert_array_equal(lean.position, ref.position)
     np.testing.assert_array_equal(lean.skids, ref.skids_per_period())
+
+
+def test_a_state_of_no_run_has_its_numbers_checked():
+    p = Parameters.dynamic()
+    bad = dataclasses.replace(PlantState.rest("linear"), y=np.array([0.0, math.nan, 0.0, 0.0, 0.0]))
+    with pytest.raises(ValueError, match="initial.y"):
+        SpanSimulator(p, "linear", DT)(Sawtooth(), 1e-4, bad)
 
 
 @pytest.mark.parametrize("t_end", [0.0, -1e-3, math.nan, math.inf])
