@@ -81,6 +81,12 @@ from .sensor import PositionSensor
 
 __all__ = ["SupervisorState", "STATES", "FIRST_CHUNK", "FineLoopDesign", "design_fine_loop", "PositioningController"]
 
+#: The observers' step nonlinearity: relative standard deviation of a step at the model's skid
+#: threshold. The plant's threshold (mu_s N / q33) may lie up to 1.73 times either side of the
+#: model's, so its step there is anywhere from nothing to a multiple of the model's: known to about
+#: half of itself (0.5); the spread falls as (A_th / A)^2 up to the full amplitude.
+STEP_SPREAD = 0.5
+
 
 # ------------------------------------------------------------- supervisor
 class PositioningController:
@@ -127,7 +133,8 @@ class PositioningController:
         ``verify_std`` times their tolerances (default 0.2), so that a
         remaining error is seen, and corrected, before the end.
     observer_options : dict, optional
-        Keyword arguments for :class:`~stickskid_ctrl.positioning.observer.AxisObserver`.
+        Keyword arguments for :class:`~stickskid_ctrl.positioning.observer.AxisObserver`
+        (its ``nonlinearity`` defaults to :data:`STEP_SPREAD` here).
     drive : Sawtooth, optional
         The coarse drive's shape (fall time, lull; its amplitude and
         frequency are set from `amplitude` and `frequency`). Default: designed
@@ -235,7 +242,7 @@ class PositioningController:
 
         r = self.reach[mode]
         opts = dict(kappa=self.kappa[mode], threshold=r.threshold, skid_time=self.skid_time[mode],
-                    step_curve=(r.step_amplitudes, r.step_sizes))
+                    step_curve=(r.step_amplitudes, r.step_sizes), nonlinearity=STEP_SPREAD)
         opts.update(self.observer_options)
         return AxisObserver(self.params, mode, self.sensor, **opts)
 
