@@ -134,7 +134,7 @@ class PositioningController:
         remaining error is seen, and corrected, before the end.
     observer_options : dict, optional
         Keyword arguments for :class:`~stickskid_ctrl.positioning.observer.AxisObserver`
-        (its ``nonlinearity`` defaults to :data:`STEP_SPREAD` here).
+        (its ``nonlinearity`` defaults to ``STEP_SPREAD``, 0.5, here).
     drive : Sawtooth, optional
         The coarse drive's shape (fall time, lull; its amplitude and
         frequency are set from `amplitude` and `frequency`). Default: designed

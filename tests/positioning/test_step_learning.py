@@ -95,3 +95,23 @@ def test_reaches_targets_on_plants_whose_threshold_moved(ctl, fN, fmu, fq, targe
     plant = dataclasses.replace(P, N=P.N * fN, mu_s=P.mu_s * fmu, mu_c=P.mu_c * fmu, q33=P.q33 * fq)
     r = run_closed_loop(plant, c, target=target, sensor=dataclasses.replace(c.sensor, seed=5))
     assert_reaches(r, max_settling_time="budget")
+
+
+@pytest.mark.parametrize("draw, copy, target, seed", [
+    # angular steps of about one tolerance near the skid threshold: 4900 of them (1.1 s of stepping)
+    (dict(e=0.000605, ri=0.001221, q31=0.8122, a1=1.49e-13, b1=4.74e-08, a2=4.617e-13, b2=1.217e-07,
+          rs=0.0003502, m=3.579e-07, J_C=1.755e-14, J_O=1.415e-10, R=0.01953, N=0.01595, sigma1=56.08),
+     dict(q33=1.077, N=0.01979, mu_c=0.2314, mu_s=0.2893), (8.7086e-6, 0.43867e-3), 7),
+    # 230 linear steps, the angular target inside the fine window
+    (dict(q31=0.5436, a1=3.205e-14, b1=2.849e-08, a2=4.688e-14, b2=1.269e-08, N=0.0256, sigma1=0.4474),
+     dict(q33=0.9317, N=0.02789, mu_c=0.2031, mu_s=0.2538), (-8.0844e-6, 0.58863e-6), 92296179),
+])
+def test_steps_near_the_threshold_are_not_trusted_beyond_the_threshold_uncertainty(draw, copy, target, seed):
+    # wide-box plants designed on the draw and run on a copy whose threshold moved (N, mu, q33): the
+    # coarse estimate must weigh its stick readings against steps whose size near the threshold is
+    # uncertain by about half; trusting them to 5 % left the first 6.5 tolerances off in hold (its
+    # estimate 0.11 tol certain), the second 1.01 x its budget; within the tolerances inside the budget
+    ctl = PositioningController(dataclasses.replace(P, **draw))
+    r = run_closed_loop(dataclasses.replace(P, **{**draw, **copy}), ctl, target=target,
+                        sensor=dataclasses.replace(ctl.sensor, seed=seed))
+    assert_reaches(r, max_settling_time="budget")
