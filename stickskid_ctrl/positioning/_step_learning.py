@@ -13,8 +13,9 @@ observer predicted, and keeps the step the plant made at that amplitude.
 
 The learnt step at an amplitude A is the observer's ``kappa * a(A)`` times a
 ratio interpolated between the ratios seen (one at the amplitude of the
-long runs, which kappa has learnt); a step under half the prediction is a
-missing skid (the floor goes up).
+long runs, which kappa has learnt); a band whose step is under a tenth of
+the prediction, or within two standard deviations of nothing, is missing its
+skids (the floor goes up).
 """
 
 from __future__ import annotations

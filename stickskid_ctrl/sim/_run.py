@@ -27,7 +27,7 @@ def reference_atol(params, u_ref, rtol):
     """simulate's default `atol` for a drive of peak `u_ref` (V)."""
     # Reference magnitudes of each state (docs/model.md §10 orders of magnitude),
     # times rtol: phi, rates over a 1 us time scale, presliding deflection.
-    phi_ref = params.q33 * params.d33 * u_ref / params.ri
+    phi_ref = _setup.peak_phi(params, u_ref)
     # dx_C's own scale, or (d31 = 0: no transversal effect) a thousandth of the rolling one, rs phi
     dx_ref = max(abs(params.q31 * params.d31) * u_ref, 1e-3 * params.rs * phi_ref)
     w = 2 * math.pi * 1.0e6

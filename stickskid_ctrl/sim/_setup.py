@@ -45,9 +45,14 @@ def stick_modal(params, mode, u_ref, stick_solver, py):
     return modal
 
 
+def peak_phi(params, u_ref):
+    """The stick angle's scale (rad) under a drive of peak `u_ref` (V): q33 d33 U / ri (docs/model.md §3)."""
+    return params.q33 * params.d33 * u_ref / params.ri
+
+
 def small_peak_phi(params, u_ref):
     """Whether the peak phi of a drive of peak `u_ref` (V) is small enough for "auto" to take "linear"."""
-    return not params.q33 * params.d33 * u_ref / params.ri > 1e-3
+    return not peak_phi(params, u_ref) > 1e-3
 
 
 @functools.lru_cache(maxsize=64)

@@ -18,7 +18,7 @@ from stickskid_ctrl.model.plant import SKID
 from stickskid_ctrl.positioning.closed_loop import perturbed
 from stickskid_ctrl.sim.spans import SpanSimulator
 
-DT = 1e-6  # the sensor period of the closed loop's default sensor
+DT = 1e-6  # sample interval (s): finer than the default sensor's 20 us, so every skid is sampled
 
 
 def _chain(p):
