@@ -11,7 +11,7 @@ order and with the same formulas:
 
 in place on the filter's own ``x`` (shape (n, 1)) and ``P`` arrays, with
 work arrays allocated once per call, not per reading. The public three,
-:func:`coarse_steps`, :func:`coarse_span` and :func:`fine_span`, take the
+:func:`coarse_steps`, :func:`coarse_readings` and :func:`fine_span`, take the
 ``filterpy.kalman.KalmanFilter`` holding the arrays and have the same
 signatures as the reference's. The process-noise formulas (:func:`step_q`,
 :func:`bias_q`) are written here once and serve both.
@@ -21,6 +21,8 @@ import math
 
 import numpy as np
 from numba import njit
+
+from .drive_log import period_step
 
 
 @njit(cache=True)
@@ -56,8 +58,35 @@ def _mul(A, B, out, add):
 
 
 @njit(cache=True)
-def _predict(x, P, F, b, Q, wx, wP):
-    """x <- F x + b, P <- F P F' + Q in place (wx, wP: work arrays of x's and P's shapes)."""
+def _mul_nz(A, B, out):
+    """out <- A B with A's zero entries skipped; out must not share memory with A or B.
+
+    Each out[i, j] is summed over k in index order, as :func:`_mul` sums it:
+    a skipped term A[i, k] B[k, j] is a zero, which adds nothing to a sum
+    started at +0 (such a sum is never -0), so the bits are the same (for
+    finite B). The filters' transition matrices are more than half zeros.
+    """
+    for i in range(A.shape[0]):
+        for j in range(B.shape[1]):
+            out[i, j] = 0.0
+        for k in range(A.shape[1]):
+            a = A[i, k]
+            if a != 0.0:
+                for j in range(B.shape[1]):
+                    out[i, j] += a * B[k, j]
+
+
+@njit(cache=True)
+def _add_transposed(P, M):
+    """P <- M' + P in place (M is n x n)."""
+    for i in range(P.shape[0]):
+        for j in range(P.shape[1]):
+            P[i, j] = M[j, i] + P[i, j]
+
+
+@njit(cache=True)
+def _predict(x, P, F, b, Q, wx, wP, wM):
+    """x <- F x + b, P <- F P F' + Q in place (wx, wP, wM: work arrays of x's and P's shapes)."""
     n = x.shape[0]
     for i in range(n):
         s = 0.0
@@ -66,27 +95,29 @@ def _predict(x, P, F, b, Q, wx, wP):
         wx[i] = s + b[i]
     for i in range(n):
         x[i, 0] = wx[i]
-    _mul(F, P, wP, False)
+    _mul_nz(F, P, wP)
+    _mul_nz(F, wP.T, wM)  # (F P F')' term by term: wM[j, i] = sum_k F[j, k] (F P)[i, k]
     P[:, :] = Q
-    _mul(wP, F.T, P, True)
+    _add_transposed(P, wM)
 
 
 @njit(cache=True)
-def _joseph(P, K, H, R, wA, wB, wKR):
-    """P <- (I - K H) P (I - K H)' + K R K' in place; K (n, m), H (m, n), R (m, m); wA, wB (n, n), wKR (n, m)."""
+def _joseph(P, K, H, R, wA, wB, wKR, wM):
+    """P <- (I - K H) P (I - K H)' + K R K' in place; K (n, m), H (m, n), R (m, m); wA, wB, wM (n, n), wKR (n, m)."""
     n = K.shape[0]
     _mul(K, H, wA, False)
     for i in range(n):
         for j in range(n):
             wA[i, j] = (1.0 if i == j else 0.0) - wA[i, j]
-    _mul(wA, P, wB, False)
+    _mul_nz(wA, P, wB)  # I - K H keeps the identity's zeros in the columns H does not read
     _mul(K, R, wKR, False)
     _mul(wKR, K.T, P, False)  # P is free once wB holds (I - K H) P
-    _mul(wB, wA.T, P, True)
+    _mul_nz(wA, wB.T, wM)  # ((I - K H) P (I - K H)')' term by term
+    _add_transposed(P, wM)
 
 
 @njit(cache=True)
-def _update(x, P, H, z, R, wA, wB):
+def _update(x, P, H, z, R, wA, wB, wM):
     """One update with the m readings z (m,) through H (m, n), noise R (m, m), in place."""
     n = x.shape[0]
     m = z.shape[0]
@@ -107,11 +138,11 @@ def _update(x, P, H, z, R, wA, wB):
         for k in range(m):
             s += K[i, k] * y[k]
         x[i, 0] = x[i, 0] + s
-    _joseph(P, K, H, R, wA, wB, np.empty((n, m)))
+    _joseph(P, K, H, R, wA, wB, np.empty((n, m)), wM)
 
 
 @njit(cache=True)
-def _update_scalar(x, P, h, z, R, K, wA, wB, wKR):
+def _update_scalar(x, P, h, z, R, K, wA, wB, wKR, wM):
     """One reading z through the row h (1, n) with variance R (1, 1), in place; K, wKR (n, 1) work."""
     n = x.shape[0]
     s = 0.0
@@ -129,7 +160,7 @@ def _update_scalar(x, P, h, z, R, K, wA, wB, wKR):
     for i in range(n):
         K[i, 0] = K[i, 0] * si
         x[i, 0] = x[i, 0] + K[i, 0] * y
-    _joseph(P, K, h, R, wA, wB, wKR)
+    _joseph(P, K, h, R, wA, wB, wKR, wM)
 
 
 @njit(cache=True)
@@ -196,6 +227,7 @@ def _fine_span(x, P, F, B, H, R, Qs, qb, sg, dt, d, u, k0, k, ks, z, k_end, log_
     wx = np.empty(n)
     wA = np.empty((n, n))
     wB = np.empty((n, n))
+    wM = np.empty((n, n))
     K = np.empty((n, 1))
     wKR = np.empty((n, 1))
     used = 0
@@ -209,14 +241,14 @@ def _fine_span(x, P, F, B, H, R, Qs, qb, sg, dt, d, u, k0, k, ks, z, k_end, log_
             for j in range(n):
                 b[j] = B[j, 0] * ui + B[j, 1] * r
             Q[0, 0] = bias_q(qb, sg, du)
-            _predict(x, P, F, b, Q, wx, wA)
+            _predict(x, P, F, b, Q, wx, wA, wM)
             k += 1
         if i == ks.shape[0]:
             break
         uk = u[ks[i] - k0]
         H[0, n - 1] = uk  # the fine-gain error dg, the last state, is read through U
         if math.isfinite(z[i]):
-            _update_scalar(x, P, H, z[i] - d * uk, R, K, wA, wB, wKR)
+            _update_scalar(x, P, H, z[i] - d * uk, R, K, wA, wB, wKR, wM)
             used += 1
         else:
             lost += 1
@@ -241,35 +273,6 @@ def coarse_steps(kf, a_dir, amp, done, upto, after_rest, rep, nonlin, threshold,
     return _coarse_steps(kf.x, kf.P, a_dir, amp, done, upto, after_rest, rep, nonlin, threshold, first_step, walk)
 
 
-def coarse_span(kf, R, U, z, seg_n, seg_start, a_dir, amp, done, after_rest, rep, nonlin, threshold, first_step,
-                walk, log_x, log_v):
-    """The coarse filter over a span: per stick segment, its steps then one update with its readings.
-
-    Parameters
-    ----------
-    kf : filterpy.kalman.KalmanFilter
-        The filter, ``x`` (3, 1) and ``P`` (3, 3) updated in place.
-    R : float
-        Variance of one reading.
-    U, z : ndarray
-        Voltage (V) and reading of each reading used, in time order.
-    seg_n, seg_start : ndarray of int
-        For each segment, the skids before it and the index of its first
-        reading in U, z (seg_start has one more entry: len(z)).
-    a_dir, amp, done, after_rest, rep, nonlin, threshold, first_step, walk :
-        As :func:`coarse_steps`.
-    log_x, log_v : ndarray (len(seg_n),)
-        Filled with x0 + g U at each segment's last reading and the variance of x0.
-
-    Returns
-    -------
-    (int, bool)
-        As :func:`coarse_steps`.
-    """
-    return _coarse_span(kf.x, kf.P, R, U, z, seg_n, seg_start, a_dir, amp, done, after_rest, rep, nonlin,
-                        threshold, first_step, walk, log_x, log_v)
-
-
 @njit(cache=True)
 def _coarse_steps(x, P, a_dir, amp, done, upto, after_rest, rep, nonlin, threshold, first_step, walk):
     F = np.eye(3)
@@ -278,33 +281,99 @@ def _coarse_steps(x, P, a_dir, amp, done, upto, after_rest, rep, nonlin, thresho
     b = np.zeros(3)
     wx = np.empty(3)
     wP = np.empty((3, 3))
+    wM = np.empty((3, 3))
     while done < upto:
         kappa = x[1, 0]
         Q[0, 0] = step_q(kappa, amp, after_rest, rep, nonlin, threshold, first_step)
         after_rest = False
         Q[1, 1] = (walk * kappa) ** 2
-        _predict(x, P, F, b, Q, wx, wP)
+        _predict(x, P, F, b, Q, wx, wP, wM)
         done += 1
     return done, after_rest
 
 
+def coarse_readings(kf, R, t, z, U, period, a_dir, amp, done, after_rest, rep, nonlin, threshold, first_step, walk,
+                    log_t, log_x, log_v):
+    """The coarse filter over the readings of one coarse record: per stick segment, its steps then one update.
+
+    Each reading is classed as :func:`~stickskid_ctrl.positioning.drive_log.steps_before`
+    classes it (skids before it, blanked). The readings neither blanked nor
+    lost come in runs of one stick segment (the same skids before them,
+    the same x0): for each run, the steps before it (:func:`coarse_steps`),
+    then one update with all its readings, ``z = x0 + g U``. Then the
+    steps up to the last reading's time.
+
+    Parameters
+    ----------
+    kf : filterpy.kalman.KalmanFilter
+        The coarse filter, ``x`` (3, 1) and ``P`` (3, 3) updated in place.
+    R : float
+        Variance of one reading.
+    t, z, U : ndarray
+        The readings' times (s, increasing), values (NaN: lost) and voltages (V).
+    period : tuple
+        :func:`~stickskid_ctrl.positioning.drive_log.period_args` of the drive and the skid time.
+    a_dir, amp, done, after_rest, rep, nonlin, threshold, first_step, walk :
+        As :func:`coarse_steps`.
+    log_t, log_x, log_v : ndarray (len(t),)
+        Filled, for each segment, with its last reading's time, x0 + g U there and the variance of x0.
+
+    Returns
+    -------
+    (int, bool, int, int, int, int)
+        Steps done, whether the next step is still the first after rest,
+        readings skipped (blanked), lost, used, and the segments logged.
+    """
+    return _coarse_readings(kf.x, kf.P, R, t, z, U, *period, a_dir, amp, done, after_rest, rep, nonlin,
+                            threshold, first_step, walk, log_t, log_x, log_v)
+
+
 @njit(cache=True)
-def _coarse_span(x, P, R, U, z, seg_n, seg_start, a_dir, amp, done, after_rest, rep, nonlin, threshold,
-                 first_step, walk, log_x, log_v):
+def _coarse_readings(x, P, R, t, z, U, t0, per, forward, ramp_end, period_end, late_end, a_dir, amp, done,
+                     after_rest, rep, nonlin, threshold, first_step, walk, log_t, log_x, log_v):
+    n = t.shape[0]
+    sel = np.empty(n, dtype=np.int64)  # the readings of the segment being gathered
     wA = np.empty((3, 3))
     wB = np.empty((3, 3))
-    for s in range(seg_n.shape[0]):
-        done, after_rest = _coarse_steps(x, P, a_dir, amp, done, seg_n[s], after_rest, rep, nonlin, threshold,
+    wM = np.empty((3, 3))
+    skipped = lost = used = n_log = 0
+    m = 0
+    seg = -1
+    for i in range(n + 1):
+        k = -1
+        if i < n:
+            k, blank = period_step(t[i], t0, per, forward, ramp_end, period_end, late_end)
+            if blank:
+                skipped += 1
+                continue
+            if not math.isfinite(z[i]):
+                lost += 1
+                continue
+        if m and (k != seg or i == n):  # a segment ends: its steps, then one update with its readings
+            done, after_rest = _coarse_steps(x, P, a_dir, amp, done, seg, after_rest, rep, nonlin, threshold,
+                                             first_step, walk)
+            H = np.zeros((m, 3))
+            Rm = np.zeros((m, m))
+            zs = np.empty(m)
+            for r in range(m):
+                H[r, 0] = 1.0
+                H[r, 2] = U[sel[r]]
+                Rm[r, r] = R
+                zs[r] = z[sel[r]]
+            _update(x, P, H, zs, Rm, wA, wB, wM)
+            last = sel[m - 1]
+            log_t[n_log] = t[last]
+            log_x[n_log] = x[0, 0] + x[2, 0] * U[last]
+            log_v[n_log] = P[0, 0]
+            n_log += 1
+            used += m
+            m = 0
+        if i < n:
+            sel[m] = i
+            m += 1
+            seg = k
+    if n:
+        k_last, _ = period_step(t[n - 1], t0, per, forward, ramp_end, period_end, late_end)
+        done, after_rest = _coarse_steps(x, P, a_dir, amp, done, k_last, after_rest, rep, nonlin, threshold,
                                          first_step, walk)
-        i0, i1 = seg_start[s], seg_start[s + 1]
-        m = i1 - i0
-        H = np.zeros((m, 3))
-        Rm = np.zeros((m, m))
-        for k in range(m):
-            H[k, 0] = 1.0
-            H[k, 2] = U[i0 + k]
-            Rm[k, k] = R
-        _update(x, P, H, z[i0:i1], Rm, wA, wB)
-        log_x[s] = x[0, 0] + x[2, 0] * U[i1 - 1]
-        log_v[s] = P[0, 0]
-    return done, after_rest
+    return done, after_rest, skipped, lost, used, n_log

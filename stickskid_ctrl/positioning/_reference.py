@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from ._kalman import bias_q, step_q
+from .drive_log import period_step
 
 
 def coarse_steps(kf, a_dir, amp, done, upto, after_rest, rep, nonlin, threshold, first_step, walk):
@@ -28,9 +29,16 @@ def coarse_steps(kf, a_dir, amp, done, upto, after_rest, rep, nonlin, threshold,
     return done, after_rest
 
 
-def coarse_span(kf, R, U, z, seg_n, seg_start, a_dir, amp, done, after_rest, rep, nonlin, threshold, first_step,
-                walk, log_x, log_v):
-    """Per stick segment, its steps then one update with all its readings; see :func:`._kalman.coarse_span`."""
+def coarse_readings(kf, R, t, z, U, period, a_dir, amp, done, after_rest, rep, nonlin, threshold, first_step,
+                    walk, log_t, log_x, log_v):
+    """Per stick segment of the readings, its steps then one update with them all; see :func:`._kalman.coarse_readings`."""
+    nst, blank = (np.array(v) for v in zip(*(period_step(ti, *period) for ti in t)))
+    finite = np.isfinite(z)
+    use = ~blank & finite
+    # readings sharing a stick segment see the same x0: one update with all of them
+    seg_n, seg_start = np.unique(nst[use], return_index=True)  # nst is non-decreasing
+    seg_start = np.append(seg_start, np.count_nonzero(use))
+    tu, Uu, zu = t[use], U[use], z[use]
     for s, n_seg in enumerate(seg_n):
         done, after_rest = coarse_steps(kf, a_dir, amp, done, n_seg, after_rest, rep, nonlin, threshold,
                                         first_step, walk)
@@ -38,11 +46,16 @@ def coarse_span(kf, R, U, z, seg_n, seg_start, a_dir, amp, done, after_rest, rep
         m = seg_start[s + 1] - seg_start[s]
         H = np.zeros((m, 3))  # z = x0 + g U in stick
         H[:, 0] = 1.0
-        H[:, 2] = U[sel]
-        kf.update(z[sel].reshape(m, 1), R=np.eye(m) * R, H=H)
-        log_x[s] = kf.x[0, 0] + kf.x[2, 0] * U[sel][-1]
+        H[:, 2] = Uu[sel]
+        kf.update(zu[sel].reshape(m, 1), R=np.eye(m) * R, H=H)
+        log_t[s] = tu[sel][-1]
+        log_x[s] = kf.x[0, 0] + kf.x[2, 0] * Uu[sel][-1]
         log_v[s] = kf.P[0, 0]
-    return done, after_rest
+    # then the skids up to the last reading
+    done, after_rest = coarse_steps(kf, a_dir, amp, done, period_step(t[-1], *period)[0], after_rest, rep, nonlin,
+                                    threshold, first_step, walk)
+    return (done, after_rest, int(np.count_nonzero(blank)), int(np.count_nonzero(~blank & ~finite)),
+            int(seg_start[-1]), seg_n.size)
 
 
 def fine_span(kf, Qs, qb, sg, dt, d, u, k0, k, ks, z, k_end, log_x, log_v):

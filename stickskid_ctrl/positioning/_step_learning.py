@@ -89,8 +89,16 @@ class StepLearner:
         non-decreasing)."""
         grid = np.unique(np.clip(np.concatenate(([lowest, self.full], list(self.seen[direction]),
                                                  self.amplitudes)), lowest, self.full))
-        steps = np.maximum.accumulate([self.step(a, direction) for a in grid])
+        steps = np.maximum.accumulate(self._steps(grid, direction))
         return float(np.interp(size, steps, grid))
+
+    def _steps(self, amplitudes, direction):
+        # step(a, direction) for each of the `amplitudes` (an array) at once: the same numbers
+        base = self.obs.kappa * np.array([self.obs.effective_amplitude(a) for a in amplitudes])
+        if not self.seen[direction]:
+            return base
+        amps, ratios = self._ratios(direction)
+        return base * np.maximum(np.interp(amplitudes, amps, ratios), 0.05)
 
     # ------------------------------------------------------------ learning
     def _blank_ends(self, t0, n, direction):

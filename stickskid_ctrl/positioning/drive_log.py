@@ -16,7 +16,7 @@ from numba import njit
 
 from ..sim.drive import PiecewiseLinear, Sawtooth
 
-__all__ = ["DriveLog", "steps_before", "n_periods"]
+__all__ = ["DriveLog", "steps_before", "period_args", "period_step", "n_periods"]
 
 
 def steps_before(d, t0, t, skid_time=0.0):
@@ -41,19 +41,45 @@ def steps_before(d, t0, t, skid_time=0.0):
     >>> steps_before(d, 0.0, 0.5 * d.period), steps_before(d, 0.0, 2.0 * d.period)
     ((0, False), (2, False))
     """
-    P = d.period
     tt = np.asarray(t, dtype=float)
-    j = np.maximum(np.ceil((tt - t0) / P - 1e-9) - 1, 0)  # period holding t, tau in (0, P]
-    tau = tt - t0 - j * P
-    late = max(skid_time - d.lull, 0.0)  # how far a skid may run past the lull
-    if d.direction == 1:
-        ramp = tau <= d.ramp_time + 1e-12
-        n, blank = np.where(ramp, j, j + 1), (~ramp & (tau < P - 1e-12)) | (tau <= late + 1e-12)
-    else:
-        n, blank = j + 1, tau <= d.fall_time + d.lull + late + 1e-12
+    args = period_args(d, t0, skid_time)
     if tt.ndim == 0:
-        return int(n), bool(blank)
-    return n.astype(np.int64), blank
+        return period_step(float(tt), *args)
+    n, blank = _period_steps(tt.ravel(), *args)
+    return n.reshape(tt.shape), blank.reshape(tt.shape)
+
+
+def period_args(d, t0, skid_time=0.0):
+    """The numbers :func:`period_step` takes for the Sawtooth `d` started at `t0` (s) and a `skid_time` (s)."""
+    late = max(skid_time - d.lull, 0.0)  # how far a skid may run past the lull
+    P = d.period
+    if d.direction == 1:
+        return t0, P, True, d.ramp_time + 1e-12, P - 1e-12, late + 1e-12
+    return t0, P, False, d.fall_time + d.lull + late + 1e-12, P - 1e-12, late + 1e-12
+
+
+@njit(cache=True)
+def period_step(t, t0, P, forward, ramp_end, period_end, late_end):
+    """(skids before t, t blanked) for a sawtooth of period P (s) from t0 (s): :func:`steps_before` at one time.
+
+    `forward`, `ramp_end`, `period_end`, `late_end` are :func:`period_args`'
+    (reverse drives read `ramp_end` as the end of their blanked time).
+    """
+    j = max(np.ceil((t - t0) / P - 1e-9) - 1.0, 0.0)  # period holding t, tau in (0, P]
+    tau = t - t0 - j * P
+    if forward:
+        ramp = tau <= ramp_end
+        return int(j if ramp else j + 1.0), (not ramp and tau < period_end) or tau <= late_end
+    return int(j + 1.0), tau <= ramp_end
+
+
+@njit(cache=True)
+def _period_steps(tt, t0, P, forward, ramp_end, period_end, late_end):
+    n = np.empty(tt.shape[0], dtype=np.int64)
+    blank = np.empty(tt.shape[0], dtype=np.bool_)
+    for i in range(tt.shape[0]):
+        n[i], blank[i] = period_step(tt[i], t0, P, forward, ramp_end, period_end, late_end)
+    return n, blank
 
 
 def n_periods(rec):

@@ -75,7 +75,7 @@ from ..model.params import check_mode
 from ..sim.clock import last_sample, on_grid
 from ..sim.drive import Sawtooth
 from . import _kalman, _reference
-from .drive_log import DriveLog, n_periods, steps_before
+from .drive_log import DriveLog, n_periods, period_args, steps_before
 from .filters import coarse_filter, fine_filter
 from .stick_model import FineModel, fine_model
 
@@ -173,6 +173,7 @@ class AxisObserver:
         self.skid_time = check_real("skid_time", skid_time, "non-negative", unit="s")
         self._skid_until = -math.inf  # fine readings up to this time follow a skid: skipped
         self._curve = None if step_curve is None else tuple(np.asarray(v, dtype=float) for v in step_curve)
+        self._effective = {}  # amplitude (V) -> effective_amplitude(amplitude), as computed
         self._filters = _kalman if engine == "compiled" else _reference
         self.params = params
         self.mode = check_mode(mode)
@@ -274,8 +275,11 @@ class AxisObserver:
         """a(A) (V): the step at `amplitude` (V) on the model's step curve over the prior kappa (A without one)."""
         if self._curve is None:
             return float(amplitude)
-        amps, sizes = self._curve
-        return float(np.interp(amplitude, amps, sizes)) / self.kappa0
+        a = self._effective.get(amplitude)
+        if a is None:  # the supervisor asks again and again at the few amplitudes it uses
+            amps, sizes = self._curve
+            a = self._effective[amplitude] = float(np.interp(amplitude, amps, sizes)) / self.kappa0
+        return a
 
     def amplitude_for(self, effective) -> float:
         """The amplitude (V) whose effective amplitude is `effective` (V): :meth:`effective_amplitude` inverted.
@@ -392,30 +396,20 @@ class AxisObserver:
 
     def _process_coarse(self, rec, t, z):
         t0, t1, d = rec
-        c = self.coarse_kf
         if not t.size:
             return
         U = np.asarray(d(t), dtype=float).reshape(-1)
-        nst, blank = steps_before(d, t0, t, self.skid_time)
-        use = ~blank
-        self.n_skipped += int(np.count_nonzero(blank))
-        finite = np.isfinite(z)
-        self.n_lost += int(np.count_nonzero(use & ~finite))
-        use &= finite
-        # readings sharing a stick segment see the same x0: one update with all of them
-        seg_n, seg_start = np.unique(nst[use], return_index=True)  # nst is non-decreasing
-        seg_start = np.append(seg_start, np.count_nonzero(use))
-        log_x, log_v = np.empty(seg_n.size), np.empty(seg_n.size)
+        a = self.effective_amplitude(d.amplitude)
+        logs = tuple(np.empty(t.size) for _ in range(3))  # per stick segment: t, x0 + g U, var(x0)
         done = self._steps_done
-        self._steps_done, self._after_rest = self._filters.coarse_span(
-            c, self.R, U[use], z[use], seg_n, seg_start, self.effective_amplitude(d.amplitude) * d.direction,
-            self.effective_amplitude(d.amplitude), done,
-            self._after_rest, *self._step_noise, log_x, log_v)
+        self._steps_done, self._after_rest, skipped, lost, used, n_log = self._filters.coarse_readings(
+            self.coarse_kf, self.R, t, z, U, period_args(d, t0, self.skid_time), a * d.direction, a, done,
+            self._after_rest, *self._step_noise, *logs)
         self.n_steps += self._steps_done - done
-        self.n_updates += int(seg_start[-1])
-        # logged as the position at each segment's last reading, x0 + g U
-        self._log_many(t[use][seg_start[1:] - 1], log_x, log_v)
-        self._apply_steps(d, steps_before(d, t0, t[-1])[0])
+        self.n_skipped += skipped
+        self.n_lost += lost
+        self.n_updates += used
+        self._log_many(*(v[:n_log] for v in logs))  # as the position at each segment's last reading
         self.t = float(t[-1])
 
     def _predict_fine(self, t):
