@@ -82,7 +82,8 @@ def test_compiled_filters_equal_filterpy_on_the_same_readings(mode, seed):
     k = np.arange(1, int(t_end / sensor.period) + 1)
     ts = k * sensor.period
     z = sensor.open().read(mode, k, _truth(drives, ts, unit))
-    obs = {e: AxisObserver(model, mode, sensor, engine=e) for e in ("compiled", "filterpy")}
+    skid_time = 5e-6 if seed == 2 else 0.0  # a skid past the lull blanks the first readings of a ramp
+    obs = {e: AxisObserver(model, mode, sensor, engine=e, skid_time=skid_time) for e in ("compiled", "filterpy")}
     for o in obs.values():
         for rec in drives:
             o.add_drive(*rec)
@@ -111,6 +112,25 @@ def test_compiled_filters_equal_filterpy_on_the_same_readings(mode, seed):
     assert a.log_t == b.log_t
     assert _same(np.array(a.log_x), np.array(b.log_x), np.array(b.log_s))
     assert _same(np.array(a.log_s), np.array(b.log_s), np.array(b.log_s))
+
+
+@pytest.mark.parametrize("direction", [1, -1])
+@pytest.mark.parametrize("skid_time", [0.0, 5e-6])
+def test_steps_before_counts_the_abrupt_slopes_before_each_time(direction, skid_time):
+    # independent of the period arithmetic: the abrupt slopes listed, then counted and their blanked
+    # times tested for each time (random times: none on a boundary, where the rounding rules decide)
+    d = Sawtooth(100.0, direction=direction, t0=3e-5)
+    t = d.t0 + np.random.default_rng(direction + 2).uniform(0.0, 20 * d.period, 3000)
+    slopes = d.t0 + np.arange(21) * d.period + (d.ramp_time if direction == 1 else 0.0)  # where each starts
+    n, blank = steps_before(d, d.t0, t, skid_time)
+    assert np.array_equal(n, np.sum(slopes[None, :] < t[:, None], axis=1))
+    after = d.fall_time + max(d.lull, skid_time)  # the slope, then the lull or the skid if it runs longer
+    # forward, the first period's start is blanked as every period's is (a coarse record just before
+    # may have ended in a skid): as after a slope one period earlier
+    slopes = np.r_[slopes[0] - d.period, slopes] if direction == 1 else slopes
+    inside = (slopes[None, :] < t[:, None]) & (t[:, None] < slopes[None, :] + after)
+    assert np.array_equal(blank, np.any(inside, axis=1))
+    assert [steps_before(d, d.t0, v, skid_time) for v in t[:50]] == list(zip(n[:50].tolist(), blank[:50].tolist()))
 
 
 def test_unknown_engine_is_named():
