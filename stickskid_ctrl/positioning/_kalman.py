@@ -10,7 +10,12 @@ order and with the same formulas:
               P <- (I - K H) P (I - K H)' + K R K'     (Joseph form)
 
 in place on the filter's own ``x`` (shape (n, 1)) and ``P`` arrays, with
-work arrays allocated once per call, not per reading. The public three,
+work arrays allocated once per call, not per reading. The readings are
+scalars, so I - K H is a rank-one correction of the identity and the Joseph
+form is computed as two such corrections (O(n^2), :func:`_update_scalar`);
+the readings of one coarse stick segment, independent (R diagonal), are
+taken one after the other, which is the update with all of them at once
+(filterpy's) to rounding. The public three,
 :func:`coarse_steps`, :func:`coarse_readings` and :func:`fine_span`, take the
 ``filterpy.kalman.KalmanFilter`` holding the arrays and have the same
 signatures as the reference's. The process-noise formulas (:func:`step_q`,
@@ -47,21 +52,10 @@ def bias_q(q_drift, sigma_g, du):
 
 
 @njit(cache=True)
-def _mul(A, B, out, add):
-    """out <- A B (+ out if add), the sums in index order; B may be a transposed view (A B' for B.T)."""
-    for i in range(A.shape[0]):
-        for j in range(B.shape[1]):
-            s = 0.0
-            for k in range(A.shape[1]):
-                s += A[i, k] * B[k, j]
-            out[i, j] = s + out[i, j] if add else s
-
-
-@njit(cache=True)
 def _mul_nz(A, B, out):
     """out <- A B with A's zero entries skipped; out must not share memory with A or B.
 
-    Each out[i, j] is summed over k in index order, as :func:`_mul` sums it:
+    Each out[i, j] is summed over k in index order, as the plain product sums it:
     a skipped term A[i, k] B[k, j] is a zero, which adds nothing to a sum
     started at +0 (such a sum is never -0), so the bits are the same (for
     finite B). The filters' transition matrices are more than half zeros.
@@ -102,49 +96,18 @@ def _predict(x, P, F, b, Q, wx, wP, wM):
 
 
 @njit(cache=True)
-def _joseph(P, K, H, R, wA, wB, wKR, wM):
-    """P <- (I - K H) P (I - K H)' + K R K' in place; K (n, m), H (m, n), R (m, m); wA, wB, wM (n, n), wKR (n, m)."""
-    n = K.shape[0]
-    _mul(K, H, wA, False)
-    for i in range(n):
-        for j in range(n):
-            wA[i, j] = (1.0 if i == j else 0.0) - wA[i, j]
-    _mul_nz(wA, P, wB)  # I - K H keeps the identity's zeros in the columns H does not read
-    _mul(K, R, wKR, False)
-    _mul(wKR, K.T, P, False)  # P is free once wB holds (I - K H) P
-    _mul_nz(wA, wB.T, wM)  # ((I - K H) P (I - K H)')' term by term
-    _add_transposed(P, wM)
+def _update_scalar(x, P, h, z, R, K, w):
+    """One reading z through the row h (1, n) with variance R (1, 1), in place; K (n, 1), w (3, n) work.
 
-
-@njit(cache=True)
-def _update(x, P, H, z, R, wA, wB, wM):
-    """One update with the m readings z (m,) through H (m, n), noise R (m, m), in place."""
+    The Joseph form for one reading, (I - K h) P (I - K h)' + K R K', with
+    I - K h applied as the rank-one correction it is, twice: W = P - K (h P),
+    then W - (W h') K' + K R K'. Each correction is what the product with
+    I - K h computes, in O(n^2) instead of O(n^3) (the same rounding order
+    of magnitude: an error of W is multiplied by I - K h again, as in the
+    product).
+    """
     n = x.shape[0]
-    m = z.shape[0]
-    y = np.empty(m)
-    for k in range(m):
-        s = 0.0
-        for j in range(n):
-            s += H[k, j] * x[j, 0]
-        y[k] = z[k] - s
-    PHT = np.empty((n, m))
-    _mul(P, H.T, PHT, False)
-    S = R.copy()
-    _mul(H, PHT, S, True)
-    K = np.empty((n, m))
-    _mul(PHT, np.linalg.inv(S), K, False)
-    for i in range(n):
-        s = 0.0
-        for k in range(m):
-            s += K[i, k] * y[k]
-        x[i, 0] = x[i, 0] + s
-    _joseph(P, K, H, R, wA, wB, np.empty((n, m)), wM)
-
-
-@njit(cache=True)
-def _update_scalar(x, P, h, z, R, K, wA, wB, wKR, wM):
-    """One reading z through the row h (1, n) with variance R (1, 1), in place; K, wKR (n, 1) work."""
-    n = x.shape[0]
+    v, u, wh = w[0], w[1], w[2]
     s = 0.0
     for j in range(n):
         s += h[0, j] * x[j, 0]
@@ -152,15 +115,30 @@ def _update_scalar(x, P, h, z, R, K, wA, wB, wKR, wM):
     hp = 0.0
     for i in range(n):
         s = 0.0
+        r = 0.0
         for j in range(n):
-            s += P[i, j] * h[0, j]
-        K[i, 0] = s
+            s += P[i, j] * h[0, j]  # P h'
+            r += h[0, j] * P[j, i]  # h P
+        v[i] = s
+        u[i] = r
         hp += h[0, i] * s
     si = 1.0 / (hp + R[0, 0])  # the inverse of a 1 x 1 S, as filterpy multiplies by it
     for i in range(n):
-        K[i, 0] = K[i, 0] * si
+        K[i, 0] = v[i] * si
         x[i, 0] = x[i, 0] + K[i, 0] * y
-    _joseph(P, K, h, R, wA, wB, wKR, wM)
+    for i in range(n):
+        for j in range(n):
+            P[i, j] = P[i, j] - K[i, 0] * u[j]
+    for i in range(n):
+        s = 0.0
+        for j in range(n):
+            s += P[i, j] * h[0, j]
+        wh[i] = s
+    r = R[0, 0]
+    for i in range(n):
+        kr = K[i, 0] * r
+        for j in range(n):
+            P[i, j] = P[i, j] - wh[i] * K[j, 0] + kr * K[j, 0]
 
 
 @njit(cache=True)
@@ -226,10 +204,8 @@ def _fine_span(x, P, F, B, H, R, Qs, qb, sg, dt, d, u, k0, k, ks, z, k_end, log_
     b = np.zeros(n)
     wx = np.empty(n)
     wA = np.empty((n, n))
-    wB = np.empty((n, n))
     wM = np.empty((n, n))
     K = np.empty((n, 1))
-    wKR = np.empty((n, 1))
     used = 0
     lost = 0
     for i in range(ks.shape[0] + 1):
@@ -248,7 +224,7 @@ def _fine_span(x, P, F, B, H, R, Qs, qb, sg, dt, d, u, k0, k, ks, z, k_end, log_
         uk = u[ks[i] - k0]
         H[0, n - 1] = uk  # the fine-gain error dg, the last state, is read through U
         if math.isfinite(z[i]):
-            _update_scalar(x, P, H, z[i] - d * uk, R, K, wA, wB, wKR, wM)
+            _update_scalar(x, P, H, z[i] - d * uk, R, K, wA)
             used += 1
         else:
             lost += 1
@@ -329,49 +305,47 @@ def coarse_readings(kf, R, t, z, U, period, a_dir, amp, done, after_rest, rep, n
 
 
 @njit(cache=True)
+def _log_coarse(x, P, t, U, log_t, log_x, log_v, i):
+    # a segment's log entry at its last reading (t, U): x0 + g U and the variance of x0
+    log_t[i] = t
+    log_x[i] = x[0, 0] + x[2, 0] * U
+    log_v[i] = P[0, 0]
+    return i + 1
+
+
+@njit(cache=True)
 def _coarse_readings(x, P, R, t, z, U, t0, per, forward, ramp_end, period_end, late_end, a_dir, amp, done,
                      after_rest, rep, nonlin, threshold, first_step, walk, log_t, log_x, log_v):
     n = t.shape[0]
-    sel = np.empty(n, dtype=np.int64)  # the readings of the segment being gathered
-    wA = np.empty((3, 3))
-    wB = np.empty((3, 3))
-    wM = np.empty((3, 3))
+    h = np.zeros((1, 3))
+    h[0, 0] = 1.0  # z = x0 + g U in stick
+    Rm = np.full((1, 1), R)
+    K = np.empty((3, 1))
+    w = np.empty((3, 3))
     skipped = lost = used = n_log = 0
-    m = 0
-    seg = -1
-    for i in range(n + 1):
-        k = -1
-        if i < n:
-            k, blank = period_step(t[i], t0, per, forward, ramp_end, period_end, late_end)
-            if blank:
-                skipped += 1
-                continue
-            if not math.isfinite(z[i]):
-                lost += 1
-                continue
-        if m and (k != seg or i == n):  # a segment ends: its steps, then one update with its readings
-            done, after_rest = _coarse_steps(x, P, a_dir, amp, done, seg, after_rest, rep, nonlin, threshold,
+    seg = last = -1
+    for i in range(n):
+        k, blank = period_step(t[i], t0, per, forward, ramp_end, period_end, late_end)
+        if blank:
+            skipped += 1
+            continue
+        if not math.isfinite(z[i]):
+            lost += 1
+            continue
+        if k != seg:  # a new stick segment: log the last one, make the steps before this one
+            if last >= 0:
+                n_log = _log_coarse(x, P, t[last], U[last], log_t, log_x, log_v, n_log)
+            done, after_rest = _coarse_steps(x, P, a_dir, amp, done, k, after_rest, rep, nonlin, threshold,
                                              first_step, walk)
-            H = np.zeros((m, 3))
-            Rm = np.zeros((m, m))
-            zs = np.empty(m)
-            for r in range(m):
-                H[r, 0] = 1.0
-                H[r, 2] = U[sel[r]]
-                Rm[r, r] = R
-                zs[r] = z[sel[r]]
-            _update(x, P, H, zs, Rm, wA, wB, wM)
-            last = sel[m - 1]
-            log_t[n_log] = t[last]
-            log_x[n_log] = x[0, 0] + x[2, 0] * U[last]
-            log_v[n_log] = P[0, 0]
-            n_log += 1
-            used += m
-            m = 0
-        if i < n:
-            sel[m] = i
-            m += 1
             seg = k
+        # a segment's readings one after the other: independent readings (R diagonal), the same
+        # update as all at once (filterpy's, the reference's), to rounding
+        h[0, 2] = U[i]
+        _update_scalar(x, P, h, z[i], Rm, K, w)
+        used += 1
+        last = i
+    if last >= 0:
+        n_log = _log_coarse(x, P, t[last], U[last], log_t, log_x, log_v, n_log)
     if n:
         k_last, _ = period_step(t[n - 1], t0, per, forward, ramp_end, period_end, late_end)
         done, after_rest = _coarse_steps(x, P, a_dir, amp, done, k_last, after_rest, rep, nonlin, threshold,
