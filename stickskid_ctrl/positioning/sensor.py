@@ -156,17 +156,20 @@ class SensorStream:
         if k.size == 0:
             return np.zeros(0)
         start = int(k[0]) if self._next[mode] is None else self._next[mode]
-        if np.any(np.diff(k) <= 0) or k[0] < start:
+        if k[0] < start or (k.size > 1 and np.any(k[1:] <= k[:-1])):
             raise ValueError(f"`k` must increase and continue the {mode} channel's samples (next {start})")
         # draw for every index from `start` on, skipped ones included: the
         # readings of a sample do not depend on which others were asked for
         span = int(k[-1]) - start + 1
-        noise = self._noise[mode].standard_normal(span)[k - start]
-        lost = self._drop[mode].random(span)[k - start] < self.sensor.dropout
+        noise = self._noise[mode].standard_normal(span)
+        lost = self._drop[mode].random(span) < self.sensor.dropout
+        if span != k.size:  # some indices skipped (increasing k of as many as the span are all of them)
+            noise, lost = noise[k - start], lost[k - start]
         self._next[mode] = int(k[-1]) + 1
         s = self.sensor
-        z = pos + s.noise(mode) * noise
-        q = s.lsb(mode)
+        lin = mode == "linear"
+        z = pos + (s.noise_x if lin else s.noise_theta) * noise
+        q = s.lsb_x if lin else s.lsb_theta
         if q > 0:
             z = q * np.round(z / q)
         z[lost] = np.nan
