@@ -35,8 +35,9 @@ from ._dopri import dense_state, drive_at, error_ratio, rhs_row, rk_step, stage_
 from ._events import apply_switch, event_value, first_nonfinite, locate_in_step, step_to_root
 from ._output import NROWS, grow, store
 from ._stick import state_at, stick_samples, stick_segment
+from ._stiff import ACCEPTED, ENTRY, coulomb_speed, coulomb_step, ringing_period
 
-_N, _MUS = PACK_INDEX["N"], PACK_INDEX["mu_s"]
+_N, _MUS, _RS = PACK_INDEX["N"], PACK_INDEX["mu_s"], PACK_INDEX["rs"]
 _STICK = int(STICK)  # a plain integer inside the kernel
 
 # status codes
@@ -61,6 +62,7 @@ class Problem(NamedTuple):
     max_step: float  #: s
     max_events: int
     max_steps: int
+    coulomb: bool = False  #: exponential steps in the skid's Coulomb regime (``_stiff``; a static dx_C only)
 
 
 class Modal(NamedTuple):
@@ -160,6 +162,9 @@ def integrate(pb, md, st, smp):  # noqa: C901 - the hybrid loop: one piece, its 
     ev_k = np.empty(cap, dtype=np.int64)
     nev = 0
     muN = p[_MUS] * p[_N]
+    vc = coulomb_speed(p) if pb.coulomb and not py else math.inf  # _stiff's regime: abs(V) >= vc
+    t_ring = ringing_period(p)
+    nev_seen, t_low, miss, wait, h_c = -1, -1.0, 0, 0, st.h
     t = st.t
     k, ts, u0, r = _segment(kt, ku, 0, t)
     status = OK
@@ -184,6 +189,31 @@ def integrate(pb, md, st, smp):  # noqa: C901 - the hybrid loop: one piece, its 
         if kt[k + 1] <= t:
             k, ts, u0, r = _segment(kt, ku, k, t)
         t_stop = kt[k + 1]
+        if phase != _STICK and vc < math.inf:
+            # the skid in the Coulomb regime: exponential steps (_stiff), tried once abs(V) has stayed
+            # above vc for a ringing period since the last event; after a step handed back, again
+            # 8, 16, ... 128 Runge-Kutta trials later
+            sv = s_ref * y[1] * p[_RS]
+            if nev != nev_seen:  # a new skid or half-cycle: nothing carried over (a continued run is the same)
+                nev_seen, h_c, t_low = nev, h_prop, -1.0
+            if sv < vc * (1.0 + ENTRY) or t_low < 0.0:
+                t_low, miss, wait = t, 0, 0
+            if wait > 0:
+                wait -= 1
+            elif t - t_low >= t_ring:
+                out, t_new, h_c, io, T_new, nf, na_, nr_ = coulomb_step(
+                    t, h_c, t_stop, y, s_ref, ts, u0, r, p, rtol, atol, vc, t_out, io, cols, phases,
+                    offset, K, ys, dtmp)
+                nfev += nf
+                naccept += na_
+                nreject += nr_
+                if out == ACCEPTED:
+                    t = t_new
+                    T_cur = T_new
+                    miss = 0
+                    continue
+                miss = min(miss + 1, 5)
+                wait = 4 << miss
         switched = False
         T_end = 0.0
         if md.use and phase == _STICK:

@@ -13,7 +13,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..model.plant import STATE_NAMES, Phase
-from . import _engine, _output, _setup
+from . import _engine, _output, _setup, _stiff
 from .result import PlantState
 
 
@@ -56,10 +56,10 @@ def plant(params, mode, drive, u_ref, options):
     return p, lin, default_atol(params, float(u_ref), float(rtol)) if atol is None else atol, py
 
 
-def prepare(plant, drive, initial, t_end, sample_time, options, max_samples):
+def prepare(plant, drive, initial, t_end, sample_time, options, max_samples, skid_solver="auto"):
     """The kernel's arguments for a checked run from `initial` to `t_end` (sample_time None: period ends only).
 
-    `plant` is :func:`plant`'s for this drive and `options`.
+    `plant` is :func:`plant`'s for this drive and `options`; `skid_solver` is simulate's (checked).
     """
     p, lin, atol_v, py = plant
     rtol, _, max_step, max_events, max_steps, _ = options
@@ -82,7 +82,8 @@ def prepare(plant, drive, initial, t_end, sample_time, options, max_samples):
 
     if max_events is None:
         max_events = min(50 * kt.size + 1000, max_samples)
-    pb = _engine.Problem(p, kt, ku, py, float(rtol), atol_v, float(max_step), int(max_events), int(max_steps))
+    pb = _engine.Problem(p, kt, ku, py, float(rtol), atol_v, float(max_step), int(max_events), int(max_steps),
+                         skid_solver != "rk" and _stiff.applies(p) and not py)
     h0 = initial.h if math.isfinite(initial.h) else first_step(t0, t_end)
     st = _engine.Start(float(t0), np.array(initial.y, dtype=np.float64), int(initial.phase), float(initial.offset),
                        float(h0), float(initial.s_ref))

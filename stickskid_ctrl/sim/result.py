@@ -265,8 +265,10 @@ def concatenate(results):
         arrays[name] = np.concatenate(parts)
     for name in ("period_t", "period_displacement", "switch_t", "switch_kind", "switch_T_before", "switch_T_after"):
         arrays[name] = np.concatenate([getattr(r, name) for r in results])
-    stats = {k: sum(r.stats[k] for r in results) for k in first.stats if k != "stick_solver"}
-    stats["stick_solver"] = "+".join(sorted({r.stats["stick_solver"] for r in results}))
+    solvers = ("stick_solver", "skid_solver")
+    stats = {k: sum(r.stats[k] for r in results) for k in first.stats if k not in solvers}
+    for k in solvers:
+        stats[k] = "+".join(sorted({r.stats[k] for r in results}))
     last = results[-1]
     ok = all(r.success for r in results)
     return SimulationResult(

@@ -21,7 +21,7 @@ import numpy as np
 from .._terminal import ProgressBar
 from .._validate import check_real
 from ..model.params import check_mode, check_params
-from . import _checks, _engine, _output, _run
+from . import _checks, _engine, _output, _run, _stiff
 from .drive import as_drive
 from .result import _SWITCHES, SWITCH_KINDS, PlantState, SimulationResult, concatenate  # noqa: F401 (PlantState: see below)
 
@@ -47,6 +47,7 @@ def simulate(
     max_events=None,
     max_steps=50_000_000,
     stick_solver="auto",
+    skid_solver="auto",
     progress=False,
     output="samples",
     max_samples=_checks.MAX_SAMPLES,
@@ -104,6 +105,18 @@ def simulate(
         1e-3 rad (neglected terms below 3e-7 relative) and whose linear stick
         model is diagonalisable, else ``"rk"``. ``stats["stick_solver"]``
         says which ran.
+    skid_solver : {"auto", "exponential", "rk"}
+        How the skid is integrated. ``"rk"``: Dormand-Prince throughout.
+        ``"exponential"``: where the sliding speed stays above the speed at
+        which the Stribeck curve equals mu_c to the last bit, exponential
+        Rosenbrock steps (exprb32) of the skid reduced to phi, with the
+        bristle solved exactly along the motion (``sim._stiff``): the
+        ringing is propagated exactly, so a slide takes a few steps where
+        Dormand-Prince takes ten a cycle; Dormand-Prince elsewhere (the
+        events, the Stribeck range). Needs a static transversal effect
+        (a1 = b1 = 0), mu_c > 0 and a piecewise-linear drive. ``"auto"``
+        (default) takes ``"exponential"`` where it applies, else ``"rk"``.
+        ``stats["skid_solver"]`` says which ran.
     progress : bool
         Draw a progress bar on a terminal's stderr (runs are split at period
         boundaries, which changes nothing in the result).
@@ -150,6 +163,7 @@ def simulate(
         return _simulate_in_pieces(params, drive, mode, t_end, initial, progress,
                                    dict(rtol=rtol, atol=atol, sample_time=sample_time, max_step=max_step,
                                         max_events=max_events, max_steps=max_steps, stick_solver=stick_solver,
+                                        skid_solver=skid_solver,
                                         output=output, max_samples=max_samples))
 
     u_ref = getattr(drive, "u_max", None)
@@ -160,8 +174,10 @@ def simulate(
         u_ref = float(np.max(np.abs(probe)))
     _checks.check_drive_range(params, u_ref)
     options = (rtol, atol, max_step, max_events, max_steps, stick_solver)
-    run = _run.prepare(_run.plant(params, mode, drive, max(u_ref, 1.0), options), drive, initial, t_end,
-                       sample_time if output == "samples" else None, options, max_samples)
+    plant = _run.plant(params, mode, drive, max(u_ref, 1.0), options)
+    _check_skid_solver(skid_solver, plant)
+    run = _run.prepare(plant, drive, initial, t_end, sample_time if output == "samples" else None, options,
+                       max_samples, skid_solver)
     wall = time.perf_counter()
     end = _run.kernel(run, drive, checked=True)
     wall = time.perf_counter() - wall
@@ -197,7 +213,8 @@ def _result(params, drive, mode, run, end, wall):
         stats={"nfev": int(stats[_engine.S_NFEV]), "naccept": int(stats[_engine.S_NACCEPT]),
                "nreject": int(stats[_engine.S_NREJECT]), "nroot": int(stats[_engine.S_NROOT]),
                "n_linear_checks": int(stats[_engine.S_NLIN]),
-               "stick_solver": "linear" if run.lin.use else "rk", "wall_time": wall},
+               "stick_solver": "linear" if run.lin.use else "rk",
+               "skid_solver": "exponential" if run.pb.coulomb else "rk", "wall_time": wall},
         success=success,
         message=message,
         final_state=final,
@@ -205,6 +222,15 @@ def _result(params, drive, mode, run, end, wall):
         params=params,
         drive=drive,
     )
+
+
+def _check_skid_solver(skid_solver, plant):
+    if skid_solver not in ("auto", "exponential", "rk"):
+        raise ValueError(f"`skid_solver` must be 'auto', 'exponential' or 'rk', got {skid_solver!r}")
+    p, _, _, py = plant
+    if skid_solver == "exponential" and (py or not _stiff.applies(p)):
+        raise ValueError("`skid_solver` = 'exponential' needs a static transversal effect (a1 = b1 = 0), mu_c > 0 "
+                         "and a piecewise-linear drive (Sawtooth, PiecewiseLinear); use 'auto' or 'rk'")
 
 
 def simulate_pieces(params, drive, mode, t_end, *, initial=None, periods_per_piece=_CHUNK_PERIODS, **options):

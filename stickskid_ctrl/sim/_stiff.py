@@ -1,0 +1,257 @@
+"""Exponential Rosenbrock steps for the skid in the Coulomb regime, where the bristle is a function of phi.
+
+Private. Used by the compiled integrator (``_engine``) for plants whose
+transversal effect is static (a1 = b1 = 0: dx_C is an output), as the
+quasi-static paper set's: there the skid is the hemisphere ringing at
+22.8 MHz against the layer's compliance, lightly damped, which Dormand-Prince
+must resolve at about ten steps a cycle although the motion is nearly linear.
+
+**The Coulomb regime.** Once abs(V) = abs(rs phi_dot) exceeds
+V_c = v_s sqrt(39 + abs(mu_s - mu_c) / mu_c) the model's Stribeck curve is
+mu_c to the last bit (``friction.stribeck``), and with s = sign(V) constant
+the bristle law (12) of docs/model.md §5, a' = V - sigma0 abs(V) a / mu_c,
+is solved exactly along the motion: w = 1 - alpha s a (alpha = sigma0 / mu_c)
+obeys w' = -alpha abs(V) w and abs(V) dt = s rs dphi, so::
+
+    a(phi) = s (1 - w_n exp(-alpha s rs (phi - phi_n))) / alpha
+
+from the state (phi_n, a_n) at a step's start. The skid is then the
+second-order system phi'' = f(t, phi, phi_dot) of the plant's own
+right-hand side (``plant.derivs``, with a = a(phi)), nearly linear.
+
+**The method.** exprb32 (Hochbruck, Ostermann and Schweitzer, SIAM J. Numer.
+Anal. 47, 2009: order 3, embedded order 2), on the problem made autonomous
+(the drive is affine on a step, which never crosses a kink): with J the 2 x 2
+Jacobian at the step's start and F_t = df/dt::
+
+    U2    = u + h phi1(hJ) F(u) + h^2 phi2(hJ) F_t
+    D2    = F(t + h, U2) - F(u) - J (U2 - u) - h F_t
+    u_new = U2 + 2 h phi3(hJ) D2        (the error estimate: 2 h phi3(hJ) D2)
+
+The linear part, the ringing included, is propagated exactly; only the
+remainder D2 is approximated. J is from central differences of the plant's
+right-hand side in phi and phi_dot and a forward difference in U (in which
+it is affine); its eigenvalues are a quadratic's roots, and each matrix
+function f(hJ) v is sum_i f(h lambda_i) P_i v with the spectral projectors
+P_i, so a step costs seven right-hand sides and a few complex exponentials.
+
+**The guard.** A step is taken only where the whole of it stays in the
+regime: on the exponential-Euler solution u + tau phi1(tau J) F +
+tau^2 phi2(tau J) F_t = p0 + tau p1 + exp(tau J) c (closed form), s V is
+bounded below by its affine part's smaller end less the oscillation's
+amplitude, and the step is cut to where that bound stays above
+V_c (1 + :data:`MARGIN`) plus the step's error estimate. When even a tiny
+step cannot be guaranteed (V is coming down towards a reversal, or the
+ringing dips under V_c) the engine hands the step back to Dormand-Prince,
+which locates the event. No event can fall inside an exponential step: V
+keeps its sign on it.
+"""
+
+import cmath
+import math
+
+from numba import njit
+
+from ..model.plant import PACK_INDEX, SKID, derivs
+from ._output import store
+
+_RS, _SIG0, _MUC, _MUS, _VS, _DXORD, _RI, _A2, _K0, _JSKID = (
+    PACK_INDEX[k] for k in ("rs", "sigma0", "mu_c", "mu_s", "v_s", "dx_order", "ri", "a2", "k0", "J_skid"))
+_SKID = int(SKID)
+
+#: Relative margin above V_c that a step's lower bound of abs(V) keeps (the differences for the
+#: Jacobian move V by at most a tenth of it).
+MARGIN = 1e-3
+#: Entry threshold: the engine tries an exponential step once abs(V) >= V_c (1 + ENTRY).
+ENTRY = 0.05
+#: Trials in one call before it gives the step back (each rejection cuts the step).
+MAX_TRIALS = 6
+
+
+# outcomes of coulomb_step
+ACCEPTED, HANDED_BACK = 0, 1
+
+
+@njit(cache=True, error_model="numpy")
+def coulomb_speed(p):
+    """V_c (m/s): above it the model's Stribeck curve is mu_c exactly; inf when it never is (mu_c <= 0)."""
+    mu_c = p[_MUC]
+    if not mu_c > 0.0:
+        return math.inf
+    return p[_VS] * math.sqrt(39.0 + abs(p[_MUS] - mu_c) / mu_c)
+
+
+@njit(cache=True, error_model="numpy")
+def ringing_period(p):
+    """2 pi / omega (s) of the skid's ringing: omega^2 = ri / (ri a2 + k0 J_C), the layer against J_C."""
+    return 2.0 * math.pi * math.sqrt((p[_RI] * p[_A2] + p[_K0] * p[_JSKID]) / p[_RI])
+
+
+@njit(cache=True, error_model="numpy")
+def applies(p):
+    """Whether the exponential skid steps apply to the packed plant `p`: dx_C is static (a1 = b1 = 0)."""
+    return p[_DXORD] == 0.0 and math.isfinite(coulomb_speed(p))
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _bristle(phi, phin, wn, s, p):
+    # a(phi) on a step from (phi_n, a_n), w_n = 1 - alpha s a_n (see the module's docstring)
+    alpha = p[_SIG0] / p[_MUC]
+    return s * (1.0 - wn * math.exp(-alpha * s * p[_RS] * (phi - phin))) / alpha
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _f(phi, w, U, phin, wn, s, p, ys, out):
+    # phi'' of the plant at (phi, phi_dot = w) with the bristle a(phi); ys[2], ys[3] are left as they are
+    ys[0] = phi
+    ys[1] = w
+    ys[4] = _bristle(phi, phin, wn, s, p)
+    T, _, _ = derivs(ys, U, _SKID, p, out, 0)
+    return out[0, 1], T
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _phis(z):
+    """phi_0(z) .. phi_3(z) of a complex z: exp(z), (exp(z) - 1) / z, ... (series where abs(z) < 1)."""
+    if abs(z) < 1.0:
+        # phi_k(z) = sum_m z^m / (m + k)!; 18 terms leave < 1e-16 for abs(z) < 1
+        f0 = f1 = f2 = f3 = 0.0 + 0.0j
+        term = 1.0 + 0.0j  # z^m
+        fact = 1.0  # m!
+        for m in range(18):
+            f0 += term / fact
+            f1 += term / (fact * (m + 1))
+            f2 += term / (fact * (m + 1) * (m + 2))
+            f3 += term / (fact * (m + 1) * (m + 2) * (m + 3))
+            term *= z
+            fact *= m + 1
+        return f0, f1, f2, f3
+    f0 = cmath.exp(z)
+    f1 = (f0 - 1.0) / z
+    f2 = (f1 - 1.0) / z
+    f3 = (f2 - 0.5) / z
+    return f0, f1, f2, f3
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _proj(lam_i, lam_j, j21, j22, v0, v1):
+    # P_i v = (J - lam_j I) v / (lam_i - lam_j), J = [[0, 1], [j21, j22]]
+    d = lam_i - lam_j
+    return (v1 - lam_j * v0) / d, (j21 * v0 + (j22 - lam_j) * v1) / d
+
+
+@njit(cache=True, error_model="numpy")
+def _apply(h, l1, l2, j21, j22, k, v0, v1):
+    """phi_k(hJ) v for J = [[0, 1], [j21, j22]] with eigenvalues l1 != l2 (k = 1, 2, 3); a real pair."""
+    a0, a1 = _proj(l1, l2, j21, j22, v0, v1)
+    b0, b1 = _proj(l2, l1, j21, j22, v0, v1)
+    f1 = _phis(h * l1)[k]
+    f2 = _phis(h * l2)[k]
+    return (f1 * a0 + f2 * b0).real, (f1 * a1 + f2 * b1).real
+
+
+@njit(cache=True, error_model="numpy")
+def coulomb_step(t, h, t_stop, y, s, ts, u0, r, p, rtol, atol, vc, t_out, io, cols, phases, offset, K, ys, dtmp):
+    """One accepted exponential step of the skid from (t, y), or the step handed back.
+
+    `y` (the state, length 5) holds phi, phi_dot and a; K[0] = f(t, y) (the plant's rate);
+    `s` = sign(V); the drive is ``u0 + r (t - ts)`` up to `t_stop` (the next kink); `vc`
+    = :func:`coulomb_speed`. Samples t_out[io:] in (t, t_new] are stored.
+
+    Returns (outcome, t_new, h_next, io, T_new, f-evals, accepted, rejected). On
+    ACCEPTED, y and K[0] are at t_new; on HANDED_BACK nothing is changed.
+    """
+    rs = p[_RS]
+    phi, w, an = y[0], y[1], y[4]
+    wn = 1.0 - p[_SIG0] / p[_MUC] * s * an
+    nf = 0
+    F0 = K[0, 1]
+    U = u0 + r * (t - ts)
+    for i in range(5):
+        ys[i] = y[i]
+    # the Jacobian: central differences in phi and phi_dot, forward in U (f is affine in U)
+    dphi = 1e-6 * max(abs(phi), atol[0] / rtol)
+    dw = min(1e-6 * max(abs(w), atol[1] / rtol), 0.1 * MARGIN * vc / rs)
+    fp, _ = _f(phi + dphi, w, U, phi, wn, s, p, ys, dtmp)
+    fm, _ = _f(phi - dphi, w, U, phi, wn, s, p, ys, dtmp)
+    j21 = (fp - fm) / (2.0 * dphi)
+    fp, _ = _f(phi, w + dw, U, phi, wn, s, p, ys, dtmp)
+    fm, _ = _f(phi, w - dw, U, phi, wn, s, p, ys, dtmp)
+    j22 = (fp - fm) / (2.0 * dw)
+    fu, _ = _f(phi, w, U + 1.0, phi, wn, s, p, ys, dtmp)
+    ft = (fu - F0) * r  # d phi''/dt through the drive (per volt, times the slope)
+    nf += 5
+    disc = cmath.sqrt(complex(j22 * j22 + 4.0 * j21))
+    l1 = 0.5 * (j22 + disc)
+    l2 = 0.5 * (j22 - disc)
+    if not (abs(disc) > 1e-6 * (abs(l1) + abs(l2)) and j21 != 0.0 and math.isfinite(j21 + j22 + ft)):
+        return HANDED_BACK, t, h, io, 0.0, nf, 0, 0
+    # exponential-Euler solution p0 + tau p1 + exp(tau J) c: c = J^-1 F + J^-2 F_t, p1 = -J^-1 F_t,
+    # with J^-1 (v0, v1) = ((v1 - j22 v0) / j21, v0), F = (w, F0), F_t = (0, ft). The phi_dot
+    # components: p1's is 0, p0's is w - c1 = -ft / j21 (the drive's steady rate), c1 = w + ft / j21.
+    c0 = (F0 - j22 * w) / j21 - j22 * ft / (j21 * j21)
+    c1 = w + ft / j21
+    steady = -ft / j21
+    floor = vc * (1.0 + MARGIN) / rs  # phi_dot's floor
+    z1 = _proj(l1, l2, j21, j22, c0, c1)[1]  # the oscillation in phi_dot: Re(z1 e^(l1 tau) + z2 e^(l2 tau))
+    z2 = _proj(l2, l1, j21, j22, c0, c1)[1]
+    rej = 0
+    for _ in range(MAX_TRIALS):
+        if t_stop - (t + h) < 1e-9 * h:
+            h = t_stop - t
+        # s phi_dot >= s steady - (abs(z1) + abs(z2)) e^(max(Re lambda, 0) h) on the whole step
+        amp = abs(z1) * math.exp(max(l1.real, 0.0) * h) + abs(z2) * math.exp(max(l2.real, 0.0) * h)
+        if not (s * steady - amp >= floor and h > 1e-18 + 1e-14 * abs(t)):
+            return HANDED_BACK, t, h, io, 0.0, nf, 0, rej
+        # the step
+        e0, e1 = _apply(h, l1, l2, j21, j22, 1, w, F0)
+        f0, f1 = _apply(h, l1, l2, j21, j22, 2, 0.0, ft)
+        u20 = phi + h * e0 + h * h * f0
+        u21 = w + h * e1 + h * h * f1
+        fe, _ = _f(u20, u21, U + r * h, phi, wn, s, p, ys, dtmp)
+        nf += 1
+        d1 = fe - F0 - (j21 * (u20 - phi) + j22 * (u21 - w)) - h * ft
+        est0, est1 = _apply(h, l1, l2, j21, j22, 3, 0.0, d1)  # D2's first row (phi' = phi_dot) is 0
+        est0 *= 2.0 * h
+        est1 *= 2.0 * h
+        new0 = u20 + est0
+        new1 = u21 + est1
+        a_new = _bristle(new0, phi, wn, s, p)
+        w_new = 1.0 - p[_SIG0] / p[_MUC] * s * a_new
+        err = max(abs(est0) / (atol[0] + rtol * max(abs(phi), abs(new0))),
+                  abs(est1) / (atol[1] + rtol * max(abs(w), abs(new1))),
+                  rs * abs(w_new) * abs(est0) / (atol[4] + rtol * max(abs(an), abs(a_new))))
+        guard = s * new1 - abs(est1) >= floor  # the end, with its error, in the regime too
+        if err <= 1.0 and guard and math.isfinite(new0 + new1):
+            fac = 10.0 if err == 0.0 else min(10.0, max(0.2, 0.9 * err ** (-1.0 / 3.0)))
+            t_new = t_stop if h == t_stop - t else t + h
+            while io < t_out.shape[0] and t_out[io] <= t_new:
+                tau = t_out[io] - t
+                _sample_state(tau, phi, w, F0, ft, j21, j22, l1, l2, U, r, wn, s, p, ys, dtmp)
+                store(io, ys, u0 + r * (t_out[io] - ts), _SKID, offset, p, cols, phases, dtmp)
+                nf += 2
+                io += 1
+            y[0] = new0
+            y[1] = new1
+            y[4] = a_new
+            T_new, _, _ = derivs(y, u0 + r * (t_new - ts), _SKID, p, K, 0)
+            nf += 1
+            return ACCEPTED, t_new, h * fac, io, T_new, nf, 1, rej
+        rej += 1
+        h *= max(0.2, 0.9 * err ** (-1.0 / 3.0)) if math.isfinite(err) and err > 1.0 else 0.5
+    return HANDED_BACK, t, h, io, 0.0, nf, 0, rej
+
+
+@njit(cache=True, error_model="numpy")
+def _sample_state(tau, phi, w, F0, ft, j21, j22, l1, l2, U, r, wn, s, p, ys, dtmp):
+    # the exprb32 solution at t + tau (a step of that length with the same Jacobian) into ys
+    e0, e1 = _apply(tau, l1, l2, j21, j22, 1, w, F0)
+    f0, f1 = _apply(tau, l1, l2, j21, j22, 2, 0.0, ft)
+    u20 = phi + tau * e0 + tau * tau * f0
+    u21 = w + tau * e1 + tau * tau * f1
+    fe, _ = _f(u20, u21, U + r * tau, phi, wn, s, p, ys, dtmp)
+    d1 = fe - F0 - (j21 * (u20 - phi) + j22 * (u21 - w)) - tau * ft
+    g0, g1 = _apply(tau, l1, l2, j21, j22, 3, 0.0, d1)
+    ys[0] = u20 + 2.0 * tau * g0
+    ys[1] = u21 + 2.0 * tau * g1
+    ys[4] = _bristle(ys[0], phi, wn, s, p)
