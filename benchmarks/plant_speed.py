@@ -37,6 +37,7 @@ CASES = [
     ("dynamic set, angular, default output", "dynamic", "angular", {}, 1.0, None),
     ("paper set (12 MHz ringing), linear, default output", "paper", "linear", {}, 0.2, 1.0),
     ("paper set, linear, one sample a period", "paper", "linear", {"sample_time": "period"}, 0.2, None),
+    ("paper set, linear, skid_solver='rk'", "paper", "linear", {"skid_solver": "rk"}, 0.2, None),
     ("dynamic set, linear, stick_solver='rk'", "dynamic", "linear", {"stick_solver": "rk"}, 0.1, None),
     ("dynamic set, 100 us spans continued (control loop)", "dynamic", "linear", {"span": 1e-4}, 0.1, None),
 ]
@@ -56,6 +57,7 @@ def _worker():
         if kw.get("sample_time") == "period":
             kw["sample_time"] = d.period
         span = kw.pop("span", None)
+        kw = {k: v for k, v in kw.items() if k in simulate.__kwdefaults__}  # an older checkout lacks an option
         t = time.process_time()
         if span is None:
             r = simulate(p, d, mode, periods * d.period, **kw)

@@ -179,6 +179,52 @@ def exponential(p, d, name):
                       f"{c['jacobians']:9d} {c['matrix_functions']:10d} {c['f_evals']:8d} {error(y):17.3g}")
 
 
+def where(p, d, name):
+    """Print where a settled period's trial steps go, with each skid solver that applies: per
+    stretch between events (the slide from the abrupt slope's onset to its first reversal, the
+    ringing's half-cycles summed), its length, accepted and rejected trials, the mean step and
+    h |lambda| (the largest eigenvalue of the Jacobian at the stretch's start)."""
+    P = d.period
+    for solver in ("rk", "auto"):
+        r = simulate(p, d, "linear", 2 * P, sample_time=P, skid_solver=solver)
+        if solver == "auto" and r.stats["skid_solver"] == "rk":
+            continue
+        sel = (r.switch_t > P) & (r.switch_t < 2 * P)
+        ts, kinds = r.switch_t[sel], r.switch_kind[sel]
+        marks = [P] + [float(v) * (1 + 1e-13) for v in ts] + [2 * P]
+        c = []
+        for t in marks:
+            s = simulate(p, d, "linear", t, sample_time=P, skid_solver=solver).stats
+            c.append(np.array([s["naccept"], s["nreject"], s["nroot"], s["n_linear_checks"]]))
+        total = c[-1] - c[0]
+        print(f"{name} set, skid_solver={r.stats['skid_solver']!r}: a period {total[0]} accepted + {total[1]} "
+              f"rejected trials, {total[2]} steps onto events, {total[3]} stick-path evaluations, {ts.size} events")
+        print(f"  {'stretch':34s} {'ns':>9s} {'accepted':>8s} {'rejected':>8s} {'mean step ns':>12s} {'h |lambda|':>10s}")
+        onset = int(np.flatnonzero(kinds == SwitchKind.STICK_TO_SKID)[-1]) + 1  # the slope's: its stretch index
+        ring = []
+        for j in range(1, len(marks)):
+            dt = marks[j] - marks[j - 1]
+            acc, rej = (c[j] - c[j - 1])[:2]
+            skid = j > 1 and kinds[j - 2] != SwitchKind.SKID_TO_STICK
+            lam = 0.0
+            if skid:
+                st = simulate(p, d, "linear", marks[j - 1], sample_time=P, skid_solver=solver).final_state
+                lam = np.max(np.abs(np.linalg.eigvals(jacobian(lambda t, y: rhs(y, d(t), p, "linear", SKID)[0],
+                                                               st.t, np.array(st.y), _atol(p, 1e-6) / 1e-6))))
+            h = dt / max(acc, 1)
+            if skid and j > onset + 1:
+                ring.append((dt, acc, rej, h * lam))
+                continue
+            what = ("the slide (onset to 1st event)" if j == onset + 1 else
+                    ("skid" if skid else "stick") + f" to {SwitchKind(int(kinds[j - 1])).name if j <= ts.size else 'the end'}")
+            print(f"  {what[:34]:34s} {dt * 1e9:9.1f} {acc:8d} {rej:8d} {h * 1e9:12.3f} {h * lam:10.3g}")
+        if ring:
+            a = np.array(ring)
+            print(f"  {'then the skid (%d stretches)' % len(a):34s} {a[:, 0].sum() * 1e9:9.1f} {int(a[:, 1].sum()):8d} "
+                  f"{int(a[:, 2].sum()):8d} {a[:, 0].sum() / a[:, 1].sum() * 1e9:12.3f} {np.median(a[:, 3]):10.3g}")
+    print("  (DOPRI5 is stable for h |lambda| up to 3.3 on the real axis and about 1 on the imaginary one)")
+
+
 def _atol(p, rtol, u=150.0):
     # simulate's default absolute tolerances at 150 V
     phi_ref = p.q33 * p.d33 * u / p.ri
@@ -190,7 +236,13 @@ def _atol(p, rtol, u=150.0):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--exponential", action="store_true", help="exponential Rosenbrock methods against RK45")
-    if ap.parse_args().exponential:
+    ap.add_argument("--where", action="store_true", help="where a settled period's trial steps go, per skid solver")
+    a = ap.parse_args()
+    if a.where:
+        for name, p in (("paper", Parameters.paper()), ("dynamic", Parameters.dynamic())):
+            where(p, Sawtooth(), name)
+        return
+    if a.exponential:
         for name, p in (("paper", Parameters.paper()), ("dynamic", Parameters.dynamic())):
             exponential(p, Sawtooth(), name)
         return
