@@ -347,11 +347,11 @@ class _Loop:
         for m in MODES:
             keep = []
             for tk, z in self.queue[m]:
-                ready = tk + self.sensor.latency <= t + 1e-12
-                if np.any(ready):
-                    session.deliver(m, tk[ready], z[ready])
-                if not np.all(ready):
-                    keep.append((tk[~ready], z[~ready]))
+                j = int(np.count_nonzero(tk + self.sensor.latency <= t + 1e-12))  # a prefix: tk increases
+                if j:
+                    session.deliver(m, tk[:j], z[:j])
+                if j < tk.size:
+                    keep.append((tk[j:], z[j:]))
             self.queue[m] = keep
 
     def records(self):

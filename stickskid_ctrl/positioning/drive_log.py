@@ -91,6 +91,11 @@ def n_periods(rec):
 class DriveLog:
     """Contiguous drive records ``(t0, t1, drive)`` of one mode, in time order (a list of them).
 
+    Attributes
+    ----------
+    last_coarse : int
+        Index of the last coarse (Sawtooth) record, -1 while there is none.
+
     Examples
     --------
     >>> from stickskid_ctrl import PiecewiseLinear
@@ -111,6 +116,7 @@ class DriveLog:
         self._nk = 0
         self._kt = self._ku = np.zeros(0)
         self._callables = 0
+        self.last_coarse = -1  # index of the last coarse record (-1: none)
 
     def __len__(self):
         return len(self.records)
@@ -141,6 +147,8 @@ class DriveLog:
         kind = _COARSE if isinstance(drive, Sawtooth) else _KNOTS if type(drive) is PiecewiseLinear else _CALLABLE
         self._rt0[n], self._rt1[n], self._kind[n] = t0, t1, kind
         self._callables += kind == _CALLABLE
+        if kind == _COARSE:
+            self.last_coarse = n
         self._ks[n] = self._ke[n] = self._nk
         if kind == _KNOTS:
             m = len(drive.t)

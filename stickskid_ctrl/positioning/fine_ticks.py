@@ -31,7 +31,6 @@ from ..sim.result import PlantState
 from ..sim.spans import Span
 from . import _tick_kernel as K
 from .controller import SupervisorState
-from .drive_log import _COARSE
 
 __all__ = ["ENABLED", "advance", "stick_span"]
 
@@ -89,7 +88,7 @@ def _eligible(session, loop):
         pending = [tk[0] for tk, _ in loop.queue[m] if tk.size]
         t_ref = min([obs.t] + pending)
         r0 = log.at(t_ref)
-        if np.any(log._kind[r0:log._n] == _COARSE):
+        if log.last_coarse >= r0:
             return None  # a coarse record still to be read: the observer's handover is Python's
     return axes
 

@@ -432,8 +432,8 @@ class AxisObserver:
     def _process_fine(self, t, z):
         if not t.size:
             return
-        skid = t <= self._skid_until + 1e-13
-        if np.any(skid):
+        if t[0] <= self._skid_until + 1e-13:  # the times increase: the first is a skid reading if any is
+            skid = t <= self._skid_until + 1e-13
             z = np.where(skid, np.nan, z)  # predicted through, not integrated as stick readings
             self.n_skipped += int(np.count_nonzero(skid))
             self.n_lost -= int(np.count_nonzero(skid))  # skipped, not lost
