@@ -52,36 +52,25 @@ def bias_q(q_drift, sigma_g, du):
 
 
 @njit(cache=True)
-def _mul_nz(A, B, out):
-    """out <- A B with A's zero entries skipped; out must not share memory with A or B.
-
-    Each out[i, j] is summed over k in index order, as the plain product sums it:
-    a skipped term A[i, k] B[k, j] is a zero, which adds nothing to a sum
-    started at +0 (such a sum is never -0), so the bits are the same (for
-    finite B). The filters' transition matrices are more than half zeros.
-    """
-    for i in range(A.shape[0]):
-        for j in range(B.shape[1]):
-            out[i, j] = 0.0
-        for k in range(A.shape[1]):
-            a = A[i, k]
-            if a != 0.0:
-                for j in range(B.shape[1]):
-                    out[i, j] += a * B[k, j]
-
-
-@njit(cache=True)
-def _add_transposed(P, M):
-    """P <- M' + P in place (M is n x n)."""
-    for i in range(P.shape[0]):
-        for j in range(P.shape[1]):
-            P[i, j] = M[j, i] + P[i, j]
-
-
-@njit(cache=True)
 def _predict(x, P, F, b, Q, wx, wP, wM):
-    """x <- F x + b, P <- F P F' + Q in place (wx, wP, wM: work arrays of x's and P's shapes)."""
+    """x <- F x + b, P <- F P F' + Q in place (wx, wP, wM: work arrays of x's and P's shapes).
+
+    The products skip F's zero entries (the transition matrices are more
+    than half zeros): each sum is over k in index order as the plain product
+    sums it, and a skipped term is a zero, which adds nothing to a sum
+    started at +0 (such a sum is never -0): the same bits, for finite P.
+    """
     n = x.shape[0]
+    if n == 6:  # the fine and the coarse filter's sizes as constants: loops the compiler unrolls
+        _predict_n(x, P, F, b, Q, wx, wP, wM, 6)
+    elif n == 3:
+        _predict_n(x, P, F, b, Q, wx, wP, wM, 3)
+    else:
+        _predict_n(x, P, F, b, Q, wx, wP, wM, n)
+
+
+@njit(cache=True, inline="always")
+def _predict_n(x, P, F, b, Q, wx, wP, wM, n):
     for i in range(n):
         s = 0.0
         for j in range(n):
@@ -89,10 +78,25 @@ def _predict(x, P, F, b, Q, wx, wP, wM):
         wx[i] = s + b[i]
     for i in range(n):
         x[i, 0] = wx[i]
-    _mul_nz(F, P, wP)
-    _mul_nz(F, wP.T, wM)  # (F P F')' term by term: wM[j, i] = sum_k F[j, k] (F P)[i, k]
-    P[:, :] = Q
-    _add_transposed(P, wM)
+    for i in range(n):  # wP = F P
+        for j in range(n):
+            wP[i, j] = 0.0
+        for k in range(n):
+            a = F[i, k]
+            if a != 0.0:
+                for j in range(n):
+                    wP[i, j] += a * P[k, j]
+    for j in range(n):  # wM = (wP F')' term by term: wM[j, i] = sum_k F[j, k] wP[i, k]
+        for i in range(n):
+            wM[j, i] = 0.0
+        for k in range(n):
+            a = F[j, k]
+            if a != 0.0:
+                for i in range(n):
+                    wM[j, i] += a * wP[i, k]
+    for i in range(n):
+        for j in range(n):
+            P[i, j] = wM[j, i] + Q[i, j]
 
 
 @njit(cache=True)
@@ -107,6 +111,16 @@ def _update_scalar(x, P, h, z, R, K, w):
     product).
     """
     n = x.shape[0]
+    if n == 6:  # as in _predict
+        _update_n(x, P, h, z, R, K, w, 6)
+    elif n == 3:
+        _update_n(x, P, h, z, R, K, w, 3)
+    else:
+        _update_n(x, P, h, z, R, K, w, n)
+
+
+@njit(cache=True, inline="always")
+def _update_n(x, P, h, z, R, K, w, n):
     v, u, wh = w[0], w[1], w[2]
     s = 0.0
     for j in range(n):
@@ -251,6 +265,8 @@ def coarse_steps(kf, a_dir, amp, done, upto, after_rest, rep, nonlin, threshold,
 
 @njit(cache=True)
 def _coarse_steps(x, P, a_dir, amp, done, upto, after_rest, rep, nonlin, threshold, first_step, walk):
+    if done >= upto:  # no step: nothing to set up
+        return done, after_rest
     F = np.eye(3)
     F[0, 1] = a_dir
     Q = np.zeros((3, 3))
