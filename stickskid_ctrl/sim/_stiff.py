@@ -140,14 +140,21 @@ def _proj(lam_i, lam_j, j21, j22, v0, v1):
     return (v1 - lam_j * v0) / d, (j21 * v0 + (j22 - lam_j) * v1) / d
 
 
-@njit(cache=True, error_model="numpy")
-def _apply(h, l1, l2, j21, j22, k, v0, v1):
-    """phi_k(hJ) v for J = [[0, 1], [j21, j22]] with eigenvalues l1 != l2 (k = 1, 2, 3); a real pair."""
+@njit(cache=True, inline="always", error_model="numpy")
+def _apply(fa, fb, l1, l2, j21, j22, v0, v1):
+    """f(hJ) v for J = [[0, 1], [j21, j22]] with eigenvalues l1 != l2, given fa = f(h l1), fb = f(h l2)."""
     a0, a1 = _proj(l1, l2, j21, j22, v0, v1)
     b0, b1 = _proj(l2, l1, j21, j22, v0, v1)
-    f1 = _phis(h * l1)[k]
-    f2 = _phis(h * l2)[k]
-    return (f1 * a0 + f2 * b0).real, (f1 * a1 + f2 * b1).real
+    return (fa * a0 + fb * b0).real, (fa * a1 + fb * b1).real
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _phis2(h, l1, l2):
+    # phi_0..3 at h l1 and h l2: a conjugate pair's second set is the first's conjugate
+    A = _phis(h * l1)
+    if l2 == l1.conjugate():
+        return A, (A[0].conjugate(), A[1].conjugate(), A[2].conjugate(), A[3].conjugate())
+    return A, _phis(h * l2)
 
 
 @njit(cache=True, error_model="numpy")
@@ -204,14 +211,15 @@ def coulomb_step(t, h, t_stop, y, s, ts, u0, r, p, rtol, atol, vc, t_out, io, co
         if not (s * steady - amp >= floor and h > 1e-18 + 1e-14 * abs(t)):
             return HANDED_BACK, t, h, io, 0.0, nf, 0, rej
         # the step
-        e0, e1 = _apply(h, l1, l2, j21, j22, 1, w, F0)
-        f0, f1 = _apply(h, l1, l2, j21, j22, 2, 0.0, ft)
+        A, B = _phis2(h, l1, l2)
+        e0, e1 = _apply(A[1], B[1], l1, l2, j21, j22, w, F0)
+        f0, f1 = _apply(A[2], B[2], l1, l2, j21, j22, 0.0, ft)
         u20 = phi + h * e0 + h * h * f0
         u21 = w + h * e1 + h * h * f1
         fe, _ = _f(u20, u21, U + r * h, phi, wn, s, p, ys, dtmp)
         nf += 1
         d1 = fe - F0 - (j21 * (u20 - phi) + j22 * (u21 - w)) - h * ft
-        est0, est1 = _apply(h, l1, l2, j21, j22, 3, 0.0, d1)  # D2's first row (phi' = phi_dot) is 0
+        est0, est1 = _apply(A[3], B[3], l1, l2, j21, j22, 0.0, d1)  # D2's first row (phi' = phi_dot) is 0
         est0 *= 2.0 * h
         est1 *= 2.0 * h
         new0 = u20 + est0
@@ -245,13 +253,14 @@ def coulomb_step(t, h, t_stop, y, s, ts, u0, r, p, rtol, atol, vc, t_out, io, co
 @njit(cache=True, error_model="numpy")
 def _sample_state(tau, phi, w, F0, ft, j21, j22, l1, l2, U, r, wn, s, p, ys, dtmp):
     # the exprb32 solution at t + tau (a step of that length with the same Jacobian) into ys
-    e0, e1 = _apply(tau, l1, l2, j21, j22, 1, w, F0)
-    f0, f1 = _apply(tau, l1, l2, j21, j22, 2, 0.0, ft)
+    A, B = _phis2(tau, l1, l2)
+    e0, e1 = _apply(A[1], B[1], l1, l2, j21, j22, w, F0)
+    f0, f1 = _apply(A[2], B[2], l1, l2, j21, j22, 0.0, ft)
     u20 = phi + tau * e0 + tau * tau * f0
     u21 = w + tau * e1 + tau * tau * f1
     fe, _ = _f(u20, u21, U + r * tau, phi, wn, s, p, ys, dtmp)
     d1 = fe - F0 - (j21 * (u20 - phi) + j22 * (u21 - w)) - tau * ft
-    g0, g1 = _apply(tau, l1, l2, j21, j22, 3, 0.0, d1)
+    g0, g1 = _apply(A[3], B[3], l1, l2, j21, j22, 0.0, d1)
     ys[0] = u20 + 2.0 * tau * g0
     ys[1] = u21 + 2.0 * tau * g1
     ys[4] = _bristle(ys[0], phi, wn, s, p)
