@@ -158,6 +158,20 @@ def _phis2(h, l1, l2):
 
 
 @njit(cache=True, error_model="numpy")
+def _exprb32(h, phi, w, F0, ft, j21, j22, l1, l2, U, r, wn, s, p, ys, dtmp):
+    """(phi, phi_dot) after an exprb32 step of length h from (phi, w), and its error estimate 2 h phi3(hJ) D2."""
+    A, B = _phis2(h, l1, l2)
+    e0, e1 = _apply(A[1], B[1], l1, l2, j21, j22, w, F0)
+    f0, f1 = _apply(A[2], B[2], l1, l2, j21, j22, 0.0, ft)
+    u20 = phi + h * e0 + h * h * f0
+    u21 = w + h * e1 + h * h * f1
+    fe, _ = _f(u20, u21, U + r * h, phi, wn, s, p, ys, dtmp)
+    d1 = fe - F0 - (j21 * (u20 - phi) + j22 * (u21 - w)) - h * ft
+    est0, est1 = _apply(A[3], B[3], l1, l2, j21, j22, 0.0, d1)  # D2's first row (phi' = phi_dot) is 0
+    return u20 + 2.0 * h * est0, u21 + 2.0 * h * est1, 2.0 * h * est0, 2.0 * h * est1
+
+
+@njit(cache=True, error_model="numpy")
 def coulomb_step(t, h, t_stop, y, s, ts, u0, r, p, rtol, atol, vc, t_out, io, cols, phases, offset, K, ys, dtmp):
     """One accepted exponential step of the skid from (t, y), or the step handed back.
 
@@ -210,20 +224,8 @@ def coulomb_step(t, h, t_stop, y, s, ts, u0, r, p, rtol, atol, vc, t_out, io, co
         amp = abs(z1) * math.exp(max(l1.real, 0.0) * h) + abs(z2) * math.exp(max(l2.real, 0.0) * h)
         if not (s * steady - amp >= floor and h > 1e-18 + 1e-14 * abs(t)):
             return HANDED_BACK, t, h, io, 0.0, nf, 0, rej
-        # the step
-        A, B = _phis2(h, l1, l2)
-        e0, e1 = _apply(A[1], B[1], l1, l2, j21, j22, w, F0)
-        f0, f1 = _apply(A[2], B[2], l1, l2, j21, j22, 0.0, ft)
-        u20 = phi + h * e0 + h * h * f0
-        u21 = w + h * e1 + h * h * f1
-        fe, _ = _f(u20, u21, U + r * h, phi, wn, s, p, ys, dtmp)
+        new0, new1, est0, est1 = _exprb32(h, phi, w, F0, ft, j21, j22, l1, l2, U, r, wn, s, p, ys, dtmp)
         nf += 1
-        d1 = fe - F0 - (j21 * (u20 - phi) + j22 * (u21 - w)) - h * ft
-        est0, est1 = _apply(A[3], B[3], l1, l2, j21, j22, 0.0, d1)  # D2's first row (phi' = phi_dot) is 0
-        est0 *= 2.0 * h
-        est1 *= 2.0 * h
-        new0 = u20 + est0
-        new1 = u21 + est1
         a_new = _bristle(new0, phi, wn, s, p)
         w_new = 1.0 - p[_SIG0] / p[_MUC] * s * a_new
         err = max(abs(est0) / (atol[0] + rtol * max(abs(phi), abs(new0))),
@@ -235,7 +237,9 @@ def coulomb_step(t, h, t_stop, y, s, ts, u0, r, p, rtol, atol, vc, t_out, io, co
             t_new = t_stop if h == t_stop - t else t + h
             while io < t_out.shape[0] and t_out[io] <= t_new:
                 tau = t_out[io] - t
-                _sample_state(tau, phi, w, F0, ft, j21, j22, l1, l2, U, r, wn, s, p, ys, dtmp)
+                # the state there: a step of that length with the same Jacobian
+                ys[0], ys[1], _, _ = _exprb32(tau, phi, w, F0, ft, j21, j22, l1, l2, U, r, wn, s, p, ys, dtmp)
+                ys[4] = _bristle(ys[0], phi, wn, s, p)
                 store(io, ys, u0 + r * (t_out[io] - ts), _SKID, offset, p, cols, phases, dtmp)
                 nf += 2
                 io += 1
@@ -248,19 +252,3 @@ def coulomb_step(t, h, t_stop, y, s, ts, u0, r, p, rtol, atol, vc, t_out, io, co
         rej += 1
         h *= max(0.2, 0.9 * err ** (-1.0 / 3.0)) if math.isfinite(err) and err > 1.0 else 0.5
     return HANDED_BACK, t, h, io, 0.0, nf, 0, rej
-
-
-@njit(cache=True, error_model="numpy")
-def _sample_state(tau, phi, w, F0, ft, j21, j22, l1, l2, U, r, wn, s, p, ys, dtmp):
-    # the exprb32 solution at t + tau (a step of that length with the same Jacobian) into ys
-    A, B = _phis2(tau, l1, l2)
-    e0, e1 = _apply(A[1], B[1], l1, l2, j21, j22, w, F0)
-    f0, f1 = _apply(A[2], B[2], l1, l2, j21, j22, 0.0, ft)
-    u20 = phi + tau * e0 + tau * tau * f0
-    u21 = w + tau * e1 + tau * tau * f1
-    fe, _ = _f(u20, u21, U + r * tau, phi, wn, s, p, ys, dtmp)
-    d1 = fe - F0 - (j21 * (u20 - phi) + j22 * (u21 - w)) - tau * ft
-    g0, g1 = _apply(A[3], B[3], l1, l2, j21, j22, 0.0, d1)
-    ys[0] = u20 + 2.0 * tau * g0
-    ys[1] = u21 + 2.0 * tau * g1
-    ys[4] = _bristle(ys[0], phi, wn, s, p)
