@@ -25,7 +25,12 @@ Jacobians, matrix functions (each one exponential of a small augmented
 matrix), right-hand sides, and the error at the window's end against
 DOP853 at rtol 1e-12 (in units of the tolerance's scale, as above)::
 
-    python benchmarks/skid_integrators.py [--exponential]
+    python benchmarks/skid_integrators.py [--exponential | --where]
+
+With ``--where`` it prints where a settled period's trial steps go, per
+stretch between events, with Dormand-Prince alone and with the default
+skid solver (exponential steps in the Coulomb regime, ``sim._stiff``),
+the mean step and h |lambda| against DOPRI5's stability limits.
 
 The figures are counts, not times (scipy's implicit solvers and these
 prototypes run in Python; the comparison is of work per accuracy).
