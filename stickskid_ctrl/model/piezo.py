@@ -40,9 +40,12 @@ def phi_ddot(U, c, s, phi_dot, tau, J, q33, d33, ri, a2, b2, k0):
     tau = rs T in skid or 0 in stick (N m), J the phase's inertia (kg m^2),
     and the layer constants; k0 = q33 e s11 / (2 ri S) (1/N).
     """
+    # Written so that the terms known before the friction torque tau (the drive, the angle,
+    # the rate and the reciprocal of the denominator) are computed while tau is: in skid,
+    # tau ends the chain of dependent operations from one Runge-Kutta stage to the next.
     k = k0 / c
-    num = q33 * d33 * U - k * tau - ri * (b2 * c * phi_dot - a2 * s * phi_dot * phi_dot + s)
-    return num / (ri * a2 * c + k * J)
+    inv_den = 1.0 / (ri * a2 * c + k * J)
+    return ((q33 * d33 * U - ri * (b2 * c * phi_dot - a2 * s * phi_dot * phi_dot + s)) - k * tau) * inv_den
 
 
 @njit(cache=True, inline="always")

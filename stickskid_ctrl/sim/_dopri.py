@@ -13,6 +13,12 @@ has no object-mode call in it (that alone costs it a third of its speed).
 A callable drive is looked up on a per-thread stack (:data:`DRIVES`), so that
 simulations in several threads, or a drive that itself calls ``simulate``,
 each find their own drive.
+
+The small helpers called once per step, sample or root-search point are
+inlined (``inline="always"``): a compiled call with array arguments counts
+each array's reference up and down, atomically, which costs more than the
+helper's arithmetic. :func:`rk_step` itself stays a call (inlining its two
+phases' six stages into every caller doubles the compile time).
 """
 
 import math
@@ -63,13 +69,18 @@ def drive_at(t, py, ts, u0, r):
 
 
 @njit(cache=True, error_model="numpy")
+def _py_stage_voltages(t, h, Us):
+    with objmode(v="float64[:]"):
+        v = _call_drive_stages(t, h)
+    for s in range(1, 7):
+        Us[s] = v[s - 1]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def stage_voltages(t, h, py, ts, u0, r, Us):
     """Us[s] = U (V) at the stage time t + C[s] h of a step, s = 1..6."""
     if py:
-        with objmode(v="float64[:]"):
-            v = _call_drive_stages(t, h)
-        for s in range(1, 7):
-            Us[s] = v[s - 1]
+        _py_stage_voltages(t, h, Us)
     else:
         for s in range(1, 7):
             Us[s] = u0 + r * (t + _C[s] * h - ts)
@@ -126,7 +137,7 @@ def rk_step(y, h, phase, p, Us, K, ynew, ys):
     return _rk_step(y, h, _STICK, p, Us, K, ynew, ys)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def error_ratio(y, ynew, K, h, rtol, atol):
     """Largest |local error| / (atol + rtol |y|) over the states; inf when the step is not finite."""
     err = 0.0
@@ -147,7 +158,7 @@ def dense_weights(theta, q):
         q[j] = theta * (_P[j, 0] + theta * (_P[j, 1] + theta * (_P[j, 2] + theta * _P[j, 3])))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def dense_state(theta, y, K, h, q, out):
     """out = the step's interpolant at t + theta h (all states)."""
     dense_weights(theta, q)
@@ -158,11 +169,15 @@ def dense_state(theta, y, K, h, q, out):
         out[i] = y[i] + h * acc
 
 
-@njit(cache=True, error_model="numpy")
-def dense_component(theta, y, K, h, i, q):
-    """State i of the step's interpolant at t + theta h."""
-    dense_weights(theta, q)
-    acc = 0.0
+@njit(cache=True, inline="always", error_model="numpy")
+def dense_coefficients(y, K, h, i):
+    """State i of the step's interpolant as a polynomial in theta: (c0, c1, c2, c3, c4) with
+    y_i(t + theta h) = c0 + theta (c1 + theta (c2 + theta (c3 + theta c4))), so that a root
+    search evaluates four products instead of the seven stages' weights."""
+    c1 = c2 = c3 = c4 = 0.0
     for j in range(7):
-        acc += K[j, i] * q[j]
-    return y[i] + h * acc
+        c1 += K[j, i] * _P[j, 0]
+        c2 += K[j, i] * _P[j, 1]
+        c3 += K[j, i] * _P[j, 2]
+        c4 += K[j, i] * _P[j, 3]
+    return y[i], h * c1, h * c2, h * c3, h * c4

@@ -16,7 +16,7 @@ import math
 from numba import njit
 
 from ..model.plant import PACK_INDEX, SKID, STICK, SwitchKind, skid_bristle
-from ._dopri import dense_component, dense_state, rhs_row, rk_step, stage_voltages
+from ._dopri import dense_coefficients, dense_state, rhs_row, rk_step, stage_voltages
 
 _PGAIN = PACK_INDEX["P_gain"]
 # plain integers inside the kernels: the phases and the event kinds (plant.SwitchKind)
@@ -55,27 +55,23 @@ def event_value(phase, T, phi_dot, s_ref, muN):
 
 
 @njit(cache=True, error_model="numpy")
-def _g_dense(theta, t, y, h, K, phase, p, py, ts, u0, r, s_ref, muN, q, yint, dtmp):
-    if phase == _STICK:
-        dense_state(theta, y, K, h, q, yint)
-        T = rhs_row(t + theta * h, yint, _STICK, p, py, ts, u0, r, dtmp, 0)
-        return muN - abs(T)
-    return s_ref * dense_component(theta, y, K, h, 1, q)
-
-
-@njit(cache=True, error_model="numpy")
 def locate_in_step(t, y, h, K, g0, g1, phase, p, py, ts, u0, r, s_ref, muN, q, yint, dtmp):
     """Fraction theta in (0, 1] of the step where g crosses zero, on the step's dense output.
 
     g0 = g(t) (clamped to > 0), g1 = g(t + h) <= 0. Returns the bracket's right end
     (g <= 0 there on the interpolant) once the bracket is 1e-15 s wide.
     """
+    c0, c1, c2, c3, c4 = dense_coefficients(y, K, h, 1)  # phi_dot on the interpolant: g in skid
     lo, glo, hi, ghi, side = 0.0, max(g0, 1e-300), 1.0, g1, 0
     for _ in range(100):
         if (hi - lo) * h <= 1e-15 + 4e-16 * abs(t):
             break
         th = illinois_point(lo, glo, hi, ghi)
-        g = _g_dense(th, t, y, h, K, phase, p, py, ts, u0, r, s_ref, muN, q, yint, dtmp)
+        if phase == _STICK:
+            dense_state(th, y, K, h, q, yint)
+            g = muN - abs(rhs_row(t + th * h, yint, _STICK, p, py, ts, u0, r, dtmp, 0))
+        else:
+            g = s_ref * (c0 + th * (c1 + th * (c2 + th * (c3 + th * c4))))
         lo, glo, hi, ghi, side = illinois_update(lo, glo, hi, ghi, side, th, g)
     return hi
 

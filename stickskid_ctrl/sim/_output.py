@@ -18,7 +18,7 @@ ROW_U, ROW_T, ROW_POS = NSTATE, NSTATE + 1, NSTATE + 2
 NROWS = len(ROWS)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def store(io, y, U, phase, offset, p, cols, phases, dtmp):
     """Sample io: the state y (algebraic components replaced by their values), U, T, position, phase."""
     T, dx, dxd = derivs(y, U, phase, p, dtmp, 0)

@@ -46,7 +46,7 @@ def _output(md, j, na, zt, U):
     return acc + md.Dout[j] * U
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _T_at(tau, md, w, p0, p1, U0, r, na, zt):
     _modes(tau, w, p0, p1, md.lam, na, zt)
     return _output(md, 0, na, zt, U0 + r * tau)
