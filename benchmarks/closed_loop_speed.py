@@ -10,7 +10,8 @@ median wall time and CPU time, the real-time factors (time / simulated
 time; below 1 is faster than the device; the CPU-time figure is the one an
 idle core gives on a shared machine), the `simulate` calls, the final
 errors, and the ratios base / this code with the difference of the final
-errors. The load average is printed with the figures.
+errors, and whether this code's real-time factors are within the required
+ones (0.5 and 1). The load average is printed with the figures.
 
 With ``--spans``: the spans of each move that the loop simulates (all but
 the compiled stick and fine spans) replayed in this process, ``--rounds`` x
@@ -59,6 +60,8 @@ except ImportError:  # a base checkout older than the lean path of spans: no --s
 
 HERE = Path(__file__).resolve().parents[1]
 MOVES = [(10e-6, 1e-3), (1e-6, 1e-4)]
+#: The real-time factor each move is to stay within (wall time / simulated time).
+REQUIRED = {(10e-6, 1e-3): 0.5, (1e-6, 1e-4): 1.0}
 
 
 def child(repeats):
@@ -140,6 +143,12 @@ def speed_table(bases, rounds, repeats):
                 de = [abs(x - y) for x, y in zip(m["final_error"], m["final_error_filterpy"])]
                 print(f"  {'':9s}  final errors with the filterpy reference observer differ by {de[0]:.2e} m, "
                       f"{de[1]:.2e} rad")
+        m, limit = merged["this code"][i], REQUIRED[tuple(target)]
+        rtf = [min(m["walls"]) / m["t_end"], statistics.median(m["walls"]) / m["t_end"],
+               min(m["cpus"]) / m["t_end"], statistics.median(m["cpus"]) / m["t_end"]]
+        print(f"  this code within real-time factor {limit:g}: wall min {'yes' if rtf[0] <= limit else 'NO'}, "
+              f"median {'yes' if rtf[1] <= limit else 'NO'}; CPU min {'yes' if rtf[2] <= limit else 'NO'}, "
+              f"median {'yes' if rtf[3] <= limit else 'NO'}")
         for name in codes:
             if name == "this code":
                 continue

@@ -78,6 +78,7 @@ def _predict_n(x, P, F, b, Q, wx, wP, wM, n):
         wx[i] = s + b[i]
     for i in range(n):
         x[i, 0] = wx[i]
+    # the two products written out, not through one helper taking wP.T: measured 10-20 % faster
     for i in range(n):  # wP = F P
         for j in range(n):
             wP[i, j] = 0.0
