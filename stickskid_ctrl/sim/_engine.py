@@ -202,7 +202,7 @@ def integrate(pb, md, st, smp):  # noqa: C901 - the hybrid loop: one piece, its 
                 wait -= 1
             elif t - t_low >= t_ring:
                 out, t_new, h_c, io, T_new, nf, na_, nr_ = coulomb_step(
-                    t, h_c, t_stop, y, s_ref, ts, u0, r, p, rtol, atol, vc, t_out, io, cols, phases,
+                    t, min(h_c, pb.max_step), t_stop, y, s_ref, ts, u0, r, p, rtol, atol, vc, t_out, io, cols, phases,
                     offset, K, ys, dtmp)
                 nfev += nf
                 naccept += na_

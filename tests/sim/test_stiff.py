@@ -113,3 +113,13 @@ def test_skid_solver_is_checked_and_reported():
         simulate(Parameters.dynamic(), D, "linear", D.period, skid_solver="exponential")
     assert simulate(Parameters.dynamic(), D, "linear", D.period).stats["skid_solver"] == "rk"
     assert simulate(Parameters.paper(), D, "linear", D.period, skid_solver="rk").stats["skid_solver"] == "rk"
+
+
+def test_exponential_steps_keep_to_max_step():
+    p = Parameters.paper()
+    r = simulate(p, D, "linear", 2 * D.period, max_step=2e-9)
+    assert r.success and r.stats["skid_solver"] == "exponential"
+    on = r.switch_t[r.switch_kind == SwitchKind.STICK_TO_SKID]
+    off = r.switch_t[r.switch_kind == SwitchKind.SKID_TO_STICK]
+    skid_time = np.sum(off - on)
+    assert r.stats["naccept"] >= skid_time / 2e-9
