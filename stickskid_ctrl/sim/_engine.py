@@ -35,7 +35,7 @@ from ._dopri import dense_state, drive_at, error_ratio, rhs_row, rk_step, stage_
 from ._events import apply_switch, event_value, first_nonfinite, locate_in_step, step_to_root
 from ._output import NROWS, grow, store
 from ._stick import state_at, stick_samples, stick_segment
-from ._stiff import ACCEPTED, ENTRY, coulomb_speed, coulomb_step, ringing_period
+from ._stiff import ACCEPTED, ENTRY, HANDED_BACK, coulomb_speed, coulomb_step
 
 _N, _MUS, _RS = PACK_INDEX["N"], PACK_INDEX["mu_s"], PACK_INDEX["rs"]
 _STICK = int(STICK)  # a plain integer inside the kernel
@@ -163,8 +163,7 @@ def integrate(pb, md, st, smp):  # noqa: C901 - the hybrid loop: one piece, its 
     nev = 0
     muN = p[_MUS] * p[_N]
     vc = coulomb_speed(p) if pb.coulomb and not py else math.inf  # _stiff's regime: abs(V) >= vc
-    t_ring = ringing_period(p)
-    nev_seen, t_low, miss, wait, h_c = -1, -1.0, 0, 0, st.h
+    nev_seen, armed, miss, wait, h_c = 0, True, 0, 0, st.h
     t = st.t
     k, ts, u0, r = _segment(kt, ku, 0, t)
     status = OK
@@ -190,27 +189,30 @@ def integrate(pb, md, st, smp):  # noqa: C901 - the hybrid loop: one piece, its 
             k, ts, u0, r = _segment(kt, ku, k, t)
         t_stop = kt[k + 1]
         if phase != _STICK and vc < math.inf:
-            # the skid in the Coulomb regime: exponential steps (_stiff), tried once abs(V) has stayed
-            # above vc for a ringing period since the last event; after a step handed back, again
-            # 8, 16, ... 128 Runge-Kutta trials later
+            # the skid in the Coulomb regime: exponential steps (_stiff) while abs(V) >= vc, a stretch
+            # at a time; after a step handed back, tried again 8, 16, ... 128 Runge-Kutta trials later
+            # (the count starts afresh at each onset)
             sv = s_ref * y[1] * p[_RS]
             if nev != nev_seen:  # a new skid or half-cycle: nothing carried over (a continued run is the same)
-                nev_seen, h_c, t_low = nev, h_prop, -1.0
-            if sv < vc * (1.0 + ENTRY) or t_low < 0.0:
-                t_low, miss, wait = t, 0, 0
+                nev_seen, h_c, armed = nev, h_prop, True
+                if ev_k[nev - 1] == 1:  # an onset
+                    miss, wait = 0, 0
+            if sv < vc * (1.0 + ENTRY):
+                armed = True
             if wait > 0:
                 wait -= 1
-            elif t - t_low >= t_ring:
+            elif armed and sv >= vc * (1.0 + ENTRY):
                 out, t_new, h_c, io, T_new, nf, na_, nr_ = coulomb_step(
-                    t, min(h_c, pb.max_step), t_stop, y, s_ref, ts, u0, r, p, rtol, atol, vc, t_out, io, cols, phases,
-                    offset, K, ys, dtmp)
+                    t, min(h_c, pb.max_step), t_stop, y, s_ref, ts, u0, r, p, rtol, atol, vc, t_out, io, cols,
+                    phases, offset, K, ys, dtmp)
                 nfev += nf
                 naccept += na_
                 nreject += nr_
-                if out == ACCEPTED:
+                if out != HANDED_BACK:
                     t = t_new
                     T_cur = T_new
                     miss = 0
+                    armed = out == ACCEPTED  # EXITED: the next try after abs(V) has dipped
                     continue
                 miss = min(miss + 1, 5)
                 wait = 4 << miss

@@ -37,14 +37,18 @@ P_i, so a step costs seven right-hand sides and a few complex exponentials.
 
 **The guard.** A step is taken only where the whole of it stays in the
 regime: on the exponential-Euler solution u + tau phi1(tau J) F +
-tau^2 phi2(tau J) F_t = p0 + tau p1 + exp(tau J) c (closed form), s V is
-bounded below by its affine part's smaller end less the oscillation's
-amplitude, and the step is cut to where that bound stays above
-V_c (1 + :data:`MARGIN`) plus the step's error estimate. When even a tiny
-step cannot be guaranteed (V is coming down towards a reversal, or the
-ringing dips under V_c) the engine hands the step back to Dormand-Prince,
-which locates the event. No event can fall inside an exponential step: V
-keeps its sign on it.
+tau^2 phi2(tau J) F_t = p0 + tau p1 + exp(tau J) c (closed form), phi_dot is
+its steady part (the drive's rate, constant on a segment) plus an
+oscillation 2 abs(z) e^(sigma tau) cos(omega tau + arg z), and the step is
+cut where that falls to V_c (1 + :data:`MARGIN`) (:func:`_regime_time`); its
+end, less its error estimate, must be above too. So in a slide whose ringing
+dips under V_c each cycle, each cycle's stretch above it takes a step or
+two, and once the ringing no longer dips a step spans many cycles. Around
+no steady slide (the ringing after the slope, where V reverses every
+half-cycle) only a step over whole cycles would be taken, and none is. Where
+a step cannot be guaranteed the engine hands it back to Dormand-Prince,
+which locates the events: none can fall inside an exponential step, V keeps
+its sign on it.
 """
 
 import cmath
@@ -55,8 +59,7 @@ from numba import njit
 from ..model.plant import PACK_INDEX, SKID, derivs
 from ._output import store
 
-_RS, _SIG0, _MUC, _MUS, _VS, _DXORD, _RI, _A2, _K0, _JSKID = (
-    PACK_INDEX[k] for k in ("rs", "sigma0", "mu_c", "mu_s", "v_s", "dx_order", "ri", "a2", "k0", "J_skid"))
+_RS, _SIG0, _MUC, _MUS, _VS, _DXORD = (PACK_INDEX[k] for k in ("rs", "sigma0", "mu_c", "mu_s", "v_s", "dx_order"))
 _SKID = int(SKID)
 
 #: Relative margin above V_c that a step's lower bound of abs(V) keeps (the differences for the
@@ -64,12 +67,14 @@ _SKID = int(SKID)
 MARGIN = 1e-3
 #: Entry threshold: the engine tries an exponential step once abs(V) >= V_c (1 + ENTRY).
 ENTRY = 0.05
+#: A stretch of the regime shorter than this fraction of a ringing period is left to Dormand-Prince.
+MIN_CYCLES = 0.05
 #: Trials in one call before it gives the step back (each rejection cuts the step).
 MAX_TRIALS = 6
 
 
 # outcomes of coulomb_step
-ACCEPTED, HANDED_BACK = 0, 1
+ACCEPTED, EXITED, HANDED_BACK = 0, 1, 2
 
 
 @njit(cache=True, error_model="numpy")
@@ -79,12 +84,6 @@ def coulomb_speed(p):
     if not mu_c > 0.0:
         return math.inf
     return p[_VS] * math.sqrt(39.0 + abs(p[_MUS] - mu_c) / mu_c)
-
-
-@njit(cache=True, error_model="numpy")
-def ringing_period(p):
-    """2 pi / omega (s) of the skid's ringing: omega^2 = ri / (ri a2 + k0 J_C), the layer against J_C."""
-    return 2.0 * math.pi * math.sqrt((p[_RI] * p[_A2] + p[_K0] * p[_JSKID]) / p[_RI])
 
 
 @njit(cache=True, error_model="numpy")
@@ -158,6 +157,38 @@ def _phis2(h, l1, l2):
 
 
 @njit(cache=True, error_model="numpy")
+def _regime_time(h, D, z1, z2, l1, l2):
+    """The longest tau <= h over which D + Re(z1 e^(l1 tau) + z2 e^(l2 tau)) stays >= 0 (0: none).
+
+    For a complex pair (l2 = conj(l1), z2 = conj(z1)) the oscillation is 2 abs(z1) e^(sigma tau)
+    cos(omega tau + arg z1), bounded with the amplitude's smallest (where it helps) or largest
+    (where it hurts) value over [0, h]; the phase advances from arg z1 to where the cosine falls
+    under the level that D allows. Real eigenvalues: the whole [0, h] or nothing.
+    """
+    if l1.imag == 0.0 or abs(l2 - l1.conjugate()) > 1e-12 * abs(l1):
+        amp = (abs(z1) * math.exp(max(l1.real, 0.0) * h) + abs(z2) * math.exp(max(l2.real, 0.0) * h))
+        return h if D - amp >= 0.0 else 0.0
+    lam = l1 if l1.imag > 0 else l2
+    z = z1 if l1.imag > 0 else z2
+    A = 2.0 * abs(z)
+    sig, om = lam.real, lam.imag
+    a_hi = A * math.exp(max(sig, 0.0) * h)
+    if D >= a_hi:
+        return h  # above the floor through the whole oscillation
+    if D < 0.0:
+        return 0.0  # a part of a cycle around no steady slide (the ringing): not worth it
+    a_lo = A * math.exp(min(sig, 0.0) * h)
+    c_min = -D / a_hi if D >= 0.0 else -D / a_lo  # cos(phase) must stay >= c_min
+    if c_min >= 1.0:
+        return 0.0
+    th_c = math.acos(c_min)
+    th0 = math.atan2(z.imag, z.real)  # phase at tau = 0, in (-pi, pi]
+    if abs(th0) > th_c:
+        return 0.0
+    return min(h, (th_c - th0) / om)
+
+
+@njit(cache=True, error_model="numpy")
 def _exprb32(h, phi, w, F0, ft, j21, j22, l1, l2, U, r, wn, s, p, ys, dtmp):
     """(phi, phi_dot) after an exprb32 step of length h from (phi, w), and its error estimate 2 h phi3(hJ) D2."""
     A, B = _phis2(h, l1, l2)
@@ -169,6 +200,22 @@ def _exprb32(h, phi, w, F0, ft, j21, j22, l1, l2, U, r, wn, s, p, ys, dtmp):
     d1 = fe - F0 - (j21 * (u20 - phi) + j22 * (u21 - w)) - h * ft
     est0, est1 = _apply(A[3], B[3], l1, l2, j21, j22, 0.0, d1)  # D2's first row (phi' = phi_dot) is 0
     return u20 + 2.0 * h * est0, u21 + 2.0 * h * est1, 2.0 * h * est0, 2.0 * h * est1
+
+
+@njit(cache=True, error_model="numpy")
+def _jacobian(phi, w, U, F0, r, wn, s, p, rtol, atol, vc, ys, dtmp):
+    """(d phi''/d phi, d phi''/d phi_dot, d phi''/dt) of the reduced skid: central differences in phi
+    and phi_dot (moving V by at most a tenth of the margin), forward in U (phi'' is affine in U)."""
+    dphi = 1e-6 * max(abs(phi), atol[0] / rtol)
+    dw = min(1e-6 * max(abs(w), atol[1] / rtol), 0.1 * MARGIN * vc / p[_RS])
+    fp, _ = _f(phi + dphi, w, U, phi, wn, s, p, ys, dtmp)
+    fm, _ = _f(phi - dphi, w, U, phi, wn, s, p, ys, dtmp)
+    j21 = (fp - fm) / (2.0 * dphi)
+    fp, _ = _f(phi, w + dw, U, phi, wn, s, p, ys, dtmp)
+    fm, _ = _f(phi, w - dw, U, phi, wn, s, p, ys, dtmp)
+    j22 = (fp - fm) / (2.0 * dw)
+    fu, _ = _f(phi, w, U + 1.0, phi, wn, s, p, ys, dtmp)
+    return j21, j22, (fu - F0) * r  # the drive's slope times phi'' per volt
 
 
 @njit(cache=True, error_model="numpy")
@@ -190,17 +237,7 @@ def coulomb_step(t, h, t_stop, y, s, ts, u0, r, p, rtol, atol, vc, t_out, io, co
     U = u0 + r * (t - ts)
     for i in range(5):
         ys[i] = y[i]
-    # the Jacobian: central differences in phi and phi_dot, forward in U (f is affine in U)
-    dphi = 1e-6 * max(abs(phi), atol[0] / rtol)
-    dw = min(1e-6 * max(abs(w), atol[1] / rtol), 0.1 * MARGIN * vc / rs)
-    fp, _ = _f(phi + dphi, w, U, phi, wn, s, p, ys, dtmp)
-    fm, _ = _f(phi - dphi, w, U, phi, wn, s, p, ys, dtmp)
-    j21 = (fp - fm) / (2.0 * dphi)
-    fp, _ = _f(phi, w + dw, U, phi, wn, s, p, ys, dtmp)
-    fm, _ = _f(phi, w - dw, U, phi, wn, s, p, ys, dtmp)
-    j22 = (fp - fm) / (2.0 * dw)
-    fu, _ = _f(phi, w, U + 1.0, phi, wn, s, p, ys, dtmp)
-    ft = (fu - F0) * r  # d phi''/dt through the drive (per volt, times the slope)
+    j21, j22, ft = _jacobian(phi, w, U, F0, r, wn, s, p, rtol, atol, vc, ys, dtmp)
     nf += 5
     disc = cmath.sqrt(complex(j22 * j22 + 4.0 * j21))
     l1 = 0.5 * (j22 + disc)
@@ -216,13 +253,16 @@ def coulomb_step(t, h, t_stop, y, s, ts, u0, r, p, rtol, atol, vc, t_out, io, co
     floor = vc * (1.0 + MARGIN) / rs  # phi_dot's floor
     z1 = _proj(l1, l2, j21, j22, c0, c1)[1]  # the oscillation in phi_dot: Re(z1 e^(l1 tau) + z2 e^(l2 tau))
     z2 = _proj(l2, l1, j21, j22, c0, c1)[1]
+    h_min = MIN_CYCLES * 2.0 * math.pi / abs(l1.imag) if l1.imag != 0.0 else 0.0
     rej = 0
     for _ in range(MAX_TRIALS):
         if t_stop - (t + h) < 1e-9 * h:
             h = t_stop - t
-        # s phi_dot >= s steady - (abs(z1) + abs(z2)) e^(max(Re lambda, 0) h) on the whole step
-        amp = abs(z1) * math.exp(max(l1.real, 0.0) * h) + abs(z2) * math.exp(max(l2.real, 0.0) * h)
-        if not (s * steady - amp >= floor and h > 1e-18 + 1e-14 * abs(t)):
+        tau = _regime_time(h, s * steady - floor, s * z1, s * z2, l1, l2)
+        cut = tau < h
+        if cut:
+            h = tau
+        if not (h > 1e-18 + 1e-14 * abs(t) and (h >= h_min or not cut)):
             return HANDED_BACK, t, h, io, 0.0, nf, 0, rej
         new0, new1, est0, est1 = _exprb32(h, phi, w, F0, ft, j21, j22, l1, l2, U, r, wn, s, p, ys, dtmp)
         nf += 1
@@ -248,7 +288,7 @@ def coulomb_step(t, h, t_stop, y, s, ts, u0, r, p, rtol, atol, vc, t_out, io, co
             y[4] = a_new
             T_new, _, _ = derivs(y, u0 + r * (t_new - ts), _SKID, p, K, 0)
             nf += 1
-            return ACCEPTED, t_new, h * fac, io, T_new, nf, 1, rej
+            return EXITED if cut else ACCEPTED, t_new, h * fac, io, T_new, nf, 1, rej
         rej += 1
         h *= max(0.2, 0.9 * err ** (-1.0 / 3.0)) if math.isfinite(err) and err > 1.0 else 0.5
     return HANDED_BACK, t, h, io, 0.0, nf, 0, rej

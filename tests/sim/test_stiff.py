@@ -101,9 +101,6 @@ def test_coulomb_speed_is_where_the_stribeck_curve_is_mu_c_exactly():
     for v in np.geomspace(vc * (1 + 1e-12), 1e3 * vc, 50):
         assert stribeck(v, p.mu_c, p.mu_s, p.v_s) == p.mu_c == stribeck(-v, p.mu_c, p.mu_s, p.v_s)
     assert (p.mu_s - p.mu_c) * math.exp(-((vc / p.v_s) ** 2)) < math.ulp(p.mu_c) / 2
-    # the ringing period the engine waits for: the layer's compliance against J_C (docs/model.md §6)
-    omega = 1 / math.sqrt(p.q33 * p.e * p.s11 / (2 * p.ri * p.S) * p.J_C / p.ri)
-    assert _stiff.ringing_period(pack(p, "linear")) == pytest.approx(2 * math.pi / omega, rel=1e-12)
 
 
 def test_skid_solver_is_checked_and_reported():
@@ -123,3 +120,23 @@ def test_exponential_steps_keep_to_max_step():
     off = r.switch_t[r.switch_kind == SwitchKind.SKID_TO_STICK]
     skid_time = np.sum(off - on)
     assert r.stats["naccept"] >= skid_time / 2e-9
+
+
+@pytest.mark.parametrize("D_, z, sig", [(2.0, 1.5 * np.exp(0.3j), -4e5), (0.2, 1.0 * np.exp(-1.0j), 3e5),
+                                        (3.0, 1.0 * np.exp(2.5j), 0.0)])
+def test_regime_time_is_where_the_bounded_oscillation_first_reaches_the_floor(D_, z, sig):
+    """D + 2 Re(z e^(lambda tau)) >= 0 all over [0, tau] and tau is where it first fails (to the
+    amplitude bound's slack), or tau = h when it never does; checked on a fine grid."""
+    om = 1.43e8
+    lam = complex(sig, om)
+    h = 3 * 2 * math.pi / om
+    tau = _stiff._regime_time(h, D_, z, np.conj(z), lam, np.conj(lam))
+    grid = np.linspace(0.0, h, 200001)
+    g = D_ + 2 * (z * np.exp(lam * grid)).real
+    first = grid[np.argmax(g < 0)] if np.any(g < 0) else h
+    assert 0.0 <= tau <= first + 1e-15
+    assert np.all(g[grid <= tau] >= -1e-12)
+    # the bound uses the amplitude's worst over [0, h]: it gives up at most that slack's worth of phase
+    slack = math.acos(max(-1.0, min(1.0, -D_ / (2 * abs(z) * math.exp(max(sig, 0) * h))))) - math.acos(
+        max(-1.0, min(1.0, -D_ / (2 * abs(z) * math.exp(min(sig, 0) * h)))))
+    assert first - tau <= abs(slack) / om + 1e-3 * h or tau == 0.0
