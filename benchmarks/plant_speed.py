@@ -2,7 +2,9 @@
 
 Each case simulates periods of the default Sawtooth (150 V, 9800 Hz; real
 time is 9800 periods per second) on one core and prints periods per second
-and the real-time factor (simulated time / CPU time of the run). With
+and the real-time factor (simulated time / CPU time of the run), and the
+Runge-Kutta trials per period (accepted and rejected steps: a count, which
+the machine's load does not change). With
 ``--base PATH`` (a checkout of an earlier version of this package, e.g.
 made with ``git worktree add /tmp/base <commit>``; may be given more than
 once) the same cases run, interleaved run by run, in one more process per
@@ -65,20 +67,24 @@ def _worker():
         else:
             r = simulate(p, d, mode, span, **kw)
             start = r.x[0]
+            n_trials = 0
             while r.final_state.t < periods * d.period - 1e-12:
+                n_trials += r.stats["naccept"] + r.stats["nreject"]
                 r = simulate(p, d, mode, min(r.final_state.t + span, periods * d.period), initial=r, **kw)
             disp = [r.x[-1] - start]
         wall = time.process_time() - t
         assert r.success, r.message
-        return wall, [float(v) for v in disp]
+        # Runge-Kutta trials (accepted and rejected) per period: a count, not a time
+        trials = (r.stats["naccept"] + r.stats["nreject"] + (0 if span is None else n_trials)) / periods
+        return wall, [float(v) for v in disp], trials
 
     for i in range(len(CASES)):  # compile / warm up
         run(i, 2)
     print("ready", flush=True)
     for line in sys.stdin:
         i, periods = map(int, line.split())
-        wall, disp = run(i, periods)
-        print(json.dumps({"wall": wall, "disp": disp}), flush=True)
+        wall, disp, trials = run(i, periods)
+        print(json.dumps({"wall": wall, "disp": disp, "trials": trials}), flush=True)
 
 
 class _Proc:
@@ -114,7 +120,7 @@ def main():
         procs[f"base{j + 1}"] = _Proc(path)
     chosen = [int(c) for c in a.cases.split(",") if c] or range(len(CASES))
     print(f"load average {_load()}; " + "; ".join(f"base{j + 1} = {path}" for j, path in enumerate(a.base)))
-    print(f"{'case':52s} {'periods/s':>10s} {'RT factor':>9s} {'target':>7s}"
+    print(f"{'case':52s} {'periods/s':>10s} {'RT factor':>9s} {'target':>7s} {'trials/P':>8s}"
           + "".join(f" {'base' + str(j + 1) + ' p/s':>11s} {'ratio':>6s} {'max rel. diff':>13s}"
                     for j in range(len(a.base))))
     for i in chosen:
@@ -122,13 +128,16 @@ def main():
         n = max(int(a.periods * frac), 10)
         best = {k: float("inf") for k in procs}
         disp = {}
+        trials = 0.0
         for _ in range(a.repeat):
             for k, proc in procs.items():
                 out = proc.ask(i, n)
                 best[k] = min(best[k], out["wall"])
                 disp[k] = out["disp"]
+                if k == "this":
+                    trials = out["trials"]
         rate = n / best["this"]
-        line = f"{label:52s} {rate:10.0f} {rate / REAL_TIME:9.3f} {'' if target is None else target:>7}"
+        line = f"{label:52s} {rate:10.0f} {rate / REAL_TIME:9.3f} {'' if target is None else target:>7} {trials:8.1f}"
         for k in procs:
             if k != "this":
                 rb = n / best[k]
