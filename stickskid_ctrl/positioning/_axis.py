@@ -125,12 +125,15 @@ class _Axis:
         s_floor = self.steps.step(floor, sgn)
         if abs(D) >= s_floor:
             n, A = self._landing(abs(D), s_floor, s_max, sgn)
-            # long runs in one chunk; the last three periods one by one, re-planned; the first chunk
-            # of a move at most FIRST_CHUNK periods, so the plant's own step is learnt before a long run
-            chunk = n - 3 if n > 4 else 1
+            if n <= 4:
+                return 1, A, sgn  # the last periods one by one, re-planned
+            # long runs in one chunk at the full amplitude, where the plant's step is learnt (the step
+            # curve's shape between amplitudes is the model's, and a plant's may differ by a fifth); the
+            # first chunk of a move at most FIRST_CHUNK periods, so the step is learnt before a long run
+            chunk = n - 3
             if not self._step_learnt():
                 chunk = min(chunk, FIRST_CHUNK)
-            return chunk, A, sgn
+            return chunk, ctl.amplitude, sgn
         if abs(abs(D) - s_floor) <= enter:
             return 1, floor, sgn
         # a step back, sized so that two steps at the floor land: 2 s_floor - |D| (> s_floor)

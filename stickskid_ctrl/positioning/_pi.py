@@ -49,8 +49,9 @@ def pi_tick(U, e, e_prev, gain, dc_gain, kp, ki, dt, slew, lo, hi, tol, s, sat, 
     sat, settle : int
         Updated counts.
     verdict : int
-        ``NONE``, ``TO_EXIT`` (three ticks pushing at a bound: the target is
-        beyond the window) or ``TO_HOLD`` (two ticks inside a quarter tolerance
+        ``NONE``, ``TO_EXIT`` (three ticks pushing at a bound with the error
+        outside the hold band, by two standard deviations or with a standard
+        deviation within the band: the target is beyond the window) or ``TO_HOLD`` (two ticks inside a quarter tolerance
         with a certain estimate).
     """
     k = dc_gain / gain if gain * dc_gain > 0 else 1.0
@@ -59,7 +60,10 @@ def pi_tick(U, e, e_prev, gain, dc_gain, kp, ki, dt, slew, lo, hi, tol, s, sat, 
     du = min(max(du, -lim), lim)
     u = min(max(U + du, lo), hi)
     push = (u >= hi and e * dc_gain > 0) or (u <= lo and e * dc_gain < 0)
-    sat = sat + 1 if (push and abs(e) > HOLD_BAND * tol + 2 * s) else 0
+    # outside the hold band, pushing at a bound: surely (by two standard deviations), or as surely as a
+    # hold is (the estimate's standard deviation within the band; the band's edge is then within 1 sd)
+    out = abs(e) > HOLD_BAND * tol and (abs(e) > HOLD_BAND * tol + 2 * s or s <= HOLD_BAND * tol)
+    sat = sat + 1 if (push and out) else 0
     verdict = NONE
     if sat >= 3:
         verdict = TO_EXIT

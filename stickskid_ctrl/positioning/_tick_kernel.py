@@ -32,7 +32,7 @@ from ..sim._events import first_nonfinite
 from ..sim._output import NROWS, ROW_POS, ROW_U, sample_grid, store
 from ..sim._stick import state_at, stick_samples, stick_segment
 from ._kalman import _fine_span
-from ._pi import HOLD_BAND, NONE, pi_tick
+from ._pi import HOLD_BAND, NONE, pi_tick  # compiled in: numba's cache sees no change to _pi.py, edit both
 from .drive_log import _interp
 
 _N, _MUS = PACK_INDEX["N"], PACK_INDEX["mu_s"]

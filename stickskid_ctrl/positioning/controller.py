@@ -9,14 +9,17 @@ sawtooth steps (coarse), then holds the hemisphere in stick and moves the
 voltage alone (fine) and finally holds:
 
 * **coarse**: from the estimated distance D and the learnt step per volt
-  kappa, n = ceil(abs(D) / (kappa a(A_max))) periods at the amplitude A
-  with a(A) = abs(D) / (n kappa), so that they land on the target (a(A): the
-  model's step curve of :func:`stickskid_ctrl.analysis.reach.reachability`
-  over its step per volt, A itself for a plain plant) (voltage-proportional
-  control, Rakotondrabe): the amplitude falls with the remaining distance,
-  the frequency stays at its maximum (the settling budget counts steps at
-  full frequency). Long runs are sent as one chunk, the last three periods
-  one by one, re-planned with what the observer learnt; when no n lands
+  kappa, n = ceil(abs(D) / (kappa a(A_max))) periods; the last three one by
+  one at the amplitude A with a(A) = abs(D) / (n kappa), so that they land
+  on the target (a(A): the model's step curve of
+  :func:`stickskid_ctrl.analysis.reach.reachability` over its step per volt,
+  A itself for a plain plant) (voltage-proportional control, Rakotondrabe),
+  re-planned with what the observer learnt; the frequency stays at its
+  maximum (the settling budget counts steps at full frequency). The periods
+  before them go as one chunk at the full amplitude, where the plant's step
+  is learnt (the model's curve is measured every 15 % of the amplitude, and
+  a plant's step may jump by a fifth between those amplitudes, elsewhere
+  than the model's). When no n lands
   exactly, the nearer of n - 1 full steps and n at the floor. Chunks stay
   at most ``FIRST_CHUNK`` periods until the learnt full step has settled
   (moved under 5 % over a chunk). The steps planned are the observer's
@@ -43,8 +46,10 @@ voltage alone (fine) and finally holds:
   a ramp between control instants, slower than the stick limit
   (:func:`stickskid_ctrl.analysis.limits.stick_limit_slope`). Entered from U = 0
   with the PI's memory set to the present error: bumpless. When the voltage
-  sits at a bound while the error pushes past it, the residual is outside
-  the fine window: the voltage ramps back to 0 and coarse mode resumes.
+  sits at a bound while the error pushes past it and lies outside the hold
+  band (by two standard deviations, or with a standard deviation within
+  the band, as certain as a hold), the residual is outside the fine window:
+  the voltage ramps back to 0 and coarse mode resumes.
 * **hold**: U frozen once the error is small and the estimate certain;
   back to fine when the estimate leaves a wider band (hysteresis).
 

@@ -183,13 +183,17 @@ def test_coarse_plan_is_proportional_to_the_remaining_distance(ctl):
     ax = ctl.start((10e-6, 0.0)).axes["linear"]
     ax.obs = _StubObserver(0.0, 1e-9)
     n, A, sgn = ax.next_chunk(0.0)
-    # 10 um at 37.5 nm a period: 267 periods at 149.8 V; the first chunk of a move is at most
-    # FIRST_CHUNK periods (the plant's step learnt first), then 264 at once, then three single ones
-    assert (n, sgn) == (FIRST_CHUNK, 1) and A == pytest.approx(10e-6 / (267 * 2.5e-10), rel=1e-12)
+    # 10 um at 37.5 nm a period: 267 periods; the first chunk of a move is at most FIRST_CHUNK periods
+    # (the plant's step learnt first), then 264 at once, both at the full amplitude (where the step is
+    # learnt: between the amplitudes of the model's step curve a plant's step may differ by a fifth),
+    # then three single ones at the amplitude that lands
+    assert (n, A, sgn) == (FIRST_CHUNK, 150.0, 1)
     ax.steps_commanded = n
     ax.obs.kind = "coarse"  # between chunks the estimate is the coarse filter's
     n, A, sgn = ax.next_chunk(0.0)
-    assert (n, sgn) == (264, 1) and A == pytest.approx(10e-6 / (267 * 2.5e-10), rel=1e-12)
+    assert (n, A, sgn) == (264, 150.0, 1)
+    ax.obs.x = 10e-6 - 100e-9  # 100 nm, three periods to go: the first at 100 / 3 / 0.25 = 133 V
+    assert ax.next_chunk(0.0) == (1, pytest.approx(100.0 / 3 / 0.25), 1)
     ax.obs.x = 10e-6 - 30e-9  # 30 nm to go: one period at 30 / 0.25 = 120 V
     assert ax.next_chunk(0.0) == (1, pytest.approx(120.0), 1)
     ax.obs.x = 10e-6 + 4e-9  # inside the fine window (+-6 nm) but past its inner half: one floor step back
@@ -275,6 +279,31 @@ def test_fine_saturation_hands_back_to_coarse_and_hold_has_hysteresis(ctl):
     ax.obs.x = 0.3e-9 - ax.obs.fine_gain * ax.U
     ax.hold_check(1e-3)
     assert ax.state == SupervisorState.FINE
+
+
+@pytest.mark.parametrize("short, std, exits", [
+    (0.35, 0.10, True),  # certain as a hold is (std within the band): the target is beyond the window
+    (0.35, 0.20, True),
+    (0.35, 0.30, False),  # 0.35 tol with std 0.3 tol: the band is a third of a std away, wait
+    (0.95, 0.30, True),  # beyond the band by more than two std
+    (0.20, 0.05, False),  # inside the band: held, not exited
+])
+def test_a_voltage_at_its_bound_exits_once_the_error_is_surely_outside_the_hold_band(ctl, short, std, exits):
+    # the voltage can reach 6 nm; the target lies `short` tolerances beyond it. A hold needs the error
+    # within a quarter tolerance and a std within it too; pushing at a bound the loop leaves for a
+    # coarse step as surely: out of the band by two std, or out of it with a std within the band
+    # (the std's floor, the sensor's noise averaged against the drift, is 0.1 tol: exiting only past
+    # two std left errors of 0.25-0.45 tol at the bound for ever)
+    ax = ctl.start((0.0, 0.0)).axes["linear"]
+    reach = 150.0 * 4e-11
+    ax.obs = _StubObserver(-(reach + short * 1e-9), std * 1e-9, g=4e-11)
+    ax.set_state(0.0, SupervisorState.FINE)
+    for k in range(400):
+        ax.U = ax.fine_tick(k * 1e-4, 1e-4)
+        if ax.state != SupervisorState.FINE:
+            break
+    assert ax.state == (SupervisorState.EXIT if exits else
+                        SupervisorState.HOLD if short <= 0.25 else SupervisorState.FINE)
 
 
 # --------------------------------------------------------- assert helper

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from stickskid_ctrl import Parameters, Sawtooth
+from stickskid_ctrl.analysis.reach import reachability
 from stickskid_ctrl.positioning.closed_loop import assert_reaches, run_closed_loop
 from stickskid_ctrl.positioning.controller import PositioningController
 from stickskid_ctrl.positioning._step_learning import StepLearner
@@ -115,3 +116,21 @@ def test_steps_near_the_threshold_are_not_trusted_beyond_the_threshold_uncertain
     r = run_closed_loop(dataclasses.replace(P, **{**draw, **copy}), ctl, target=target,
                         sensor=dataclasses.replace(ctl.sensor, seed=seed))
     assert_reaches(r, max_settling_time="budget")
+
+
+def test_long_runs_go_at_the_full_amplitude_where_the_step_is_learnt():
+    # a wide-box plant whose step jumps by a fifth between the amplitudes at which its model's step curve
+    # is measured (127.5 and 150 V; the copy's jumps sit elsewhere than the draw's): 16 periods at 141 V,
+    # then a run of 151 at 147 V on the step learnt at 141 V, overshot the linear target by 1.2 um (94
+    # periods of the 133 the move needs) and it settled at 1.02 x its budget. The long runs go at the
+    # full amplitude, where the first chunk learns the step: the periods commanded are the move's own
+    # (133 at the plant's full step) plus a few single landing ones, and it settles inside the budget
+    draw = dict(q31=0.7272, a1=8.789e-14, b1=5.194e-08, a2=2.596e-13, b2=7.276e-08, N=0.04877, sigma1=2.206)
+    ctl = PositioningController(dataclasses.replace(P, **draw))
+    plant = dataclasses.replace(P, **{**draw, "q33": 1.036, "N": 0.05544, "mu_c": 0.226, "mu_s": 0.2825})
+    target = (-5.6025e-6, 0.14598e-3)
+    r = run_closed_loop(plant, ctl, target=target, sensor=dataclasses.replace(ctl.sensor, seed=1721221114))
+    assert_reaches(r, max_settling_time="budget")
+    full = reachability(plant, "linear", u_range=ctl.u_range, drive=ctl.drives["linear"]).full_step
+    needed = math.ceil(abs(target[0]) / full)
+    assert needed <= r.steps_commanded["linear"] <= needed + 6
