@@ -20,7 +20,10 @@ import math
 
 from numba import njit
 
-__all__ = ["stribeck", "bristle_rate", "lugre_force", "steady_state_force", "continuous_bristle"]
+#: (V/v_s)^2 beyond which the Stribeck curve's exponential term is dropped, less abs(mu_s - mu_c)/mu_c.
+_CUT = 39.0
+
+__all__ = ["stribeck", "coulomb_speed", "bristle_rate", "lugre_force", "steady_state_force", "continuous_bristle"]
 
 
 @njit(cache=True, inline="always")
@@ -34,9 +37,18 @@ def stribeck(V, mu_c, mu_s, v_s):
     """
     r = V / v_s
     rr = r * r
-    if mu_c > 0.0 and rr * mu_c > 39.0 * mu_c + abs(mu_s - mu_c):
+    if mu_c > 0.0 and rr * mu_c > _CUT * mu_c + abs(mu_s - mu_c):
         return mu_c
     return mu_c + (mu_s - mu_c) * math.exp(-rr)
+
+
+@njit(cache=True)
+def coulomb_speed(mu_c, mu_s, v_s):
+    """V_c (m/s): above it :func:`stribeck` is mu_c exactly, v_s sqrt(39 + abs(mu_s - mu_c) / mu_c);
+    inf when it never is (mu_c <= 0)."""
+    if not mu_c > 0.0:
+        return math.inf
+    return v_s * math.sqrt(_CUT + abs(mu_s - mu_c) / mu_c)
 
 
 @njit(cache=True, inline="always")

@@ -56,6 +56,7 @@ import math
 
 from numba import njit
 
+from ..model.friction import coulomb_speed as friction_coulomb_speed
 from ..model.plant import PACK_INDEX, SKID, derivs
 from ._output import store
 
@@ -79,17 +80,21 @@ ACCEPTED, EXITED, HANDED_BACK = 0, 1, 2
 
 @njit(cache=True, error_model="numpy")
 def coulomb_speed(p):
-    """V_c (m/s): above it the model's Stribeck curve is mu_c exactly; inf when it never is (mu_c <= 0)."""
-    mu_c = p[_MUC]
-    if not mu_c > 0.0:
-        return math.inf
-    return p[_VS] * math.sqrt(39.0 + abs(p[_MUS] - mu_c) / mu_c)
+    """V_c (m/s) of the packed plant `p`: above it the model's Stribeck curve is mu_c exactly
+    (:func:`~stickskid_ctrl.model.friction.coulomb_speed`); inf when it never is (mu_c <= 0)."""
+    return friction_coulomb_speed(p[_MUC], p[_MUS], p[_VS])
 
 
 @njit(cache=True, error_model="numpy")
 def applies(p):
     """Whether the exponential skid steps apply to the packed plant `p`: dx_C is static (a1 = b1 = 0)."""
     return p[_DXORD] == 0.0 and math.isfinite(coulomb_speed(p))
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _w(a, s, p):
+    # w = 1 - alpha s a, alpha = sigma0 / mu_c (see the module's docstring)
+    return 1.0 - p[_SIG0] / p[_MUC] * s * a
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -161,9 +166,10 @@ def _regime_time(h, D, z1, z2, l1, l2):
     """The longest tau <= h over which D + Re(z1 e^(l1 tau) + z2 e^(l2 tau)) stays >= 0 (0: none).
 
     For a complex pair (l2 = conj(l1), z2 = conj(z1)) the oscillation is 2 abs(z1) e^(sigma tau)
-    cos(omega tau + arg z1), bounded with the amplitude's smallest (where it helps) or largest
-    (where it hurts) value over [0, h]; the phase advances from arg z1 to where the cosine falls
-    under the level that D allows. Real eigenvalues: the whole [0, h] or nothing.
+    cos(omega tau + arg z1), bounded with the amplitude's largest value over [0, h] (D >= 0:
+    the larger the amplitude, the deeper the dip); the phase advances from arg z1 to where the
+    cosine falls under the level that D allows. D < 0 (no steady slide) or real eigenvalues
+    with the bound below zero: nothing.
     """
     if l1.imag == 0.0 or abs(l2 - l1.conjugate()) > 1e-12 * abs(l1):
         amp = (abs(z1) * math.exp(max(l1.real, 0.0) * h) + abs(z2) * math.exp(max(l2.real, 0.0) * h))
@@ -177,8 +183,7 @@ def _regime_time(h, D, z1, z2, l1, l2):
         return h  # above the floor through the whole oscillation
     if D < 0.0:
         return 0.0  # a part of a cycle around no steady slide (the ringing): not worth it
-    a_lo = A * math.exp(min(sig, 0.0) * h)
-    c_min = -D / a_hi if D >= 0.0 else -D / a_lo  # cos(phase) must stay >= c_min
+    c_min = -D / a_hi  # cos(phase) must stay >= c_min (D >= 0 here: the largest amplitude hurts)
     if c_min >= 1.0:
         return 0.0
     th_c = math.acos(c_min)
@@ -231,7 +236,7 @@ def coulomb_step(t, h, t_stop, y, s, ts, u0, r, p, rtol, atol, vc, t_out, io, co
     """
     rs = p[_RS]
     phi, w, an = y[0], y[1], y[4]
-    wn = 1.0 - p[_SIG0] / p[_MUC] * s * an
+    wn = _w(an, s, p)
     nf = 0
     F0 = K[0, 1]
     U = u0 + r * (t - ts)
@@ -267,7 +272,7 @@ def coulomb_step(t, h, t_stop, y, s, ts, u0, r, p, rtol, atol, vc, t_out, io, co
         new0, new1, est0, est1 = _exprb32(h, phi, w, F0, ft, j21, j22, l1, l2, U, r, wn, s, p, ys, dtmp)
         nf += 1
         a_new = _bristle(new0, phi, wn, s, p)
-        w_new = 1.0 - p[_SIG0] / p[_MUC] * s * a_new
+        w_new = _w(a_new, s, p)
         err = max(abs(est0) / (atol[0] + rtol * max(abs(phi), abs(new0))),
                   abs(est1) / (atol[1] + rtol * max(abs(w), abs(new1))),
                   rs * abs(w_new) * abs(est0) / (atol[4] + rtol * max(abs(an), abs(a_new))))
