@@ -42,6 +42,9 @@ CASES = [
     ("paper set, linear, skid_solver='rk'", "paper", "linear", {"skid_solver": "rk"}, 0.2, None),
     ("dynamic set, linear, stick_solver='rk'", "dynamic", "linear", {"stick_solver": "rk"}, 0.1, None),
     ("dynamic set, 100 us spans continued (control loop)", "dynamic", "linear", {"span": 1e-4}, 0.1, None),
+    ("dynamic set, one sample a period, every skid integrated", "dynamic", "linear",
+     {"sample_time": "period", "reuse_skids": False}, 1.0, None),
+    ("dynamic set, default output, every skid integrated", "dynamic", "linear", {"reuse_skids": False}, 1.0, None),
 ]
 
 

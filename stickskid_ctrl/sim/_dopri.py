@@ -77,6 +77,17 @@ def _py_stage_voltages(t, h, Us):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def segment(kt, ku, k, t):
+    """Index of the drive segment holding t (from k on), its start, start voltage and slope."""
+    nk = kt.shape[0]
+    while k < nk - 2 and kt[k + 1] <= t:
+        k += 1
+    dt = kt[k + 1] - kt[k]
+    r = (ku[k + 1] - ku[k]) / dt if dt > 0 else 0.0
+    return k, kt[k], ku[k], r
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def stage_voltages(t, h, py, ts, u0, r, Us):
     """Us[s] = U (V) at the stage time t + C[s] h of a step, s = 1..6."""
     if py:
@@ -91,6 +102,39 @@ def rhs_row(t, y, phase, p, py, ts, u0, r, K, row):
     """K[row] = f(t, y) in `phase`; returns T (N)."""
     T, _, _ = derivs(y, drive_at(t, py, ts, u0, r), phase, p, K, row)
     return T
+
+
+@njit(cache=True, error_model="numpy")
+def initial_step(t, y, phase, p, py, ts, u0, r, rtol, atol, K, ys):
+    """A first step (s) from (t, y), K[0] = f(t, y): Hairer, Norsett and Wanner's rule, as scipy's RK45 starts.
+
+    h0 = 0.01 |y| / |f| and h1 = (0.01 / max(|f|, |f'|))^(1/5) in the error-scaled RMS norm (the
+    rate's change |f'| from an Euler step of h0), the step min(100 h0, h1). A skid starts from it,
+    so that its steps are those of its onset's state alone (not of the step the last skid ended on).
+    Uses K[1] and ys as scratch.
+    """
+    n = y.shape[0]
+    d0 = 0.0
+    d1 = 0.0
+    for i in range(n):
+        sc = atol[i] + rtol * abs(y[i])
+        d0 += (y[i] / sc) ** 2
+        d1 += (K[0, i] / sc) ** 2
+    d0 = math.sqrt(d0 / n)
+    d1 = math.sqrt(d1 / n)
+    h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
+    for i in range(n):
+        ys[i] = y[i] + h0 * K[0, i]
+    rhs_row(t + h0, ys, phase, p, py, ts, u0, r, K, 1)
+    d2 = 0.0
+    for i in range(n):
+        d2 += ((K[1, i] - K[0, i]) / (atol[i] + rtol * abs(y[i]))) ** 2
+    d2 = math.sqrt(d2 / n) / h0
+    if d1 <= 1e-15 and d2 <= 1e-15:
+        h1 = max(1e-6, 1e-3 * h0)
+    else:
+        h1 = (0.01 / max(d1, d2)) ** 0.2
+    return min(100.0 * h0, h1)
 
 
 # The tableau's entries as scalars, so that each stage is one fused expression (the zero

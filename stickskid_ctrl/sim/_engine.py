@@ -15,7 +15,10 @@ with these additions:
   (``_output``);
 * in stick, when the caller supplies the modal form of the stick phase
   linearised about phi = 0, each drive segment is propagated exactly
-  (``_stick``).
+  (``_stick``);
+* a skid that starts as one integrated earlier in the run (the same state
+  and drive ahead, within a fraction of the error scale) is copied from its
+  recording instead of integrated again (``_memo``).
 
 A non-finite value (state, derivative or drive) ends the run with status
 :data:`NONFINITE` and the state and time where it appeared. The kernels are
@@ -31,8 +34,9 @@ from numba import njit
 
 from ..model.plant import NPACK, NSTATE, PACK_INDEX, STICK
 from . import _dopri
-from ._dopri import dense_state, drive_at, error_ratio, rhs_row, rk_step, stage_voltages
-from ._events import apply_switch, event_value, first_nonfinite, locate_in_step, step_to_root
+from ._dopri import dense_state, drive_at, error_ratio, initial_step, rhs_row, rk_step, segment, stage_voltages
+from . import _memo
+from ._events import ONSET, RESTICK, apply_switch, event_value, first_nonfinite, locate_in_step, step_to_root
 from ._output import NROWS, grow, store
 from ._stick import state_at, stick_samples, stick_segment
 from ._stiff import ACCEPTED, ENTRY, HANDED_BACK, coulomb_speed, coulomb_step
@@ -44,8 +48,8 @@ _STICK = int(STICK)  # a plain integer inside the kernel
 OK, MAX_EVENTS, MAX_STEPS, STEP_TOO_SMALL, NONFINITE = 0, 1, 2, 3, 4
 # entries of the stats vector
 (S_NFEV, S_NACCEPT, S_NREJECT, S_NROOT, S_NEVENTS, S_STATUS, S_NSAMPLES, S_NLIN, S_BAD_STATE, S_BAD_T0,
- S_BAD_T1) = range(11)
-NSTATS = 11
+ S_BAD_T1, S_NREUSED) = range(12)
+NSTATS = 12
 #: Consecutive non-finite trial steps (each a fifth of the last) before a run gives up.
 MAX_NONFINITE_TRIES = 8
 
@@ -63,6 +67,7 @@ class Problem(NamedTuple):
     max_events: int
     max_steps: int
     coulomb: bool = False  #: exponential steps in the skid's Coulomb regime (``_stiff``; a static dx_C only)
+    reuse: bool = False  #: a skid like one recorded earlier in the run is copied (``_memo``; not with py)
 
 
 class Modal(NamedTuple):
@@ -104,17 +109,6 @@ NO_MODAL = Modal(False, np.ones(1, dtype=np.complex128), np.ones((1, 1), dtype=n
                  np.ones((3, 1), dtype=np.complex128), np.zeros(3), np.zeros(1, dtype=np.int64), 1.0, np.ones(1))
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def _segment(kt, ku, k, t):
-    """Index of the drive segment holding t (from k on), its start, start voltage and slope."""
-    nk = kt.shape[0]
-    while k < nk - 2 and kt[k + 1] <= t:
-        k += 1
-    dt = kt[k + 1] - kt[k]
-    r = (ku[k + 1] - ku[k]) / dt if dt > 0 else 0.0
-    return k, kt[k], ku[k], r
-
-
 @njit(cache=True, error_model="numpy")
 def _first_bad(K, ynew):
     # the state whose rate (stage by stage) or whose new value first went non-finite
@@ -126,12 +120,14 @@ def _first_bad(K, ynew):
 
 
 @njit(cache=True, error_model="numpy")
-def integrate(pb, md, st, smp):  # noqa: C901 - the hybrid loop: one piece, its branches documented inline
+def integrate(pb, md, st, smp, mm):  # noqa: C901 - the hybrid loop: one piece, its branches documented inline
     """Integrate the hybrid plant from st.t to pb.kt[-1].
 
-    Returns ((t, y, phase, offset, h, s_ref) at the end, event times and T
-    before / after (3, n), event kinds (n,), stats (see S_*)). Samples are
-    written into smp at the times smp.t (sorted, within the run).
+    Returns ((t, y, phase, offset, h, s_ref, recorded skids) at the end,
+    event times and T before / after (3, n), event kinds (n,), stats (see
+    S_*)). Samples are written into smp at the times smp.t (sorted, within
+    the run). `mm` is the run's :class:`_memo.Log` of recorded skids (its
+    arrays are copied before the first recording, never written).
     """
     n = NSTATE
     p, kt, ku, py, rtol, atol = pb.p, pb.kt, pb.ku, pb.py, pb.rtol, pb.atol
@@ -157,6 +153,16 @@ def integrate(pb, md, st, smp):  # noqa: C901 - the hybrid loop: one piece, its 
     E = np.zeros(na, dtype=np.complex128)
     cnt = np.zeros(1)
     stats = np.zeros(NSTATS)
+    # skids recorded (slot rec, from the onset at t_on in segment k_on, offset off_on) and reused
+    reuse = pb.reuse and not py
+    hd, kn, stp, evs = mm.hd, mm.kn, mm.stp, mm.evs
+    owned = False
+    uscale = 0.0  # the drive's largest magnitude (V), the scale of the knots' voltages in a recording's key
+    for j in range(ku.shape[0]):
+        uscale = max(uscale, abs(ku[j]))
+    rec, t_on, k_on, off_on = -1, 0.0, 0, 0.0
+    yrec = np.zeros(n)
+    Kd = np.zeros((7, n))
     cap = max(1, min(pb.max_events, 16 + 2 * kt.shape[0]))
     ev_f = np.empty((3, cap))
     ev_k = np.empty(cap, dtype=np.int64)
@@ -165,7 +171,7 @@ def integrate(pb, md, st, smp):  # noqa: C901 - the hybrid loop: one piece, its 
     vc = coulomb_speed(p) if pb.coulomb and not py else math.inf  # _stiff's regime: abs(V) >= vc
     nev_seen, armed, miss, wait, h_c = 0, True, 0, 0, st.h
     t = st.t
-    k, ts, u0, r = _segment(kt, ku, 0, t)
+    k, ts, u0, r = segment(kt, ku, 0, t)
     status = OK
     bad = first_nonfinite(y)
     if bad >= 0:
@@ -186,7 +192,7 @@ def integrate(pb, md, st, smp):  # noqa: C901 - the hybrid loop: one piece, its 
             status = MAX_STEPS
             break
         if kt[k + 1] <= t:
-            k, ts, u0, r = _segment(kt, ku, k, t)
+            k, ts, u0, r = segment(kt, ku, k, t)
         t_stop = kt[k + 1]
         if phase != _STICK and vc < math.inf:
             # the skid in the Coulomb regime: exponential steps (_stiff) while abs(V) >= vc, a stretch
@@ -209,6 +215,8 @@ def integrate(pb, md, st, smp):  # noqa: C901 - the hybrid loop: one piece, its 
                 naccept += na_
                 nreject += nr_
                 if out != HANDED_BACK:
+                    if rec >= 0:
+                        hd[rec, _memo.H_COUL] = 1.0  # its samples are not recorded
                     t = t_new
                     T_cur = T_new
                     miss = 0
@@ -289,6 +297,14 @@ def integrate(pb, md, st, smp):  # noqa: C901 - the hybrid loop: one piece, its 
                 store(io, yint, drive_at(t_out[io], py, ts, u0, r), phase, offset, p, cols, phases, dtmp)
                 nfev += 1
                 io += 1
+            if rec >= 0:
+                rm = _memo.room(stp, hd, rec)
+                if rm > 0:
+                    stp, evs = _memo.grow_log(stp, evs)
+                if rm < 0:
+                    rec = -1  # too long a skid to record: the slot stays empty
+                else:
+                    _memo.add_step(stp, hd, rec, t - t_on, h, t_new - t_on, y, K)
             t = t_new
             for i in range(n):
                 y[i] = ynew[i]
@@ -312,6 +328,42 @@ def integrate(pb, md, st, smp):  # noqa: C901 - the hybrid loop: one piece, its 
             ev_f[2, nev] = T_cur
             ev_k[nev] = kind
             nev += 1
+            if kind == ONSET:  # the skid's first step from its onset's state alone
+                h_prop = initial_step(t, y, phase, p, py, ts, u0, r, rtol, atol, K, ys)
+                nfev += 1
+            if rec >= 0:
+                rm = _memo.room(stp, hd, rec)
+                if rm > 0:
+                    stp, evs = _memo.grow_log(stp, evs)
+                if rm < 0:
+                    rec = -1
+                else:
+                    _memo.add_event(evs, hd, rec, t - t_on, T_end, T_cur, kind)
+                    if kind == RESTICK:
+                        _memo.finish(hd, kn, rec, t - t_on, y, phase, offset - off_on, s_ref, T_cur, h_prop, K[0],
+                                     kt, ku, k_on, t_on)
+                        rec = -1
+            if reuse and kind == ONSET:
+                U_on = u0 + r * (t - ts)
+                sl = _memo.find(hd, kn, t, y, s_ref, U_on, r, kt, ku, k, rtol, atol, uscale)
+                if (sl >= 0 and t + hd[sl, _memo.H_DUR] < t_end and nev + hd[sl, _memo.H_NEV] <= pb.max_events
+                        and not (hd[sl, _memo.H_COUL] != 0.0 and _memo.samples_inside(hd, sl, t, t_out, io))):
+                    # the skid recorded from this onset, shifted to t and the offset here
+                    io0 = io
+                    io = _memo.replay_samples(stp, hd, sl, t, io, t_out, kt, ku, k, offset, p, cols, phases, dtmp,
+                                              q, yrec, yint, Kd)
+                    nfev += io - io0
+                    ev_f, ev_k, nev = _memo.replay_events(evs, hd, sl, t, ev_f, ev_k, nev, pb.max_events)
+                    cap = ev_k.shape[0]
+                    t, phase, offset, s_ref, T_cur, h_prop = _memo.replay_end(hd, sl, t, offset, y, K)
+                    stats[S_NREUSED] += 1
+                else:
+                    if not owned:
+                        hd, kn, stp, evs = hd.copy(), kn.copy(), stp.copy(), evs.copy()
+                        owned = True
+                    rec = sl if sl >= 0 else _memo.oldest(hd)
+                    _memo.start(hd, rec, y, s_ref, h_prop, U_on, r)
+                    t_on, k_on, off_on = t, k, offset
     stats[S_NFEV] = nfev
     stats[S_NACCEPT] = naccept
     stats[S_NREJECT] = nreject
@@ -320,7 +372,7 @@ def integrate(pb, md, st, smp):  # noqa: C901 - the hybrid loop: one piece, its 
     stats[S_STATUS] = status
     stats[S_NSAMPLES] = io
     stats[S_NLIN] = cnt[0]
-    return (t, y, phase, offset, h_prop, s_ref), ev_f[:, :nev], ev_k[:nev], stats
+    return (t, y, phase, offset, h_prop, s_ref, _memo.Log(hd, kn, stp, evs)), ev_f[:, :nev], ev_k[:nev], stats
 
 
 def _check(name, a, shape, dtype):
@@ -357,12 +409,12 @@ def _check_modal(md):
     _CHECKED_MODALS[id(md)] = md
 
 
-def run(pb, md, st, smp, drive=None):
+def run(pb, md, st, smp, drive=None, mm=_memo.EMPTY):
     """Check every array the kernel reads against the sizes it assumes, then call :func:`integrate`.
 
     `drive` is the Python callable when ``pb.py`` (pushed on this thread's
     drive stack for the call, so runs in other threads and nested runs keep
-    their own).
+    their own); `mm` the recorded skids the run starts with.
     """
     nk = pb.kt.shape[0] if isinstance(pb.kt, np.ndarray) else 0
     _check("p", pb.p, (NPACK,), np.float64)
@@ -382,19 +434,25 @@ def run(pb, md, st, smp, drive=None):
     if st.phase not in (0, 1):
         raise ValueError(f"kernel argument `phase` must be 0 (stick) or 1 (skid), got {st.phase!r}")
     # the scalars as the types the kernel was compiled for (no second compilation)
-    pb = pb._replace(py=bool(pb.py), rtol=float(pb.rtol), max_step=float(pb.max_step),
+    pb = pb._replace(py=bool(pb.py), coulomb=bool(pb.coulomb), reuse=bool(pb.reuse), rtol=float(pb.rtol),
+                     max_step=float(pb.max_step),
                      max_events=int(pb.max_events), max_steps=int(pb.max_steps))
     st = st._replace(t=float(st.t), phase=int(st.phase), offset=float(st.offset), h=float(st.h),
                      s_ref=float(st.s_ref))
+    _check("memo headers", mm.hd, (_memo.NSLOT, _memo.NHEAD), np.float64)
+    _check("memo knots", mm.kn, (_memo.NSLOT, _memo.NKNOT, 2), np.float64)
+    cap = mm.stp.shape[1] if isinstance(mm.stp, np.ndarray) and mm.stp.ndim == 3 else -1
+    _check("memo steps", mm.stp, (_memo.NSLOT, cap, _memo.NSTEPCOL), np.float64)
+    _check("memo events", mm.evs, (_memo.NSLOT, cap, 4), np.float64)
     if pb.py != (drive is not None):
         raise ValueError("a Python drive is passed exactly when `py` is set")
     if not pb.py:
-        return integrate(pb, md, st, smp)
+        return integrate(pb, md, st, smp, mm)
     stack = getattr(_dopri.DRIVES, "stack", None)
     if stack is None:
         stack = _dopri.DRIVES.stack = []
     stack.append(drive)
     try:
-        return integrate(pb, md, st, smp)
+        return integrate(pb, md, st, smp, mm)
     finally:
         stack.pop()

@@ -13,7 +13,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..model.plant import STATE_NAMES, Phase
-from . import _engine, _output, _setup, _stiff
+from . import _engine, _memo, _output, _setup, _stiff
 from .result import PlantState
 
 
@@ -42,6 +42,8 @@ class Run(NamedTuple):
     st: _engine.Start
     smp: _engine.Samples
     bounds: np.ndarray
+    signature: tuple  #: what recorded skids depend on: packed parameters, tolerances, solvers
+    memo: _memo.Log  #: the recorded skids the run starts with (the initial state's, if of this signature)
 
 
 def plant(params, mode, drive, u_ref, options):
@@ -56,10 +58,11 @@ def plant(params, mode, drive, u_ref, options):
     return p, lin, default_atol(params, float(u_ref), float(rtol)) if atol is None else atol, py
 
 
-def prepare(plant, drive, initial, t_end, sample_time, options, max_samples, skid_solver="auto"):
+def prepare(plant, drive, initial, t_end, sample_time, options, max_samples, skid_solver="auto", reuse_skids=True):
     """The kernel's arguments for a checked run from `initial` to `t_end` (sample_time None: period ends only).
 
-    `plant` is :func:`plant`'s for this drive and `options`; `skid_solver` is simulate's (checked).
+    `plant` is :func:`plant`'s for this drive and `options`; `skid_solver` and `reuse_skids` are simulate's
+    (checked).
     """
     p, lin, atol_v, py = plant
     rtol, _, max_step, max_events, max_steps, _ = options
@@ -83,11 +86,12 @@ def prepare(plant, drive, initial, t_end, sample_time, options, max_samples, ski
     if max_events is None:
         max_events = min(50 * kt.size + 1000, max_samples)
     pb = _engine.Problem(p, kt, ku, py, float(rtol), atol_v, float(max_step), int(max_events), int(max_steps),
-                         skid_solver != "rk" and _stiff.applies(p) and not py)
+                         skid_solver != "rk" and _stiff.applies(p) and not py, bool(reuse_skids) and not py)
     h0 = initial.h if math.isfinite(initial.h) else first_step(t0, t_end)
     st = _engine.Start(float(t0), np.array(initial.y, dtype=np.float64), int(initial.phase), float(initial.offset),
                        float(h0), float(initial.s_ref))
-    return Run(pb, lin, st, smp, bounds)
+    signature = (p.tobytes(), atol_v.tobytes(), pb.rtol, pb.max_step, pb.coulomb, bool(lin.use))
+    return Run(pb, lin, st, smp, bounds, signature, _memo.carried(initial, signature) if pb.reuse else _memo.EMPTY)
 
 
 def first_step(t0, t_end):
@@ -99,8 +103,8 @@ def kernel(run, drive, checked):
     """Run the compiled kernel (`checked`: through its argument checks); its (end, events, kinds, stats)."""
     try:
         if checked:
-            return _engine.run(run.pb, run.lin, run.st, run.smp, drive if run.pb.py else None)
-        return _engine.integrate(run.pb, run.lin, run.st, run.smp)
+            return _engine.run(run.pb, run.lin, run.st, run.smp, drive if run.pb.py else None, run.memo)
+        return _engine.integrate(run.pb, run.lin, run.st, run.smp, run.memo)
     except SystemError as exc:  # Ctrl-C inside the compiled kernel: numba reports it as a SystemError
         cause = exc.__context__
         while cause is not None and not isinstance(cause, KeyboardInterrupt):
@@ -112,7 +116,7 @@ def kernel(run, drive, checked):
 
 def outcome(params, drive, mode, run, end, stats):
     """What every reader of a kernel run needs: (filled samples' times, their rows, end state, success, message)."""
-    t_f, y_f, ph_f, off_f, h_f, s_f = end
+    t_f, y_f, ph_f, off_f, h_f, s_f, skids = end
     status = int(stats[_engine.S_STATUS])
     filled = int(stats[_engine.S_NSAMPLES])
     if status == _engine.OK:
@@ -134,7 +138,7 @@ def outcome(params, drive, mode, run, end, stats):
     t_s = run.smp.t[:filled]
     U_end = float(cols[_output.ROW_U, -1]) if filled and t_s[-1] == t_f else float(drive(float(t_f)))
     final = PlantState(float(t_f), y_f, Phase(int(ph_f)), float(off_f), float(h_f), float(s_f), mode,
-                       params.position_gain(mode), params, U_end)
+                       params.position_gain(mode), params, U_end, (run.signature, skids) if run.pb.reuse else None)
     return t_s, cols, final, status == _engine.OK, message
 
 

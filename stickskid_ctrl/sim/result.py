@@ -63,6 +63,10 @@ class PlantState:
         The drive voltage (V) at `t` in that run; :func:`simulate` refuses a
         drive that starts elsewhere (the layer would see a voltage step).
         NaN: not checked.
+    _skids : tuple or None
+        Private: the recorded skids of the run that ended here (see
+        ``simulate``'s `reuse_skids`), which a run continued from this state
+        reuses as one long run would. None: none.
     """
 
     t: float
@@ -76,6 +80,7 @@ class PlantState:
     gain: float = 0.0
     params: Parameters | None = None
     U: float = math.nan
+    _skids: object = dataclasses.field(default=None, repr=False)
 
     def __post_init__(self):
         y = self.y

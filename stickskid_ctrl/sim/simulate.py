@@ -48,6 +48,7 @@ def simulate(
     max_steps=50_000_000,
     stick_solver="auto",
     skid_solver="auto",
+    reuse_skids=True,
     progress=False,
     output="samples",
     max_samples=_checks.MAX_SAMPLES,
@@ -117,6 +118,20 @@ def simulate(
         (a1 = b1 = 0), mu_c > 0 and a piecewise-linear drive. ``"auto"``
         (default) takes ``"exponential"`` where it applies, else ``"rk"``.
         ``stats["skid_solver"]`` says which ran.
+    reuse_skids : bool
+        True (default): a skid that starts from the state, sliding sign and
+        step proposal of a skid integrated earlier in the same run, with the
+        same drive ahead of it (its voltage, slope and knots), each within
+        1e-3 of the integrator's error scale (atol_i + rtol abs(y_i) per
+        state; the knots' times to rtol / 1000 of the skid's duration and to
+        rounding), is copied from that skid's recording, shifted in time and
+        position, instead of integrated again: the plant's equations do not
+        depend on the position, and under a periodic drive the skids repeat
+        once the layer's ringing has decayed. The copy differs from a fresh
+        integration by that mismatch carried through the skid. Samples
+        inside a copied skid come from the recorded steps' dense output.
+        ``stats["n_reused_skids"]`` counts the copies. False: every skid
+        is integrated. Not with a callable drive.
     progress : bool
         Draw a progress bar on a terminal's stderr (runs are split at period
         boundaries, which changes nothing in the result).
@@ -152,6 +167,8 @@ def simulate(
     max_samples = _checks.check_int("max_samples", max_samples, "positive", lambda v: v > 0)
     t_end, rtol, atol, max_step, max_events, max_steps = _checks.check_options(
         t0, t_end, rtol, atol, max_step, max_events, max_steps, max_samples, output)
+    if not isinstance(reuse_skids, (bool, np.bool_)):
+        raise TypeError(f"`reuse_skids` must be True or False, got {reuse_skids!r}")
     period = getattr(drive, "period", None)
     if sample_time is None:
         sample_time = drive.fall_time / 8 if hasattr(drive, "fall_time") else (t_end - t0) / 2000
@@ -163,7 +180,7 @@ def simulate(
         return _simulate_in_pieces(params, drive, mode, t_end, initial, progress,
                                    dict(rtol=rtol, atol=atol, sample_time=sample_time, max_step=max_step,
                                         max_events=max_events, max_steps=max_steps, stick_solver=stick_solver,
-                                        skid_solver=skid_solver,
+                                        skid_solver=skid_solver, reuse_skids=reuse_skids,
                                         output=output, max_samples=max_samples))
 
     u_ref = getattr(drive, "u_max", None)
@@ -177,7 +194,7 @@ def simulate(
     plant = _run.plant(params, mode, drive, max(u_ref, 1.0), options)
     _check_skid_solver(skid_solver, plant)
     run = _run.prepare(plant, drive, initial, t_end, sample_time if output == "samples" else None, options,
-                       max_samples, skid_solver)
+                       max_samples, skid_solver, bool(reuse_skids))
     wall = time.perf_counter()
     end = _run.kernel(run, drive, checked=True)
     wall = time.perf_counter() - wall
@@ -212,7 +229,7 @@ def _result(params, drive, mode, run, end, wall):
         n_switches=int(np.count_nonzero((kinds == _SWITCHES[0]) | (kinds == _SWITCHES[1]))),  # np.isin: ~30 us
         stats={"nfev": int(stats[_engine.S_NFEV]), "naccept": int(stats[_engine.S_NACCEPT]),
                "nreject": int(stats[_engine.S_NREJECT]), "nroot": int(stats[_engine.S_NROOT]),
-               "n_linear_checks": int(stats[_engine.S_NLIN]),
+               "n_linear_checks": int(stats[_engine.S_NLIN]), "n_reused_skids": int(stats[_engine.S_NREUSED]),
                "stick_solver": "linear" if run.lin.use else "rk",
                "skid_solver": "exponential" if run.pb.coulomb else "rk", "wall_time": wall},
         success=success,

@@ -388,8 +388,9 @@ def test_progress_mode_splits_at_period_boundaries_without_changing_the_result()
 
 def test_progress_keeps_the_stick_solver_asked_for_within_its_work_budget():
     # a long run with progress=True goes in pieces of whole periods; each piece must run the
-    # stick solver asked for (the pieces once dropped the option and ran the linear one)
-    p, t_end, kw = Parameters.dynamic(), 51 * D.period, dict(sample_time=D.period / 4)
+    # stick solver asked for (the pieces once dropped the option and ran the linear one); every skid
+    # integrated (none reused), so that the counts below are the solvers' own work
+    p, t_end, kw = Parameters.dynamic(), 51 * D.period, dict(sample_time=D.period / 4, reuse_skids=False)
     rk = simulate(p, D, "linear", t_end, stick_solver="rk", **kw)
     chunked = simulate(p, D, "linear", t_end, stick_solver="rk", progress=True, **kw)
     lin = simulate(p, D, "linear", t_end, progress=True, **kw)

@@ -1,0 +1,294 @@
+"""Skids reused: a skid that starts as one already integrated in the run is copied, not integrated again.
+
+Private, read by the compiled integrator (``_engine``). The plant's right-hand
+side does not depend on the position of the contact centre (it is carried
+as an offset) nor on the time but through the drive, and a skid's first
+step is chosen from its onset's state alone (``_dopri.initial_step``). So two
+skids that start from the same state (phi, phi_dot, dx_C, dx_C_dot, a) with
+the same sign of sliding and the same drive ahead of them (the same voltage
+and slope at the onset, the same knots at the same times after it) are the
+same skid shifted in time and position. Under a periodic drive the plant
+settles on a periodic orbit (the layer's ringing decays between skids), so
+after a few periods every skid is one already seen.
+
+The kernel keeps :data:`NSLOT` recorded skids (one is recorded from each
+onset that matches none; the oldest is overwritten). A recording holds the
+onset's key, the accepted steps (start, length, end, state and the seven
+stages: the dense output), the events up to and including the re-stick, and
+the state after it. A skid is reused when its key agrees with a
+recording's within :data:`KAPPA` times the integrator's own error scale,
+state by state (atol_i + rtol |y_i|), and the drive's knots agree in time
+within KAPPA rtol of the skid's duration (plus 16 units in the last place
+of the onset's time: the knots of a periodic drive repeat only to rounding)
+and in voltage within KAPPA rtol of the run's largest drive voltage. What
+differs from a fresh integration is then that mismatch carried through the
+skid; against a reference at a tighter tolerance, reused runs are as
+accurate as fresh ones (``tests/sim/test_reuse.py``; with KAPPA = 1 the
+dynamic set's error grows fivefold, which is why the key is this tight).
+Samples inside a reused skid come from the recorded steps' dense output; a
+recording that took an exponential step (``_stiff``, whose samples are not
+kept) is reused only where no sample falls inside it. Plants whose period
+map is not reproducible to KAPPA of the error scale (the paper set: 40
+reversals a skid, whose onsets vary from period to period by about the
+error scale itself) integrate every skid.
+"""
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from ..model.plant import NSTATE, SKID
+from ._dopri import dense_state, drive_at, segment
+from ._output import grow, store
+
+#: Recorded skids kept per run.
+NSLOT = 4
+#: A key's mismatch allowed, as a fraction of the integrator's error scale.
+KAPPA = 1e-3
+#: Drive knots a recorded skid may span (from its onset to its re-stick).
+NKNOT = 16
+#: Largest number of steps (and of events) a recording keeps; a longer skid is integrated each time.
+MAX_REC = 4096
+
+_n = NSTATE
+# header columns of a slot: the key, then the outcome
+(H_VALID, H_NSTEP, H_NEV, H_NKNOT, H_SREF, H_H, H_U, H_R, H_COUL, H_AGE, H_DUR, H_PHASE, H_OFF, H_SREF1, H_T1,
+ H_H1) = range(16)
+H_Y0 = 16  # the onset's state, NSTATE columns
+H_Y1 = H_Y0 + _n  # the state after the re-stick
+H_K1 = H_Y1 + _n  # the rate after the re-stick (the Runge-Kutta stick path's first stage)
+NHEAD = H_K1 + _n
+# columns of a recorded step: start, length, end (relative to the onset), the state, the 7 stages
+C_T, C_H, C_TN, C_Y = 0, 1, 2, 3
+C_K = C_Y + _n
+NSTEPCOL = C_K + 7 * _n
+_EPS = np.finfo(np.float64).eps
+_SKID = int(SKID)
+
+
+class Log(NamedTuple):
+    """A run's recordings: headers (NSLOT, NHEAD), knots (NSLOT, NKNOT, 2), steps and events.
+
+    The kernel never writes into the arrays it is given: it copies them
+    before its first recording (so a state that carries them can be
+    continued twice with the same result) and returns the arrays it ends with.
+    """
+
+    hd: np.ndarray
+    kn: np.ndarray
+    stp: np.ndarray  #: (NSLOT, cap, NSTEPCOL)
+    evs: np.ndarray  #: (NSLOT, cap, 4)
+
+
+def empty():
+    """A Log with no recording (read-only arrays: the kernel copies before writing)."""
+    arrays = (np.zeros((NSLOT, NHEAD)), np.zeros((NSLOT, NKNOT, 2)), np.zeros((NSLOT, 0, NSTEPCOL)),
+              np.zeros((NSLOT, 0, 4)))
+    return Log(*arrays)
+
+
+EMPTY = empty()
+
+
+def carried(state, signature):
+    """The Log a continued run starts with: the one `state` carries if it was recorded with `signature`."""
+    skids = getattr(state, "_skids", None)
+    if skids is not None and skids[0] == signature:
+        return skids[1]
+    return EMPTY
+
+
+@njit(cache=True, error_model="numpy")
+def new_log(cap):
+    """Empty step and event logs for all slots, room for `cap` of each per slot."""
+    return np.empty((NSLOT, cap, NSTEPCOL)), np.empty((NSLOT, cap, 4))
+
+
+@njit(cache=True, error_model="numpy")
+def grow_log(stp, evs):
+    """The logs copied into ones of twice the room (64 steps at first)."""
+    s2, e2 = new_log(max(2 * stp.shape[1], 64))
+    s2[:, :stp.shape[1]] = stp
+    e2[:, :evs.shape[1]] = evs
+    return s2, e2
+
+
+@njit(cache=True, error_model="numpy")
+def _knots_match(kn, s, nk, kt, ku, k, t, dur, rtol, uscale):
+    # knots k+1 ... k+nk of this run at the recorded times after the onset t and voltages
+    if k + nk >= kt.shape[0]:
+        return False
+    ttol = KAPPA * rtol * dur + 16.0 * _EPS * abs(t)
+    for j in range(nk):
+        if abs((kt[k + 1 + j] - t) - kn[s, j, 0]) > ttol:
+            return False
+        if abs(ku[k + 1 + j] - kn[s, j, 1]) > KAPPA * rtol * uscale:
+            return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def find(hd, kn, t, y, s_ref, U, r, kt, ku, k, rtol, atol, uscale):
+    """The slot recorded from an onset like this one at t (state y, drive segment k at U, slope r), or -1.
+
+    `uscale` (V) is the drive's largest magnitude in the run, the scale of its voltages' tolerance.
+    """
+    for s in range(NSLOT):
+        if hd[s, H_VALID] == 0.0 or hd[s, H_SREF] != s_ref:
+            continue
+        ok = True
+        for i in range(_n):
+            ok = ok and abs(y[i] - hd[s, H_Y0 + i]) <= KAPPA * (atol[i] + rtol * abs(y[i]))
+        dur = hd[s, H_DUR]
+        ok = ok and abs(r - hd[s, H_R]) <= KAPPA * rtol * abs(r)
+        ok = ok and abs(U - hd[s, H_U]) <= KAPPA * rtol * uscale + abs(r) * 16.0 * _EPS * abs(t)
+        if ok and _knots_match(kn, s, int(hd[s, H_NKNOT]), kt, ku, k, t, dur, rtol, uscale):
+            return s
+    return -1
+
+
+@njit(cache=True, error_model="numpy")
+def start(hd, s, y, s_ref, h, U, r):
+    """Begin a recording in slot s at an onset (the slot is invalid until :func:`finish`)."""
+    age = 0.0
+    for j in range(NSLOT):
+        age = max(age, hd[j, H_AGE])
+    hd[s, H_VALID] = 0.0
+    hd[s, H_NSTEP] = 0.0
+    hd[s, H_NEV] = 0.0
+    hd[s, H_COUL] = 0.0
+    hd[s, H_AGE] = age + 1.0
+    hd[s, H_SREF] = s_ref
+    hd[s, H_H] = h
+    hd[s, H_U] = U
+    hd[s, H_R] = r
+    for i in range(_n):
+        hd[s, H_Y0 + i] = y[i]
+
+
+@njit(cache=True, error_model="numpy")
+def oldest(hd):
+    """The slot to record into next: an empty one, else the least recently recorded."""
+    best = 0
+    for s in range(NSLOT):
+        if hd[s, H_AGE] < hd[best, H_AGE]:
+            best = s
+    return best
+
+
+@njit(cache=True, error_model="numpy")
+def add_step(stp, hd, s, t_rel, h, tn_rel, y, K):
+    """Record an accepted step (room is the caller's: see :func:`room`)."""
+    m = int(hd[s, H_NSTEP])
+    stp[s, m, C_T] = t_rel
+    stp[s, m, C_H] = h
+    stp[s, m, C_TN] = tn_rel
+    for i in range(_n):
+        stp[s, m, C_Y + i] = y[i]
+        for j in range(7):
+            stp[s, m, C_K + j * _n + i] = K[j, i]
+    hd[s, H_NSTEP] = m + 1
+
+
+@njit(cache=True, error_model="numpy")
+def add_event(evs, hd, s, t_rel, T_before, T_after, kind):
+    """Record an event of the skid."""
+    m = int(hd[s, H_NEV])
+    evs[s, m, 0] = t_rel
+    evs[s, m, 1] = T_before
+    evs[s, m, 2] = T_after
+    evs[s, m, 3] = kind
+    hd[s, H_NEV] = m + 1
+
+
+@njit(cache=True, error_model="numpy")
+def room(stp, hd, s):
+    """0: the slot's logs have room for one more step and event; 1: they must grow; -1: past MAX_REC."""
+    m = max(hd[s, H_NSTEP], hd[s, H_NEV])
+    if m < stp.shape[1]:
+        return 0
+    return 1 if stp.shape[1] < MAX_REC else -1
+
+
+@njit(cache=True, error_model="numpy")
+def finish(hd, kn, s, t_rel, y, phase, off_rel, s_ref, T_after, h, K0, kt, ku, k_on, t_on):
+    """Close the recording at the re-stick (t_on + t_rel): its outcome and the knots it spans."""
+    # the knots after the onset up to the first at or after the re-stick
+    nk = 0
+    t_fin = t_on + t_rel
+    while k_on + 1 + nk < kt.shape[0]:
+        if nk == NKNOT:
+            return  # spans too many knots: left invalid
+        kn[s, nk, 0] = kt[k_on + 1 + nk] - t_on
+        kn[s, nk, 1] = ku[k_on + 1 + nk]
+        nk += 1
+        if kt[k_on + nk] >= t_fin:
+            break
+    if nk == 0 or kt[k_on + nk] < t_fin:
+        return  # the run ends before a knot after the re-stick: the drive ahead is not known
+    hd[s, H_NKNOT] = nk
+    hd[s, H_DUR] = t_rel
+    hd[s, H_PHASE] = phase
+    hd[s, H_OFF] = off_rel
+    hd[s, H_SREF1] = s_ref
+    hd[s, H_T1] = T_after
+    hd[s, H_H1] = h
+    for i in range(_n):
+        hd[s, H_Y1 + i] = y[i]
+        hd[s, H_K1 + i] = K0[i]
+    hd[s, H_VALID] = 1.0 if math.isfinite(t_rel + off_rel + h) else 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def samples_inside(hd, s, t, t_out, io):
+    """Whether a sample falls in the recorded skid's span after the onset at t."""
+    return io < t_out.shape[0] and t_out[io] <= t + hd[s, H_DUR]
+
+
+@njit(cache=True, error_model="numpy")
+def replay_samples(stp, hd, s, t, io, t_out, kt, ku, k, offset, p, cols, phases, dtmp, q, yrec, yint, Kd):
+    """Store the samples in the recorded skid after the onset at t from its steps' dense output; the new io."""
+    t_fin = t + hd[s, H_DUR]
+    m = 0
+    nst = int(hd[s, H_NSTEP])
+    while io < t_out.shape[0] and t_out[io] <= t_fin and m < nst:
+        if t_out[io] > t + stp[s, m, C_TN]:
+            m += 1
+            continue
+        ts = t + stp[s, m, C_T]
+        h = stp[s, m, C_H]
+        for i in range(_n):
+            yrec[i] = stp[s, m, C_Y + i]
+            for j in range(7):
+                Kd[j, i] = stp[s, m, C_K + j * _n + i]
+        dense_state((t_out[io] - ts) / h, yrec, Kd, h, q, yint)
+        k, k0, u0, r = segment(kt, ku, k, t_out[io])
+        store(io, yint, drive_at(t_out[io], False, k0, u0, r), _SKID, offset, p, cols, phases, dtmp)
+        io += 1
+    return io
+
+
+@njit(cache=True, error_model="numpy")
+def replay_events(evs, hd, s, t, ev_f, ev_k, nev, max_events):
+    """Append the recorded skid's events after the onset at t to the run's buffers; (ev_f, ev_k, nev)."""
+    for m in range(int(hd[s, H_NEV])):
+        if nev == ev_k.shape[0]:
+            ev_f, ev_k = grow(ev_f[:, :nev], ev_k[:nev], min(2 * nev, max_events))
+        ev_f[0, nev] = t + evs[s, m, 0]
+        ev_f[1, nev] = evs[s, m, 1]
+        ev_f[2, nev] = evs[s, m, 2]
+        ev_k[nev] = int(evs[s, m, 3])
+        nev += 1
+    return ev_f, ev_k, nev
+
+
+@njit(cache=True, error_model="numpy")
+def replay_end(hd, s, t, offset, y, K):
+    """The state after the recorded skid's re-stick: y and K[0] set; (t, phase, offset, s_ref, T, h)."""
+    for i in range(_n):
+        y[i] = hd[s, H_Y1 + i]
+        K[0, i] = hd[s, H_K1 + i]
+    return (t + hd[s, H_DUR], int(hd[s, H_PHASE]), offset + hd[s, H_OFF], hd[s, H_SREF1], hd[s, H_T1],
+            hd[s, H_H1])

@@ -1,0 +1,93 @@
+"""Skids reused from a run's recordings (``simulate(reuse_skids=True)``, the default).
+
+A reused skid is a recorded one shifted in time and position; these tests
+hold it to what a fresh integration gives, and to a reference at a tolerance
+a thousand times tighter, on the dynamic set and on plants of the wide box
+(a skid that outlasts the lull, two skids per abrupt slope, a ringing layer).
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from stickskid_ctrl import Parameters, PiecewiseLinear, Sawtooth, simulate
+
+D = Sawtooth()
+PERIODS = 30
+
+
+def _pos(r):
+    return r.x if r.mode == "linear" else r.theta
+
+
+@pytest.mark.parametrize("name, mode", [("dynamic", "linear"), ("dynamic", "angular"), ("late", "linear"),
+                                        ("two_skids", "linear"), ("ringing", "angular")])
+def test_reused_skids_are_as_accurate_as_integrated_ones(name, mode, wide_box):
+    p = Parameters.dynamic() if name == "dynamic" else getattr(wide_box, name)
+    fresh = simulate(p, D, mode, PERIODS * D.period, reuse_skids=False)
+    reused = simulate(p, D, mode, PERIODS * D.period)
+    ref = simulate(p, D, mode, PERIODS * D.period, reuse_skids=False, rtol=1e-9)
+    assert fresh.success and reused.success and ref.success
+    # once the layer's ringing has decayed between skids, the skids repeat: most are reused
+    assert reused.stats["n_reused_skids"] >= PERIODS // 2
+    assert fresh.stats["n_reused_skids"] == 0
+    # the same events, each at the same instant to far below a step of the integrator
+    assert np.array_equal(reused.switch_kind, fresh.switch_kind)
+    assert np.max(np.abs(reused.switch_t - fresh.switch_t)) < 1e-10
+    # against the reference, the reused run's error is the integration's own (the onset's state
+    # matches a recording's to 1e-3 of the error scale, so what differs is within the tolerance):
+    # at most 1.5 x the fresh run's and 1e-4 of the largest step (rtol 1e-6, amplified by the skid)
+    step = np.max(np.abs(fresh.period_displacement))
+    err_fresh = np.max(np.abs(_pos(fresh) - _pos(ref))) / step
+    err_reused = np.max(np.abs(_pos(reused) - _pos(ref))) / step
+    assert err_reused <= 1.5 * err_fresh + 1e-9 and err_reused < 1e-4
+    # and every sample, inside the reused skids too (from the recorded steps' dense output)
+    assert np.array_equal(reused.t, fresh.t)
+    assert np.max(np.abs(_pos(reused) - _pos(fresh))) <= 2 * err_fresh * step + 1e-18
+    assert np.array_equal(reused.phase, fresh.phase)
+
+
+def test_a_drive_that_changes_every_period_reuses_nothing_and_changes_nothing():
+    # the amplitude steps by 1 V each period: no skid has the drive ahead of an earlier one
+    p, P = Parameters.dynamic(), D.period
+    n = 12
+    t = [0.0]
+    u = [0.0]
+    for k in range(n):
+        a = 120.0 + k
+        t += [k * P + P - D.fall_time - D.lull, k * P + P - D.lull, (k + 1) * P]
+        u += [a, 0.0, 0.0]
+    drive = PiecewiseLinear(t, u)
+    fresh = simulate(p, drive, "linear", n * P, reuse_skids=False)
+    reused = simulate(p, drive, "linear", n * P)
+    assert reused.stats["n_reused_skids"] == 0 and reused.n_switches >= 2 * (n - 1)
+    assert np.array_equal(reused.x, fresh.x) and np.array_equal(reused.switch_t, fresh.switch_t)
+
+
+def test_a_continued_run_reuses_the_skids_of_the_run_it_continues_and_leaves_them_as_they_were():
+    p = Parameters.dynamic()
+    whole = simulate(p, D, "linear", 40 * D.period, sample_time=1e-6)
+    first = simulate(p, D, "linear", 20 * D.period, sample_time=1e-6)
+    then = simulate(p, D, "linear", 40 * D.period, sample_time=1e-6, initial=first)
+    again = simulate(p, D, "linear", 40 * D.period, sample_time=1e-6, initial=first)
+    # the continuation reuses from its first skid on, as the whole run does, to rounding
+    assert then.stats["n_reused_skids"] == 20
+    assert np.max(np.abs(then.x - whole.x[-then.x.size:])) < 1e-18
+    # continuing the same state twice gives the same run: the state's recordings are not changed
+    assert np.array_equal(then.x, again.x) and np.array_equal(then.switch_t, again.switch_t)
+
+
+def test_recordings_of_one_plant_are_not_reused_on_another():
+    p = Parameters.dynamic()
+    q = dataclasses.replace(p, N=1.01 * p.N)
+    first = simulate(p, D, "linear", 20 * D.period)
+    carried = simulate(q, D, "linear", 30 * D.period, initial=first.final_state.detach())
+    bare = simulate(q, D, "linear", 30 * D.period,
+                    initial=dataclasses.replace(first.final_state.detach(), _skids=None))
+    assert np.array_equal(carried.x, bare.x) and carried.stats["n_reused_skids"] == bare.stats["n_reused_skids"]
+
+
+def test_reuse_skids_must_be_a_bool():
+    with pytest.raises(TypeError, match="`reuse_skids`"):
+        simulate(Parameters.dynamic(), D, "linear", 1e-5, reuse_skids="yes")
