@@ -54,12 +54,14 @@ def pi_tick(U, e, e_prev, gain, dc_gain, kp, ki, dt, slew, lo, hi, tol, s, sat, 
         deviation within the band: the target is beyond the window) or ``TO_HOLD`` (two ticks inside a quarter tolerance
         with a certain estimate).
     """
-    k = dc_gain / gain if gain * dc_gain > 0 else 1.0
+    # the learnt gain's sign too: the push-pull residual is a difference of two near terms, and a
+    # plant within q33 +-10 % of the model may move the other way per volt
+    k = dc_gain / gain if gain != 0 else 1.0
     du = k * (kp * (e - e_prev) + ki * dt * e)
     lim = slew * dt
     du = min(max(du, -lim), lim)
     u = min(max(U + du, lo), hi)
-    push = (u >= hi and e * dc_gain > 0) or (u <= lo and e * dc_gain < 0)
+    push = (u >= hi and e * gain > 0) or (u <= lo and e * gain < 0)
     # outside the hold band, pushing at a bound: surely (by two standard deviations), or as surely as a
     # hold is (the estimate's standard deviation within the band; the band's edge is then within 1 sd)
     out = abs(e) > HOLD_BAND * tol and (abs(e) > HOLD_BAND * tol + 2 * s or s <= HOLD_BAND * tol)

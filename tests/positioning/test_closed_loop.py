@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from stickskid_ctrl import Parameters
+from stickskid_ctrl.analysis.linear import discrete_stick_model
 from stickskid_ctrl.analysis.reach import reachability
 from stickskid_ctrl.analysis.steps import analytic_step_gain
 from stickskid_ctrl.positioning.closed_loop import assert_reaches, perturbed, run_closed_loop
@@ -306,6 +307,33 @@ def test_a_voltage_at_its_bound_exits_once_the_error_is_surely_outside_the_hold_
                         SupervisorState.HOLD if short <= 0.25 else SupervisorState.FINE)
 
 
+def test_fine_mode_follows_a_learnt_gain_of_the_other_sign(ctl):
+    # the push-pull residual rs q33 d33 / ri + q31 d31 is a difference of two near terms: a plant
+    # within q33 +-10 % of its model may move the other way per volt. On a static stick x = x0 + g U
+    # with g = -4e-11 m/V (the model's is positive) and the target 3 nm away, the voltage that lands is
+    # -3 nm / g = -75 V exactly; a PI that kept the model's sign would push to +150 V and exit
+    ax = ctl.start((0.0, 0.0)).axes["linear"]
+    assert ax.design.dc_gain > 0
+    ax.obs = _StubObserver(-3e-9, 0.1e-9, g=-4e-11)
+    ax.set_state(0.0, SupervisorState.FINE)
+    for k in range(400):
+        ax.U = ax.fine_tick(k * 1e-4, 1e-4)
+        if ax.state != SupervisorState.FINE:
+            break
+    assert ax.state == SupervisorState.HOLD
+    # held within a quarter tolerance: |g (U + 75 V)| <= 0.25 nm, i.e. |U + 75 V| <= 6.25 V
+    assert abs(ax.U + 75.0) <= 0.25e-9 / 4e-11
+    # pushing at a bound is judged with the learnt sign too: 10 nm short is beyond the -150 V bound
+    ax.obs = _StubObserver(-10e-9, 0.1e-9, g=-4e-11)
+    ax.U = 0.0
+    ax.set_state(0.0, SupervisorState.FINE)
+    for k in range(400):
+        ax.U = ax.fine_tick(k * 1e-4, 1e-4)
+        if ax.state != SupervisorState.FINE:
+            break
+    assert ax.state == SupervisorState.EXIT and ax.U == pytest.approx(-150.0)
+
+
 # --------------------------------------------------------- assert helper
 def test_assert_reaches_says_what_missed():
     r = SimpleNamespace(final_error=(1.5e-9, -0.2e-6), tolerance=(1e-9, 0.1e-6), success=True, message="",
@@ -357,3 +385,18 @@ def test_reaches_a_target_on_a_plant_whose_skid_outlasts_the_lull(wide_box, late
 def test_controller_refuses_a_plant_that_never_sticks_again(wide_box):
     with pytest.raises(ValueError, match="not steppable in linear mode.*never re-sticks"):
         PositioningController(wide_box.slider)
+
+
+def test_reaches_a_target_on_a_copy_whose_fine_gain_has_the_other_sign(wide_box):
+    # a wide-box plant whose linear push-pull residual nearly cancels; its copy (N +24 %, mu +1.4 %,
+    # q33 -9.5 %: inside the box the loop is specified for) moves the other way per volt in stick
+    model = wide_box.residual
+    plant = dataclasses.replace(model, q33=0.9047, N=0.04358, mu_s=0.2536, mu_c=0.2029)
+    g_model, g_plant = (float(control.dcgain(discrete_stick_model(p, "linear", 1e-4)[0, 0])) for p in (model, plant))
+    assert g_model > 0 > g_plant
+    c = PositioningController(model)
+    r = run_closed_loop(plant, c, target=(-8.3155e-6, -0.6492e-3), sensor=dataclasses.replace(c.sensor, seed=1995590077))
+    assert_reaches(r, max_settling_time="budget")
+    # the fine gain learnt has the plant's sign, within a third of it (the readings at 50 kHz over the
+    # stick travel of 3 nm, 1.5 sensor noises, pin it to about that)
+    assert r.fine_gain["linear"] == pytest.approx(g_plant, rel=0.35)
