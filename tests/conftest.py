@@ -38,8 +38,8 @@ def wide_box():
         # the default fall rings this layer for 26 us; a fall of whole mode periods does not
         ringing=_plant(526939, 0.0439, 241955, 0.0532, e=0.0003961, ri=0.0008161, q31=0.9352, rs=0.0005012,
                        m=1.05e-06, J_C=1.055e-13, J_O=2.214e-10, R=0.01402, N=0.03408, sigma1=1.825),
-        # a linear fine gain (push-pull residual) of 6.1e-12 m/V, a sixth of its two terms' difference
-        # scale: a q33 10 % lower turns it to -9.8e-12 m/V
+        # a linear push-pull residual (rs q33 d33 / ri + q31 d31) that nearly cancels: 6.1e-12 m/V, and
+        # -9.8e-12 m/V with q33 9.5 % lower
         residual=_plant(1102899, 0.09858, 954878, 0.01397, e=0.0007255, ri=0.001464, q31=0.7661, rs=0.0004889,
                         m=9.743e-07, J_C=9.317e-14, J_O=9.146e-11, R=0.009194, N=0.03521, sigma1=70.85),
     )

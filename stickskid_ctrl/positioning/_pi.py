@@ -28,7 +28,9 @@ def pi_tick(U, e, e_prev, gain, dc_gain, kp, ki, dt, slew, lo, hi, tol, s, sat, 
         Error target - estimate now and at the last tick (m or rad).
     gain, dc_gain : float
         Learnt fine gain and the design model's static gain (m/V or rad/V): the
-        gains, designed for `dc_gain`, are scaled by ``dc_gain / gain``.
+        gains, designed for `dc_gain`, are scaled by ``dc_gain / gain``, a
+        negative factor when the two signs differ (the plant moves the other
+        way per volt); which bound the error pushes at is read with `gain`.
     kp, ki : float
         Proportional (V per m or rad) and integral (V per m s or rad s) gains.
     dt : float

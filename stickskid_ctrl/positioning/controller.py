@@ -42,7 +42,10 @@ voltage alone (fine) and finally holds:
   readings after its last skid have arrived: the steps are seen there.
 * **fine**: a PI in velocity form (so no windup: it integrates the applied
   voltage, clamped to ``u_range``) on the observer's estimate, designed on
-  the linear stick model by :func:`design_fine_loop`; the voltage moves as
+  the linear stick model by :func:`design_fine_loop` and scaled to the
+  fine gain the observer learns, its sign included (the push-pull residual
+  is a difference of two near terms: a plant within q33 +-10 % of its model
+  may move the other way per volt); the voltage moves as
   a ramp between control instants, slower than the stick limit
   (:func:`stickskid_ctrl.analysis.limits.stick_limit_slope`). Entered from U = 0
   with the PI's memory set to the present error: bumpless. When the voltage
