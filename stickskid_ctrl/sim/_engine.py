@@ -67,7 +67,7 @@ class Problem(NamedTuple):
     max_events: int
     max_steps: int
     coulomb: bool = False  #: exponential steps in the skid's Coulomb regime (``_stiff``; a static dx_C only)
-    reuse: bool = False  #: a skid like one recorded earlier in the run is copied (``_memo``; not with py)
+    reuse: int = 0  #: 1: a skid like one recorded is copied (``_memo``; not with py); 2: and skids are recorded
 
 
 class Modal(NamedTuple):
@@ -126,8 +126,8 @@ def integrate(pb, md, st, smp, mm):  # noqa: C901 - the hybrid loop: one piece, 
     Returns ((t, y, phase, offset, h, s_ref, recorded skids) at the end,
     event times and T before / after (3, n), event kinds (n,), stats (see
     S_*)). Samples are written into smp at the times smp.t (sorted, within
-    the run). `mm` is the run's :class:`_memo.Log` of recorded skids (its
-    arrays are copied before the first recording, never written).
+    the run). `mm` is the :class:`_memo.Log` of recorded skids the run reads
+    and (``pb.reuse == 2``) records into, in place.
     """
     n = NSTATE
     p, kt, ku, py, rtol, atol = pb.p, pb.kt, pb.ku, pb.py, pb.rtol, pb.atol
@@ -154,9 +154,9 @@ def integrate(pb, md, st, smp, mm):  # noqa: C901 - the hybrid loop: one piece, 
     cnt = np.zeros(1)
     stats = np.zeros(NSTATS)
     # skids recorded (slot rec, from the onset at t_on in segment k_on, offset off_on) and reused
-    reuse = pb.reuse and not py
+    reuse = pb.reuse > 0 and not py
+    record = reuse and pb.reuse == 2 and mm.stp.shape[1] > 0  # mm is this run's own: it may be written
     hd, kn, stp, evs = mm.hd, mm.kn, mm.stp, mm.evs
-    owned = False
     uscale = 0.0  # the drive's largest magnitude (V), the scale of the knots' voltages in a recording's key
     for j in range(ku.shape[0]):
         uscale = max(uscale, abs(ku[j]))
@@ -298,13 +298,10 @@ def integrate(pb, md, st, smp, mm):  # noqa: C901 - the hybrid loop: one piece, 
                 nfev += 1
                 io += 1
             if rec >= 0:
-                rm = _memo.room(stp, hd, rec)
-                if rm > 0:
-                    stp, evs = _memo.grow_log(stp, evs)
-                if rm < 0:
-                    rec = -1  # too long a skid to record: the slot stays empty
-                else:
+                if _memo.room(stp, hd, rec):
                     _memo.add_step(stp, hd, rec, t - t_on, h, t_new - t_on, y, K)
+                else:
+                    rec = -1  # too long a skid to record: the slot stays empty
             t = t_new
             for i in range(n):
                 y[i] = ynew[i]
@@ -328,14 +325,11 @@ def integrate(pb, md, st, smp, mm):  # noqa: C901 - the hybrid loop: one piece, 
             ev_f[2, nev] = T_cur
             ev_k[nev] = kind
             nev += 1
-            if kind == ONSET:  # the skid's first step from its onset's state alone
+            if reuse and kind == ONSET:  # the skid's first step from its onset's state alone
                 h_prop = initial_step(t, y, phase, p, py, ts, u0, r, rtol, atol, K, ys)
                 nfev += 1
             if rec >= 0:
-                rm = _memo.room(stp, hd, rec)
-                if rm > 0:
-                    stp, evs = _memo.grow_log(stp, evs)
-                if rm < 0:
+                if not _memo.room(stp, hd, rec):
                     rec = -1
                 else:
                     _memo.add_event(evs, hd, rec, t - t_on, T_end, T_cur, kind)
@@ -357,10 +351,7 @@ def integrate(pb, md, st, smp, mm):  # noqa: C901 - the hybrid loop: one piece, 
                     cap = ev_k.shape[0]
                     t, phase, offset, s_ref, T_cur, h_prop = _memo.replay_end(hd, sl, t, offset, y, K)
                     stats[S_NREUSED] += 1
-                else:
-                    if not owned:
-                        hd, kn, stp, evs = hd.copy(), kn.copy(), stp.copy(), evs.copy()
-                        owned = True
+                elif record:
                     rec = sl if sl >= 0 else _memo.oldest(hd)
                     _memo.start(hd, rec, y, s_ref, h_prop, U_on, r)
                     t_on, k_on, off_on = t, k, offset
@@ -434,7 +425,7 @@ def run(pb, md, st, smp, drive=None, mm=_memo.EMPTY):
     if st.phase not in (0, 1):
         raise ValueError(f"kernel argument `phase` must be 0 (stick) or 1 (skid), got {st.phase!r}")
     # the scalars as the types the kernel was compiled for (no second compilation)
-    pb = pb._replace(py=bool(pb.py), coulomb=bool(pb.coulomb), reuse=bool(pb.reuse), rtol=float(pb.rtol),
+    pb = pb._replace(py=bool(pb.py), coulomb=bool(pb.coulomb), reuse=int(pb.reuse), rtol=float(pb.rtol),
                      max_step=float(pb.max_step),
                      max_events=int(pb.max_events), max_steps=int(pb.max_steps))
     st = st._replace(t=float(st.t), phase=int(st.phase), offset=float(st.offset), h=float(st.h),

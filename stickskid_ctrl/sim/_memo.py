@@ -49,8 +49,9 @@ NSLOT = 4
 KAPPA = 1e-3
 #: Drive knots a recorded skid may span (from its onset to its re-stick).
 NKNOT = 16
-#: Largest number of steps (and of events) a recording keeps; a longer skid is integrated each time.
-MAX_REC = 4096
+#: Steps (and events) a recording keeps; a longer skid is integrated each time (the arrays have a
+#: fixed size, so that the integrator's loop never reassigns them: that alone cost it 15-25 %).
+CAP = 1024
 
 _n = NSTATE
 # header columns of a slot: the key, then the outcome
@@ -71,9 +72,10 @@ _SKID = int(SKID)
 class Log(NamedTuple):
     """A run's recordings: headers (NSLOT, NHEAD), knots (NSLOT, NKNOT, 2), steps and events.
 
-    The kernel never writes into the arrays it is given: it copies them
-    before its first recording (so a state that carries them can be
-    continued twice with the same result) and returns the arrays it ends with.
+    A run that may record is given its own Log (:func:`fresh`, or
+    :func:`copied` from the one its initial state carries), so that a state
+    continued twice gives the same run; a run that may only reuse (too
+    short to record) reads the carried one and leaves it as it is.
     """
 
     hd: np.ndarray
@@ -82,37 +84,35 @@ class Log(NamedTuple):
     evs: np.ndarray  #: (NSLOT, cap, 4)
 
 
-def empty():
-    """A Log with no recording (read-only arrays: the kernel copies before writing)."""
-    arrays = (np.zeros((NSLOT, NHEAD)), np.zeros((NSLOT, NKNOT, 2)), np.zeros((NSLOT, 0, NSTEPCOL)),
-              np.zeros((NSLOT, 0, 4)))
-    return Log(*arrays)
+def fresh(cap=CAP):
+    """A Log with no recording and room for `cap` steps and events a slot."""
+    return Log(np.zeros((NSLOT, NHEAD)), np.zeros((NSLOT, NKNOT, 2)), np.empty((NSLOT, cap, NSTEPCOL)),
+               np.empty((NSLOT, cap, 4)))
 
 
-EMPTY = empty()
+EMPTY = fresh(0)  # a run given it neither records (no room) nor finds anything (no slot valid): never written
+
+
+@njit(cache=True, error_model="numpy")
+def _copy_used(hd, stp, evs, stp2, evs2):
+    for s in range(NSLOT):
+        stp2[s, :int(hd[s, H_NSTEP])] = stp[s, :int(hd[s, H_NSTEP])]
+        evs2[s, :int(hd[s, H_NEV])] = evs[s, :int(hd[s, H_NEV])]
+
+
+def copied(log):
+    """A Log of its own with `log`'s recordings (their used rows copied) and room for CAP a slot."""
+    new = Log(log.hd.copy(), log.kn.copy(), np.empty((NSLOT, CAP, NSTEPCOL)), np.empty((NSLOT, CAP, 4)))
+    _copy_used(log.hd, log.stp, log.evs, new.stp, new.evs)
+    return new
 
 
 def carried(state, signature):
-    """The Log a continued run starts with: the one `state` carries if it was recorded with `signature`."""
+    """The Log `state` carries if it was recorded with `signature` (else None)."""
     skids = getattr(state, "_skids", None)
     if skids is not None and skids[0] == signature:
         return skids[1]
-    return EMPTY
-
-
-@njit(cache=True, error_model="numpy")
-def new_log(cap):
-    """Empty step and event logs for all slots, room for `cap` of each per slot."""
-    return np.empty((NSLOT, cap, NSTEPCOL)), np.empty((NSLOT, cap, 4))
-
-
-@njit(cache=True, error_model="numpy")
-def grow_log(stp, evs):
-    """The logs copied into ones of twice the room (64 steps at first)."""
-    s2, e2 = new_log(max(2 * stp.shape[1], 64))
-    s2[:, :stp.shape[1]] = stp
-    e2[:, :evs.shape[1]] = evs
-    return s2, e2
+    return None
 
 
 @njit(cache=True, error_model="numpy")
@@ -205,11 +205,8 @@ def add_event(evs, hd, s, t_rel, T_before, T_after, kind):
 
 @njit(cache=True, error_model="numpy")
 def room(stp, hd, s):
-    """0: the slot's logs have room for one more step and event; 1: they must grow; -1: past MAX_REC."""
-    m = max(hd[s, H_NSTEP], hd[s, H_NEV])
-    if m < stp.shape[1]:
-        return 0
-    return 1 if stp.shape[1] < MAX_REC else -1
+    """Whether the slot's logs have room for one more step and event."""
+    return max(hd[s, H_NSTEP], hd[s, H_NEV]) < stp.shape[1]
 
 
 @njit(cache=True, error_model="numpy")

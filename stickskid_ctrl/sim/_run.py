@@ -43,7 +43,7 @@ class Run(NamedTuple):
     smp: _engine.Samples
     bounds: np.ndarray
     signature: tuple  #: what recorded skids depend on: packed parameters, tolerances, solvers
-    memo: _memo.Log  #: the recorded skids the run starts with (the initial state's, if of this signature)
+    memo: _memo.Log  #: the recorded skids the run reads (and, with pb.reuse == 2, records into)
 
 
 def plant(params, mode, drive, u_ref, options):
@@ -85,13 +85,23 @@ def prepare(plant, drive, initial, t_end, sample_time, options, max_samples, ski
 
     if max_events is None:
         max_events = min(50 * kt.size + 1000, max_samples)
+    coulomb = skid_solver != "rk" and _stiff.applies(p) and not py
+    signature = (p.tobytes(), atol_v.tobytes(), float(rtol), float(max_step), coulomb, bool(lin.use))
+    # recorded skids: a run over two drive periods or more records into a Log of its own (a copy of its
+    # initial state's); a shorter one only reuses what its state carries, and leaves it as it is
+    reuse, memo = 0, _memo.EMPTY
+    if reuse_skids and not py:
+        carried = _memo.carried(initial, signature)
+        if kt.size >= 8:
+            reuse, memo = 2, _memo.fresh() if carried is None else _memo.copied(carried)
+        else:
+            reuse, memo = 1, _memo.EMPTY if carried is None else carried
     pb = _engine.Problem(p, kt, ku, py, float(rtol), atol_v, float(max_step), int(max_events), int(max_steps),
-                         skid_solver != "rk" and _stiff.applies(p) and not py, bool(reuse_skids) and not py)
+                         coulomb, reuse)
     h0 = initial.h if math.isfinite(initial.h) else first_step(t0, t_end)
     st = _engine.Start(float(t0), np.array(initial.y, dtype=np.float64), int(initial.phase), float(initial.offset),
                        float(h0), float(initial.s_ref))
-    signature = (p.tobytes(), atol_v.tobytes(), pb.rtol, pb.max_step, pb.coulomb, bool(lin.use))
-    return Run(pb, lin, st, smp, bounds, signature, _memo.carried(initial, signature) if pb.reuse else _memo.EMPTY)
+    return Run(pb, lin, st, smp, bounds, signature, memo)
 
 
 def first_step(t0, t_end):

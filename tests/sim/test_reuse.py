@@ -48,7 +48,7 @@ def test_reused_skids_are_as_accurate_as_integrated_ones(name, mode, wide_box):
     assert np.array_equal(reused.phase, fresh.phase)
 
 
-def test_a_drive_that_changes_every_period_reuses_nothing_and_changes_nothing():
+def test_a_drive_that_changes_every_period_reuses_nothing():
     # the amplitude steps by 1 V each period: no skid has the drive ahead of an earlier one
     p, P = Parameters.dynamic(), D.period
     n = 12
@@ -62,7 +62,12 @@ def test_a_drive_that_changes_every_period_reuses_nothing_and_changes_nothing():
     fresh = simulate(p, drive, "linear", n * P, reuse_skids=False)
     reused = simulate(p, drive, "linear", n * P)
     assert reused.stats["n_reused_skids"] == 0 and reused.n_switches >= 2 * (n - 1)
-    assert np.array_equal(reused.x, fresh.x) and np.array_equal(reused.switch_t, fresh.switch_t)
+    # the two differ only in their skids' first steps (chosen from the onset's state with reuse_skids,
+    # carried from the last skid without): within the integration's error (on this plant, 6e-6 of a
+    # step from a reference 1000 x tighter)
+    step = abs(fresh.x[-1]) / n  # the mean step (m)
+    assert np.max(np.abs(reused.x - fresh.x)) < 1e-5 * step
+    assert np.array_equal(reused.switch_kind, fresh.switch_kind)
 
 
 def test_a_continued_run_reuses_the_skids_of_the_run_it_continues_and_leaves_them_as_they_were():
