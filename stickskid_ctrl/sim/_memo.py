@@ -107,6 +107,29 @@ def copied(log):
     return new
 
 
+#: Largest size (bytes) of the recordings a final state carries; larger ones are not carried.
+CARRY_BYTES = 256 * 1024
+
+
+def compact(log):
+    """`log`'s valid recordings in arrays just large enough (what a final state carries), or None.
+
+    None when there is none, or when they would take more than CARRY_BYTES (a plant whose skids
+    take hundreds of steps each: a result list would grow by that much per run).
+    """
+    valid = log.hd[:, H_VALID] != 0.0
+    if not valid.any():
+        return None
+    rows = int(max(np.max(log.hd[valid, H_NSTEP]), np.max(log.hd[valid, H_NEV])))
+    if NSLOT * rows * (NSTEPCOL + 4) * 8 > CARRY_BYTES:
+        return None
+    hd = log.hd.copy()
+    hd[~valid] = 0.0
+    new = Log(hd, log.kn.copy(), np.empty((NSLOT, rows, NSTEPCOL)), np.empty((NSLOT, rows, 4)))
+    _copy_used(hd, log.stp, log.evs, new.stp, new.evs)
+    return new
+
+
 def carried(state, signature):
     """The Log `state` carries if it was recorded with `signature` (else None)."""
     skids = getattr(state, "_skids", None)

@@ -148,8 +148,19 @@ def outcome(params, drive, mode, run, end, stats):
     t_s = run.smp.t[:filled]
     U_end = float(cols[_output.ROW_U, -1]) if filled and t_s[-1] == t_f else float(drive(float(t_f)))
     final = PlantState(float(t_f), y_f, Phase(int(ph_f)), float(off_f), float(h_f), float(s_f), mode,
-                       params.position_gain(mode), params, U_end, (run.signature, skids) if run.pb.reuse else None)
+                       params.position_gain(mode), params, U_end, _carry(run, skids))
     return t_s, cols, final, status == _engine.OK, message
+
+
+def _carry(run, skids):
+    # what the final state carries: the recordings of a run that recorded, compacted; a run that
+    # only read passes on what it read
+    if run.pb.reuse == 2:
+        log = _memo.compact(skids)
+        return None if log is None else (run.signature, log)
+    if run.pb.reuse == 1 and run.memo is not _memo.EMPTY:
+        return run.signature, run.memo
+    return None
 
 
 def periods(bounds, t_s, pos):
