@@ -161,8 +161,6 @@ def integrate(pb, md, st, smp, mm):  # noqa: C901 - the hybrid loop: one piece, 
     for j in range(ku.shape[0]):
         uscale = max(uscale, abs(ku[j]))
     rec, t_on, k_on, off_on = -1, 0.0, 0, 0.0
-    yrec = np.zeros(n)
-    Kd = np.zeros((7, n))
     cap = max(1, min(pb.max_events, 16 + 2 * kt.shape[0]))
     ev_f = np.empty((3, cap))
     ev_k = np.empty(cap, dtype=np.int64)
@@ -345,7 +343,7 @@ def integrate(pb, md, st, smp, mm):  # noqa: C901 - the hybrid loop: one piece, 
                     # the skid recorded from this onset, shifted to t and the offset here
                     io0 = io
                     io = _memo.replay_samples(stp, hd, sl, t, io, t_out, kt, ku, k, offset, p, cols, phases, dtmp,
-                                              q, yrec, yint, Kd)
+                                              yint)
                     nfev += io - io0
                     ev_f, ev_k, nev = _memo.replay_events(evs, hd, sl, t, ev_f, ev_k, nev, pb.max_events)
                     cap = ev_k.shape[0]

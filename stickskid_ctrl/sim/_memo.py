@@ -13,8 +13,8 @@ after a few periods every skid is one already seen.
 
 The kernel keeps :data:`NSLOT` recorded skids (one is recorded from each
 onset that matches none; the oldest is overwritten). A recording holds the
-onset's key, the accepted steps (start, length, end, state and the seven
-stages: the dense output), the events up to and including the re-stick, and
+onset's key, the accepted steps (start, length, end and the coefficients of
+their dense output), the events up to and including the re-stick, and
 the state after it. A skid is reused when its key agrees with a
 recording's within :data:`KAPPA` times the integrator's own error scale,
 state by state (atol_i + rtol |y_i|), and the drive's knots agree in time
@@ -40,7 +40,7 @@ import numpy as np
 from numba import njit
 
 from ..model.plant import NSTATE, SKID
-from ._dopri import dense_state, drive_at, segment
+from ._dopri import dense_coefficients, drive_at, segment
 from ._output import grow, store
 
 #: Recorded skids kept per run.
@@ -50,8 +50,9 @@ KAPPA = 1e-3
 #: Drive knots a recorded skid may span (from its onset to its re-stick).
 NKNOT = 16
 #: Steps (and events) a recording keeps; a longer skid is integrated each time (the arrays have a
-#: fixed size, so that the integrator's loop never reassigns them: that alone cost it 15-25 %).
-CAP = 1024
+#: fixed size, so that the integrator's loop never reassigns them: that alone cost it 15-25 %; a
+#: skid of two per slope in the wide box takes 589 steps). 4 slots of 768: 0.8 MB a run.
+CAP = 768
 
 _n = NSTATE
 # header columns of a slot: the key, then the outcome
@@ -61,10 +62,9 @@ H_Y0 = 16  # the onset's state, NSTATE columns
 H_Y1 = H_Y0 + _n  # the state after the re-stick
 H_K1 = H_Y1 + _n  # the rate after the re-stick (the Runge-Kutta stick path's first stage)
 NHEAD = H_K1 + _n
-# columns of a recorded step: start, length, end (relative to the onset), the state, the 7 stages
-C_T, C_H, C_TN, C_Y = 0, 1, 2, 3
-C_K = C_Y + _n
-NSTEPCOL = C_K + 7 * _n
+# columns of a recorded step: start, length, end (relative to the onset), the dense output
+C_T, C_H, C_TN, C_C = 0, 1, 2, 3  # then, per state, its interpolant's 5 coefficients in theta
+NSTEPCOL = C_C + 5 * _n
 _EPS = np.finfo(np.float64).eps
 _SKID = int(SKID)
 
@@ -209,9 +209,12 @@ def add_step(stp, hd, s, t_rel, h, tn_rel, y, K):
     stp[s, m, C_H] = h
     stp[s, m, C_TN] = tn_rel
     for i in range(_n):
-        stp[s, m, C_Y + i] = y[i]
-        for j in range(7):
-            stp[s, m, C_K + j * _n + i] = K[j, i]
+        c0, c1, c2, c3, c4 = dense_coefficients(y, K, h, i)
+        stp[s, m, C_C + 5 * i] = c0
+        stp[s, m, C_C + 5 * i + 1] = c1
+        stp[s, m, C_C + 5 * i + 2] = c2
+        stp[s, m, C_C + 5 * i + 3] = c3
+        stp[s, m, C_C + 5 * i + 4] = c4
     hd[s, H_NSTEP] = m + 1
 
 
@@ -268,7 +271,7 @@ def samples_inside(hd, s, t, t_out, io):
 
 
 @njit(cache=True, error_model="numpy")
-def replay_samples(stp, hd, s, t, io, t_out, kt, ku, k, offset, p, cols, phases, dtmp, q, yrec, yint, Kd):
+def replay_samples(stp, hd, s, t, io, t_out, kt, ku, k, offset, p, cols, phases, dtmp, yint):
     """Store the samples in the recorded skid after the onset at t from its steps' dense output; the new io."""
     t_fin = t + hd[s, H_DUR]
     m = 0
@@ -277,13 +280,11 @@ def replay_samples(stp, hd, s, t, io, t_out, kt, ku, k, offset, p, cols, phases,
         if t_out[io] > t + stp[s, m, C_TN]:
             m += 1
             continue
-        ts = t + stp[s, m, C_T]
-        h = stp[s, m, C_H]
+        th = (t_out[io] - (t + stp[s, m, C_T])) / stp[s, m, C_H]
         for i in range(_n):
-            yrec[i] = stp[s, m, C_Y + i]
-            for j in range(7):
-                Kd[j, i] = stp[s, m, C_K + j * _n + i]
-        dense_state((t_out[io] - ts) / h, yrec, Kd, h, q, yint)
+            c = C_C + 5 * i
+            yint[i] = stp[s, m, c] + th * (stp[s, m, c + 1] + th * (stp[s, m, c + 2] + th * (
+                stp[s, m, c + 3] + th * stp[s, m, c + 4])))
         k, k0, u0, r = segment(kt, ku, k, t_out[io])
         store(io, yint, drive_at(t_out[io], False, k0, u0, r), _SKID, offset, p, cols, phases, dtmp)
         io += 1

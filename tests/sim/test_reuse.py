@@ -82,7 +82,7 @@ def test_a_continued_run_reuses_the_skids_of_the_run_it_continues_and_leaves_the
     # continuing the same state twice gives the same run: the state's recordings are not changed
     assert np.array_equal(then.x, again.x) and np.array_equal(then.switch_t, again.switch_t)
     # what a state carries is the valid recordings only, in arrays just large enough: a list of
-    # results must not grow by the recorder's full arrays (1.5 MB) per run
+    # results must not grow by the recorder's full arrays (0.8 MB) per run
     assert sum(a.nbytes for a in first.final_state._skids[1]) <= 256 * 1024
     paper = simulate(Parameters.paper(), D, "linear", 4 * D.period, sample_time=D.period)
     assert paper.final_state._skids is None  # hundreds of steps a skid: not carried
