@@ -101,3 +101,15 @@ def test_recordings_of_one_plant_are_not_reused_on_another():
 def test_reuse_skids_must_be_a_bool():
     with pytest.raises(TypeError, match="`reuse_skids`"):
         simulate(Parameters.dynamic(), D, "linear", 1e-5, reuse_skids="yes")
+
+
+def test_over_a_thousand_periods_reused_skids_drift_no_more_than_integrated_ones():
+    # a reused skid repeats its recording's step; what that drops (the onset's mismatch, 1e-3 of the
+    # error scale) must not accumulate beyond the integration's own error over many steps
+    p, n = Parameters.dynamic(), 1000
+    reused = simulate(p, D, "linear", n * D.period, output="periods")
+    fresh = simulate(p, D, "linear", n * D.period, output="periods", reuse_skids=False)
+    ref = simulate(p, D, "linear", n * D.period, output="periods", reuse_skids=False, rtol=1e-9)
+    assert reused.stats["n_reused_skids"] >= n - 20
+    err_fresh, err_reused = abs(fresh.x[-1] - ref.x[-1]), abs(reused.x[-1] - ref.x[-1])
+    assert err_reused <= 1.2 * err_fresh  # 3000 periods: 3.1e-4 against 3.0e-4 of a step
