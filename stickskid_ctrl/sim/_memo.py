@@ -27,10 +27,9 @@ accurate as fresh ones (``tests/sim/test_reuse.py``; with KAPPA = 1 the
 dynamic set's error grows fivefold, which is why the key is this tight).
 Samples inside a reused skid come from the recorded steps' dense output; a
 recording that took an exponential step (``_stiff``, whose samples are not
-kept) is reused only where no sample falls inside it. Plants whose period
-map is not reproducible to KAPPA of the error scale (the paper set: 40
-reversals a skid, whose onsets vary from period to period by about the
-error scale itself) integrate every skid.
+kept) is reused only where no sample falls inside it. A plant whose stick
+phase rings undamped (the paper set's quasi-static layer) never starts two
+skids from the same state: it integrates every skid.
 """
 
 import math
