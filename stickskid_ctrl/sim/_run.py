@@ -87,13 +87,17 @@ def prepare(plant, drive, initial, t_end, sample_time, options, max_samples, ski
         max_events = min(50 * kt.size + 1000, max_samples)
     coulomb = skid_solver != "rk" and _stiff.applies(p) and not py
     signature = (p.tobytes(), atol_v.tobytes(), float(rtol), float(max_step), coulomb, bool(lin.use))
-    # recorded skids: the run records into a Log of its own, a copy of its initial state's (1.6 us for
-    # a new one, 5 us for a copy of the dynamic set's), so that pieces of a run, however short, are
-    # the long run and a state continued twice gives the same run twice
+    # recorded skids: a run over two drive periods or more records into a Log of its own, a copy of its
+    # initial state's (so that a state continued twice gives the same run twice); a shorter one only
+    # reads what its state carries: the copy and the compaction at the end (50 us on the dynamic set)
+    # made a loop of 100 us spans 0.70 x as fast
     reuse, memo = 0, _memo.EMPTY
     if reuse_skids and not py:
         carried = _memo.carried(initial, signature)
-        reuse, memo = 2, _memo.fresh() if carried is None else _memo.copied(carried)
+        if kt.size >= 7:  # a Sawtooth has 3 knots a period
+            reuse, memo = 2, _memo.fresh() if carried is None else _memo.copied(carried)
+        else:
+            reuse, memo = 1, _memo.EMPTY if carried is None else carried
     pb = _engine.Problem(p, kt, ku, py, float(rtol), atol_v, float(max_step), int(max_events), int(max_steps),
                          coulomb, reuse)
     h0 = initial.h if math.isfinite(initial.h) else first_step(t0, t_end)

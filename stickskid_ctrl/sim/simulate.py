@@ -264,7 +264,10 @@ def simulate_pieces(params, drive, mode, t_end, *, initial=None, periods_per_pie
     params, drive, mode, t_end, initial
         As for :func:`simulate`; `drive` must have a ``period`` (a Sawtooth).
     periods_per_piece : int
-        Drive periods in each piece (default 2000).
+        Drive periods in each piece (default 2000). Pieces of one period
+        record no skids (see `reuse_skids`), so they reuse only what the
+        initial state carries: they match the long run to the recordings'
+        tolerance, not to rounding.
     **options
         Keyword options of :func:`simulate` (not ``progress``).
 
@@ -319,7 +322,7 @@ def _simulate_in_pieces(params, drive, mode, t_end, initial, progress, options):
     n_total = (t_end - t0) / drive.period
     per = _CHUNK_PERIODS if options["output"] == "periods" else _CHUNK_PERIODS * 10
     if progress:
-        per = min(per, max(1, int(n_total // 50)))
+        per = min(per, max(2, int(n_total // 50)))  # two periods at least: a piece records its skids
     parts = []
     left = options["max_events"]
     bar = ProgressBar(n_total, "periods") if progress else None
