@@ -323,9 +323,6 @@ def integrate(pb, md, st, smp, mm):  # noqa: C901 - the hybrid loop: one piece, 
             ev_f[2, nev] = T_cur
             ev_k[nev] = kind
             nev += 1
-            if reuse and kind == ONSET:  # the skid's first step from its onset's state alone
-                h_prop = initial_step(t, y, phase, p, py, ts, u0, r, rtol, atol, K, ys)
-                nfev += 1
             if rec >= 0:
                 if not _memo.room(stp, hd, rec):
                     rec = -1
@@ -349,10 +346,14 @@ def integrate(pb, md, st, smp, mm):  # noqa: C901 - the hybrid loop: one piece, 
                     cap = ev_k.shape[0]
                     t, phase, offset, s_ref, T_cur, h_prop = _memo.replay_end(hd, sl, t, offset, y, K)
                     stats[S_NREUSED] += 1
-                elif record:
-                    rec = sl if sl >= 0 else _memo.oldest(hd)
-                    _memo.start(hd, rec, y, s_ref, h_prop, U_on, r)
-                    t_on, k_on, off_on = t, k, offset
+                else:
+                    # integrated: its first step from its onset's state alone, and recorded
+                    h_prop = initial_step(t, y, phase, p, py, ts, u0, r, rtol, atol, K, ys)
+                    nfev += 1
+                    if record:
+                        rec = sl if sl >= 0 else _memo.oldest(hd)
+                        _memo.start(hd, rec, y, s_ref, U_on, r)
+                        t_on, k_on, off_on = t, k, offset
     stats[S_NFEV] = nfev
     stats[S_NACCEPT] = naccept
     stats[S_NREJECT] = nreject
@@ -361,7 +362,7 @@ def integrate(pb, md, st, smp, mm):  # noqa: C901 - the hybrid loop: one piece, 
     stats[S_STATUS] = status
     stats[S_NSAMPLES] = io
     stats[S_NLIN] = cnt[0]
-    return (t, y, phase, offset, h_prop, s_ref, _memo.Log(hd, kn, stp, evs)), ev_f[:, :nev], ev_k[:nev], stats
+    return (t, y, phase, offset, h_prop, s_ref, mm), ev_f[:, :nev], ev_k[:nev], stats
 
 
 def _check(name, a, shape, dtype):

@@ -55,9 +55,9 @@ CAP = 768
 
 _n = NSTATE
 # header columns of a slot: the key, then the outcome
-(H_VALID, H_NSTEP, H_NEV, H_NKNOT, H_SREF, H_H, H_U, H_R, H_COUL, H_AGE, H_DUR, H_PHASE, H_OFF, H_SREF1, H_T1,
- H_H1) = range(16)
-H_Y0 = 16  # the onset's state, NSTATE columns
+(H_VALID, H_NSTEP, H_NEV, H_NKNOT, H_SREF, H_U, H_R, H_COUL, H_AGE, H_DUR, H_PHASE, H_OFF, H_SREF1, H_T1,
+ H_H1) = range(15)
+H_Y0 = 15  # the onset's state, NSTATE columns
 H_Y1 = H_Y0 + _n  # the state after the re-stick
 H_K1 = H_Y1 + _n  # the rate after the re-stick (the Runge-Kutta stick path's first stage)
 NHEAD = H_K1 + _n
@@ -172,7 +172,7 @@ def find(hd, kn, t, y, s_ref, U, r, kt, ku, k, rtol, atol, uscale):
 
 
 @njit(cache=True, error_model="numpy")
-def start(hd, s, y, s_ref, h, U, r):
+def start(hd, s, y, s_ref, U, r):
     """Begin a recording in slot s at an onset (the slot is invalid until :func:`finish`)."""
     age = 0.0
     for j in range(NSLOT):
@@ -183,7 +183,6 @@ def start(hd, s, y, s_ref, h, U, r):
     hd[s, H_COUL] = 0.0
     hd[s, H_AGE] = age + 1.0
     hd[s, H_SREF] = s_ref
-    hd[s, H_H] = h
     hd[s, H_U] = U
     hd[s, H_R] = r
     for i in range(_n):
