@@ -119,19 +119,21 @@ def simulate(
         (default) takes ``"exponential"`` where it applies, else ``"rk"``.
         ``stats["skid_solver"]`` says which ran.
     reuse_skids : bool
-        True (default): a skid that starts from the state, sliding sign and
-        step proposal of a skid integrated earlier in the same run, with the
-        same drive ahead of it (its voltage, slope and knots), each within
+        True (default): a skid that starts from the state and sliding sign
+        of a skid integrated earlier in the same run, with the same drive
+        ahead of it (its voltage, slope and knots), each within
         1e-3 of the integrator's error scale (atol_i + rtol abs(y_i) per
         state; the knots' times to rtol / 1000 of the skid's duration and to
         rounding), is copied from that skid's recording, shifted in time and
         position, instead of integrated again: the plant's equations do not
-        depend on the position, and under a periodic drive the skids repeat
-        once the layer's ringing has decayed. The copy differs from a fresh
-        integration by that mismatch carried through the skid. Samples
-        inside a copied skid come from the recorded steps' dense output.
-        ``stats["n_reused_skids"]`` counts the copies. False: every skid
-        is integrated. Not with a callable drive.
+        depend on the position, a skid's first step is chosen from its
+        onset's state alone (Hairer's starting rule, as scipy's RK45 starts),
+        and under a periodic drive the skids repeat once the layer's ringing
+        has decayed. The copy differs from a fresh integration by that
+        mismatch carried through the skid. Samples inside a copied skid come
+        from the recorded steps' dense output. ``stats["n_reused_skids"]``
+        counts the copies. False: every skid is integrated, its first step
+        carried over from the last. Not with a callable drive.
     progress : bool
         Draw a progress bar on a terminal's stderr (runs are split at period
         boundaries, which changes nothing in the result).
