@@ -13,16 +13,36 @@ observer predicted, and keeps the step the plant made at that amplitude.
 
 The learnt step at an amplitude A is the observer's ``kappa * a(A)`` times a
 ratio interpolated between the ratios seen (one at the amplitude of the
-long runs, which kappa has learnt); a band whose step is under a tenth of
-the prediction, or within two standard deviations of nothing, is missing its
-skids (the floor goes up).
+long runs, which kappa has learnt). A band is *missing* its skids (the
+floor goes up) when its step is under a tenth of the prediction or within
+two standard deviations of nothing, and surely under half the prediction
+(its step plus two standard deviations): a band the corrections have not
+resolved (its standard deviation near its prior's, the prediction itself)
+says nothing of whether the plant skids there. Each correction is weighed
+by the variance of the part of the estimate already read: the estimate at
+a plan also carries the predictions of the skids not read yet, whose
+spread (near the threshold half a step) is no error of what was read.
+
+On some layers of the wide box the step curve has regimes: the step jumps
+several-fold between neighbouring amplitudes, up and down (one plant steps
+50 nm at 110 V, 6.5-8 nm from 115 to 130 V and 54-62 nm from 133 to 150 V),
+where the model's curve, measured every 15 % of the amplitude, is
+interpolated, and a perturbed copy's jumps sit volts away from its model's.
+Steps judged on estimates uncertain by a whole step, called missing, raised
+the lowest amplitude to the full one; with only full steps, larger than the
+fine window, the supervisor hunted.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["StepLearner"]
+__all__ = ["StepLearner", "READ_FLOOR"]
+
+#: The variance of the read part of an estimate is taken as at least this fraction of the estimate's:
+#: the split is approximate (the steps not read yet are taken out at the observer's spread of a step,
+#: kappa's share left in), and a split near nothing would weigh one correction as if exact.
+READ_FLOOR = 0.1
 
 
 class StepLearner:
@@ -131,18 +151,24 @@ class StepLearner:
         moved since the last plan by ``sum_i d_i k_i m_i`` for the chunks i
         whose skids were read since (k_i of them, direction d_i), m_i the
         plant's step in the band (direction, amplitude) of chunk i: one equation of a
-        least-squares fit of the steps per band (weighted by the
-        estimate's variance, with a prior of the present prediction +- itself).
+        least-squares fit of the steps per band (weighted by the variance
+        of the read part of both estimates: the estimate's less the spread
+        of the skids not read yet, at least ``READ_FLOOR`` of it; with a
+        prior of the present prediction +- itself).
 
-        Returns the highest amplitude (V) of a band whose step is under a
-        tenth of the prediction or within two standard deviations of
-        nothing (its steps go missing), else None.
+        Returns the highest amplitude (V) of a band whose steps go missing:
+        a step under a tenth of the prediction or within two standard
+        deviations of nothing, and surely (plus two standard deviations)
+        under half the prediction; else None.
         """
         t_now = self.obs.t
         # the estimate counts the skids it has not read yet at the present prediction: take them out
-        x_seen = estimate - sum(c[4] * (c[2] - self._seen_between(c, c[0] - 1.0, t_now)) * self.predicted(c[3])
-                                for c in self._pending)
-        last, self._last = self._last, (x_seen, t_now)
+        unread = [(c, c[2] - self._seen_between(c, c[0] - 1.0, t_now)) for c in self._pending]
+        x_seen = estimate - sum(c[4] * k * self.predicted(c[3]) for c, k in unread)
+        # and their spread, which is no error of what was read (the observer's spread of a step at A)
+        spread = sum(k * self.obs.step_std(c[3]) ** 2 for c, k in unread)
+        var_seen = max(std**2 - spread, READ_FLOOR * std**2)
+        last, self._last = self._last, (x_seen, t_now, var_seen)
         row = {}
         if last is not None:
             for c in self._pending:
@@ -157,7 +183,7 @@ class StepLearner:
         if not row:
             return None
         delta = x_seen - last[0]
-        w = 1.0 / max(2.0 * std**2, 1e-300)
+        w = 1.0 / max(var_seen + last[2], 1e-300)
         for b1, a1 in row.items():
             self._atd[b1] = self._atd.get(b1, 0.0) + w * a1 * delta
             for b2, a2 in row.items():
@@ -173,6 +199,8 @@ class StepLearner:
             self.seen[b[0]][a] = float(mi / pi)
         sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
         # missing: a step under a tenth of the prediction, or within two standard deviations of nothing
-        # (a step much smaller than predicted is still a step: the learnt ratio takes it)
-        low = [a for a, mi, si, pi in zip(amps, m, sd, p) if mi < max(2.0 * si, 0.1 * pi)]
+        # (a step much smaller than predicted is still a step: the learnt ratio takes it), and surely
+        # under half the prediction (a band known to its prior alone is within 2 sd of nothing too)
+        low = [a for a, mi, si, pi in zip(amps, m, sd, p)
+               if mi < max(2.0 * si, 0.1 * pi) and mi + 2.0 * si < 0.5 * pi]
         return max(low) if low else None

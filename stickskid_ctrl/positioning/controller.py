@@ -34,7 +34,9 @@ voltage alone (fine) and finally holds:
   the model's threshold) when a step seen at the floor does not fit in it,
   and raised 15 % when steps near it go missing (the estimate in stick
   moved by under half the steps planned, or a band's learnt step is under
-  a tenth of the prediction). A distance shorter than a step at the floor is
+  a tenth of the prediction or within two standard deviations of nothing,
+  and surely under half of it; the learner weighs each correction by the
+  read part of the estimate). A distance shorter than a step at the floor is
   covered by one step at the floor when the overshoot lands in the fine
   window, else by a step back sized so that the next lands. When the
   drive leaves no stick reading in a period (a skid that runs to the next

@@ -173,6 +173,9 @@ class _StubObserver:
     def effective_amplitude(self, A):
         return A  # a plain plant: the step proportional to the amplitude
 
+    def step_std(self, A):
+        return 0.0  # its steps are known exactly: the estimate's spread is all in what was read
+
     def amplitude_for(self, a):
         return a
 

@@ -21,28 +21,33 @@ LATENCY = 40e-6
 
 class _Observer:
     """What the observer's estimate is at a plan: the skids whose blanked time has ended before its last
-    reading are seen (the plant's step), the later ones predicted (kappa A), plus the estimate's noise."""
+    reading are seen (the plant's step), the later ones predicted (kappa A), plus the estimate's noise;
+    its standard deviation counts each step not seen yet at the prediction's spread (`spread` of it)."""
 
-    def __init__(self, rng, noise):
-        self.kappa, self.t, self.rng, self.noise = KAPPA, -math.inf, rng, noise
+    def __init__(self, rng, noise, spread=0.0):
+        self.kappa, self.t, self.rng, self.noise, self.spread = KAPPA, -math.inf, rng, noise, spread
         self.skids = []  # (end of the blanked time, plant's step, predicted step)
 
     def effective_amplitude(self, A):
         return A
 
+    def step_std(self, A):
+        return self.spread * KAPPA * A
+
     def estimate(self, t):
         self.t = t - LATENCY
         x = sum(made if end < self.t else pred for end, made, pred in self.skids)
-        return x + self.rng.normal(0.0, self.noise), self.noise
+        unseen = sum((self.spread * pred) ** 2 for end, made, pred in self.skids if end >= self.t)
+        return x + self.rng.normal(0.0, self.noise), math.sqrt(self.noise**2 + unseen)
 
 
-def _run_single_steps(made_per_direction, n_plans, noise_fraction, seed=0):
+def _run_single_steps(made_per_direction, n_plans, noise_fraction, seed=0, spread=0.0):
     """Single-period chunks at 30 V, three forward then three backward, planned one after the other.
 
     (Strictly alternating steps would be seen in pairs only: a forward skid's blanked time ends as the
     next period's reverse skid starts, so only their difference would be seen.)"""
     d = Sawtooth()
-    obs = _Observer(np.random.default_rng(seed), noise_fraction * KAPPA * 30.0)
+    obs = _Observer(np.random.default_rng(seed), noise_fraction * KAPPA * 30.0, spread)
     steps = StepLearner(SimpleNamespace(obs=obs), d, 1e-6, 150.0, [20.0, 150.0])
     t, missing = 0.0, []
     for k in range(n_plans):
@@ -77,6 +82,28 @@ def test_steps_that_go_missing_are_reported():
     # the prediction
     steps, missing = _run_single_steps({1: 0.0, -1: 0.0}, 8, 0.02)
     assert pytest.approx(30.0) in missing and steps.step(30.0, 1) < 0.1 * KAPPA * 30.0
+
+
+def test_a_step_the_estimate_cannot_resolve_is_not_called_missing():
+    # a plant in another regime of its step curve: it steps a fifth of the prediction each way, and the
+    # prediction of a step not read yet is uncertain by all of itself (the estimate at a plan carries it),
+    # while the readings that follow a skid fix the position to 2 % of a prediction. Each correction is
+    # judged on the part of the estimate already read: the fifth is learnt (to a few percent over 12
+    # plans), and a step that is surely made is never called missing
+    p = KAPPA * 30.0
+    steps, missing = _run_single_steps({1: 0.2 * p, -1: 0.2 * p}, 12, 0.02, spread=1.0)
+    assert all(m is None for m in missing)
+    assert steps.step(30.0, 1) == pytest.approx(0.2 * p, rel=0.1)
+    assert steps.step(30.0, -1) == pytest.approx(0.2 * p, rel=0.1)
+
+
+def test_a_step_known_only_to_its_prior_is_not_called_missing():
+    # the estimate's noise as large as a step (readings that cannot resolve one): the learnt step stays
+    # near its prior, within two of its standard deviations of nothing, which says nothing of whether
+    # the plant skids; a band is missing only when it is surely under half the prediction
+    p = KAPPA * 30.0
+    steps, missing = _run_single_steps({1: p, -1: p}, 12, 1.0)
+    assert all(m is None for m in missing)
 
 
 @pytest.fixture(scope="module")
@@ -134,3 +161,26 @@ def test_long_runs_go_at_the_full_amplitude_where_the_step_is_learnt():
     full = reachability(plant, "linear", u_range=ctl.u_range, drive=ctl.drives["linear"]).full_step
     needed = math.ceil(abs(target[0]) / full)
     assert needed <= r.steps_commanded["linear"] <= needed + 6
+
+
+def test_lands_on_a_plant_whose_step_curve_has_two_regimes():
+    # a wide-box plant whose linear step curve has two regimes: its copy steps 6.6-8.3 nm from 115 to
+    # 132.5 V and 55.7-62.2 nm from 135 to 150 V (the model's curve, measured at 127.5 and 150 V,
+    # interpolates between them), in a fine window of 25.7 nm. Landing steps judged on estimates
+    # uncertain by +-18 nm (a forward step near the jump not read yet) were called missing, the lowest
+    # amplitude went to 150 V, and the supervisor hunted with single full steps (415 periods commanded
+    # for a move of 141): 1.31 x its budget. Judged on what was read, and missing only when surely so,
+    # the small steps land it inside the budget
+    draw = dict(q31=0.7995389694019192, a1=5.297308944740677e-13, b1=1.4384565320567804e-07,
+                a2=2.5368907902688225e-12, b2=1.5446112627409716e-07, N=0.04004924217666595,
+                sigma1=64.40737789983723)
+    copy = dict(q33=1.0139642247987704, N=0.04210877185562124, mu_c=0.1949727097890862,
+                mu_s=0.24371588723635773)
+    ctl = PositioningController(dataclasses.replace(P, **draw))
+    r = run_closed_loop(dataclasses.replace(P, **{**draw, **copy}), ctl, target=(8.744617967738282e-06,
+                        -0.0004006770058002342), sensor=dataclasses.replace(ctl.sensor, seed=645158065))
+    assert_reaches(r, max_settling_time="budget")
+    # no hunt: the periods commanded are the move's own plus a landing of a few single periods
+    full = reachability(r.params, "linear", u_range=ctl.u_range, drive=ctl.drives["linear"]).full_step
+    needed = math.ceil(abs(r.target[0]) / full)
+    assert r.steps_commanded["linear"] <= needed + 20
