@@ -39,7 +39,7 @@ from . import _memo
 from ._events import ONSET, RESTICK, apply_switch, event_value, first_nonfinite, locate_in_step, step_to_root
 from ._output import NROWS, grow, store
 from ._stick import state_at, stick_samples, stick_segment
-from ._stiff import ACCEPTED, ENTRY, HANDED_BACK, coulomb_speed, coulomb_step
+from ._stiff import ACCEPTED, ENTRY, HANDED_BACK, NX, coulomb_speed, coulomb_step
 
 _N, _MUS, _RS = PACK_INDEX["N"], PACK_INDEX["mu_s"], PACK_INDEX["rs"]
 _STICK = int(STICK)  # a plain integer inside the kernel
@@ -142,6 +142,7 @@ def integrate(pb, md, st, smp, mm):  # noqa: C901 - the hybrid loop: one piece, 
     ys = np.zeros(n)
     yint = np.zeros(n)
     dtmp = np.zeros((1, n))
+    xs = np.zeros(NX)  # an exponential step's description (_stiff)
     q = np.zeros(7)
     Us = np.zeros(7)
     na = md.lam.shape[0]
@@ -208,13 +209,16 @@ def integrate(pb, md, st, smp, mm):  # noqa: C901 - the hybrid loop: one piece, 
             elif armed and sv >= vc * (1.0 + ENTRY):
                 out, t_new, h_c, io, T_new, nf, na_, nr_ = coulomb_step(
                     t, min(h_c, pb.max_step), t_stop, y, s_ref, ts, u0, r, p, rtol, atol, vc, t_out, io, cols,
-                    phases, offset, K, ys, dtmp)
+                    phases, offset, K, ys, dtmp, xs)
                 nfev += nf
                 naccept += na_
                 nreject += nr_
                 if out != HANDED_BACK:
                     if rec >= 0:
-                        hd[rec, _memo.H_COUL] = 1.0  # its samples are not recorded
+                        if _memo.room(stp, hd, rec):
+                            _memo.add_exponential_step(stp, hd, rec, t - t_on, t_new - t, t_new - t_on, xs)
+                        else:
+                            rec = -1
                     t = t_new
                     T_cur = T_new
                     miss = 0
@@ -335,8 +339,7 @@ def integrate(pb, md, st, smp, mm):  # noqa: C901 - the hybrid loop: one piece, 
             if reuse and kind == ONSET:
                 U_on = u0 + r * (t - ts)
                 sl = _memo.find(hd, kn, t, y, s_ref, U_on, r, kt, ku, k, rtol, atol, uscale)
-                if (sl >= 0 and t + hd[sl, _memo.H_DUR] < t_end and nev + hd[sl, _memo.H_NEV] <= pb.max_events
-                        and not (hd[sl, _memo.H_COUL] != 0.0 and _memo.samples_inside(hd, sl, t, t_out, io))):
+                if sl >= 0 and t + hd[sl, _memo.H_DUR] < t_end and nev + hd[sl, _memo.H_NEV] <= pb.max_events:
                     # the skid recorded from this onset, shifted to t and the offset here
                     io0 = io
                     io = _memo.replay_samples(stp, hd, sl, t, io, t_out, kt, ku, k, offset, p, cols, phases, dtmp,

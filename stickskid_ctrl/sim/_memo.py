@@ -13,8 +13,9 @@ after a few periods every skid is one already seen.
 
 The kernel keeps :data:`NSLOT` recorded skids (one is recorded from each
 onset that matches none; the oldest is overwritten). A recording holds the
-onset's key, the accepted steps (start, length, end and the coefficients of
-their dense output), the events up to and including the re-stick, and
+onset's key, the accepted steps (start, length, end and what makes their
+samples: a Runge-Kutta step's dense output, an exponential step's
+description, ``_stiff``), the events up to and including the re-stick, and
 the state after it. A skid is reused when its key agrees with a
 recording's within :data:`KAPPA` times the integrator's own error scale,
 state by state (atol_i + rtol |y_i|), and the drive's knots agree in time
@@ -22,14 +23,16 @@ within KAPPA rtol of the skid's duration (plus 16 units in the last place
 of the onset's time: the knots of a periodic drive repeat only to rounding)
 and in voltage within KAPPA rtol of the run's largest drive voltage. What
 differs from a fresh integration is then that mismatch carried through the
-skid; against a reference at a tighter tolerance, reused runs are as
-accurate as fresh ones (``tests/sim/test_reuse.py``; with KAPPA = 1 the
-dynamic set's error grows fivefold, which is why the key is this tight).
-Samples inside a reused skid come from the recorded steps' dense output; a
-recording that took an exponential step (``_stiff``, whose samples are not
-kept) is reused only where no sample falls inside it. A plant whose stick
+skid: a tenth of what the error control lets each of its steps commit.
+Against a reference at a tolerance a thousand times tighter, reused runs
+are as accurate as fresh ones (``tests/sim/test_reuse.py``; over 40
+periods of the dynamic set, the paper set and twelve wide-box plants in
+both modes, at most 1.06 times the fresh run's error; with KAPPA = 1 the
+dynamic set's error grows fivefold). Samples inside a reused skid come
+from its recorded steps as a fresh run makes them. A plant whose stick
 phase rings undamped (the paper set's quasi-static layer) never starts two
-skids from the same state: it integrates every skid.
+skids from exactly the same state; settled, each of its onsets is within
+0.02 of the error scale (median; 0.17 at most) of an earlier one.
 """
 
 import math
@@ -41,11 +44,12 @@ from numba import njit
 from ..model.plant import NSTATE, SKID
 from ._dopri import dense_coefficients, drive_at, segment
 from ._output import grow, store
+from ._stiff import NX, state_in_step
 
 #: Recorded skids kept per run.
 NSLOT = 4
 #: A key's mismatch allowed, as a fraction of the integrator's error scale.
-KAPPA = 1e-3
+KAPPA = 0.1
 #: Drive knots a recorded skid may span (from its onset to its re-stick).
 NKNOT = 16
 #: Steps (and events) a recording keeps; a longer skid is integrated each time (the arrays have a
@@ -55,15 +59,19 @@ CAP = 768
 
 _n = NSTATE
 # header columns of a slot: the key, then the outcome
-(H_VALID, H_NSTEP, H_NEV, H_NKNOT, H_SREF, H_U, H_R, H_COUL, H_AGE, H_DUR, H_PHASE, H_OFF, H_SREF1, H_T1,
- H_H1) = range(15)
-H_Y0 = 15  # the onset's state, NSTATE columns
+(H_VALID, H_NSTEP, H_NEV, H_NKNOT, H_SREF, H_U, H_R, H_AGE, H_DUR, H_PHASE, H_OFF, H_SREF1, H_T1,
+ H_H1) = range(14)
+H_Y0 = 14  # the onset's state, NSTATE columns
 H_Y1 = H_Y0 + _n  # the state after the re-stick
 H_K1 = H_Y1 + _n  # the rate after the re-stick (the Runge-Kutta stick path's first stage)
 NHEAD = H_K1 + _n
-# columns of a recorded step: start, length, end (relative to the onset), the dense output
-C_T, C_H, C_TN, C_C = 0, 1, 2, 3  # then, per state, its interpolant's 5 coefficients in theta
+# columns of a recorded step: start, length, end (relative to the onset), its kind, then for a
+# Runge-Kutta step its dense output (per state, its interpolant's 5 coefficients in theta), for an
+# exponential step (``_stiff``) the NX numbers that describe it
+C_T, C_H, C_TN, C_KIND, C_C = 0, 1, 2, 3, 4
+RK, EXPONENTIAL = 0.0, 1.0
 NSTEPCOL = C_C + 5 * _n
+assert NX <= 5 * _n
 _EPS = np.finfo(np.float64).eps
 _SKID = int(SKID)
 
@@ -180,7 +188,6 @@ def start(hd, s, y, s_ref, U, r):
     hd[s, H_VALID] = 0.0
     hd[s, H_NSTEP] = 0.0
     hd[s, H_NEV] = 0.0
-    hd[s, H_COUL] = 0.0
     hd[s, H_AGE] = age + 1.0
     hd[s, H_SREF] = s_ref
     hd[s, H_U] = U
@@ -206,6 +213,7 @@ def add_step(stp, hd, s, t_rel, h, tn_rel, y, K):
     stp[s, m, C_T] = t_rel
     stp[s, m, C_H] = h
     stp[s, m, C_TN] = tn_rel
+    stp[s, m, C_KIND] = RK
     for i in range(_n):
         c0, c1, c2, c3, c4 = dense_coefficients(y, K, h, i)
         stp[s, m, C_C + 5 * i] = c0
@@ -213,6 +221,19 @@ def add_step(stp, hd, s, t_rel, h, tn_rel, y, K):
         stp[s, m, C_C + 5 * i + 2] = c2
         stp[s, m, C_C + 5 * i + 3] = c3
         stp[s, m, C_C + 5 * i + 4] = c4
+    hd[s, H_NSTEP] = m + 1
+
+
+@njit(cache=True, error_model="numpy")
+def add_exponential_step(stp, hd, s, t_rel, h, tn_rel, xs):
+    """Record an accepted exponential step, `xs` its description (``_stiff.X_*``; room: see :func:`room`)."""
+    m = int(hd[s, H_NSTEP])
+    stp[s, m, C_T] = t_rel
+    stp[s, m, C_H] = h
+    stp[s, m, C_TN] = tn_rel
+    stp[s, m, C_KIND] = EXPONENTIAL
+    for j in range(NX):
+        stp[s, m, C_C + j] = xs[j]
     hd[s, H_NSTEP] = m + 1
 
 
@@ -263,12 +284,6 @@ def finish(hd, kn, s, t_rel, y, phase, off_rel, s_ref, T_after, h, K0, kt, ku, k
 
 
 @njit(cache=True, error_model="numpy")
-def samples_inside(hd, s, t, t_out, io):
-    """Whether a sample falls in the recorded skid's span after the onset at t."""
-    return io < t_out.shape[0] and t_out[io] <= t + hd[s, H_DUR]
-
-
-@njit(cache=True, error_model="numpy")
 def replay_samples(stp, hd, s, t, io, t_out, kt, ku, k, offset, p, cols, phases, dtmp, yint):
     """Store the samples in the recorded skid after the onset at t from its steps' dense output; the new io."""
     t_fin = t + hd[s, H_DUR]
@@ -278,11 +293,14 @@ def replay_samples(stp, hd, s, t, io, t_out, kt, ku, k, offset, p, cols, phases,
         if t_out[io] > t + stp[s, m, C_TN]:
             m += 1
             continue
-        th = (t_out[io] - (t + stp[s, m, C_T])) / stp[s, m, C_H]
-        for i in range(_n):
-            c = C_C + 5 * i
-            yint[i] = stp[s, m, c] + th * (stp[s, m, c + 1] + th * (stp[s, m, c + 2] + th * (
-                stp[s, m, c + 3] + th * stp[s, m, c + 4])))
+        if stp[s, m, C_KIND] == EXPONENTIAL:
+            state_in_step(t_out[io] - (t + stp[s, m, C_T]), stp[s, m, C_C:C_C + NX], p, yint, dtmp)
+        else:
+            th = (t_out[io] - (t + stp[s, m, C_T])) / stp[s, m, C_H]
+            for i in range(_n):
+                c = C_C + 5 * i
+                yint[i] = stp[s, m, c] + th * (stp[s, m, c + 1] + th * (stp[s, m, c + 2] + th * (
+                    stp[s, m, c + 3] + th * stp[s, m, c + 4])))
         k, k0, u0, r = segment(kt, ku, k, t_out[io])
         store(io, yint, drive_at(t_out[io], False, k0, u0, r), _SKID, offset, p, cols, phases, dtmp)
         io += 1

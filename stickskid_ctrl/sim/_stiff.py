@@ -77,6 +77,12 @@ MAX_TRIALS = 6
 # outcomes of coulomb_step
 ACCEPTED, EXITED, HANDED_BACK = 0, 1, 2
 
+# what describes an exponential step from its start (coulomb_step fills it, a recording keeps it, and
+# state_in_step reads it): phi, phi_dot, a, dx_C, dx_C_dot there, phi'' and d phi''/dt, the Jacobian's
+# j21 and j22, U, the drive's slope, the sign of V
+(X_PHI, X_W, X_A, X_DX, X_DXD, X_F0, X_FT, X_J21, X_J22, X_U, X_R, X_S) = range(12)
+NX = 12
+
 
 @njit(cache=True, error_model="numpy")
 def coulomb_speed(p):
@@ -207,6 +213,27 @@ def _exprb32(h, phi, w, F0, ft, j21, j22, l1, l2, U, r, wn, s, p, ys, dtmp):
     return u20 + 2.0 * h * est0, u21 + 2.0 * h * est1, 2.0 * h * est0, 2.0 * h * est1
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _eigenvalues(j21, j22):
+    # of J = [[0, 1], [j21, j22]]: (discriminant, lambda_1, lambda_2)
+    disc = cmath.sqrt(complex(j22 * j22 + 4.0 * j21))
+    return disc, 0.5 * (j22 + disc), 0.5 * (j22 - disc)
+
+
+@njit(cache=True, error_model="numpy")
+def state_in_step(tau, xs, p, ys, dtmp):
+    """ys = the state `tau` (s) into the exponential step that `xs` describes (X_*): an exprb32 step of
+    that length with the step's Jacobian, the bristle along it; how samples inside a step are made."""
+    _, l1, l2 = _eigenvalues(xs[X_J21], xs[X_J22])
+    s = xs[X_S]
+    wn = _w(xs[X_A], s, p)
+    ys[2] = xs[X_DX]
+    ys[3] = xs[X_DXD]
+    ys[0], ys[1], _, _ = _exprb32(tau, xs[X_PHI], xs[X_W], xs[X_F0], xs[X_FT], xs[X_J21], xs[X_J22], l1, l2,
+                                  xs[X_U], xs[X_R], wn, s, p, ys, dtmp)
+    ys[4] = _bristle(ys[0], xs[X_PHI], wn, s, p)
+
+
 @njit(cache=True, error_model="numpy")
 def _jacobian(phi, w, U, F0, r, wn, s, p, rtol, atol, vc, ys, dtmp):
     """(d phi''/d phi, d phi''/d phi_dot, d phi''/dt) of the reduced skid: central differences in phi
@@ -224,12 +251,14 @@ def _jacobian(phi, w, U, F0, r, wn, s, p, rtol, atol, vc, ys, dtmp):
 
 
 @njit(cache=True, error_model="numpy")
-def coulomb_step(t, h, t_stop, y, s, ts, u0, r, p, rtol, atol, vc, t_out, io, cols, phases, offset, K, ys, dtmp):
+def coulomb_step(t, h, t_stop, y, s, ts, u0, r, p, rtol, atol, vc, t_out, io, cols, phases, offset, K, ys, dtmp,
+                 xs):
     """One accepted exponential step of the skid from (t, y), or the step handed back.
 
     `y` (the state, length 5) holds phi, phi_dot and a; K[0] = f(t, y) (the plant's rate);
     `s` = sign(V); the drive is ``u0 + r (t - ts)`` up to `t_stop` (the next kink); `vc`
-    = :func:`coulomb_speed`. Samples t_out[io:] in (t, t_new] are stored.
+    = :func:`coulomb_speed`. Samples t_out[io:] in (t, t_new] are stored. `xs` (NX) is
+    given the step's description (X_*, for :func:`state_in_step`).
 
     Returns (outcome, t_new, h_next, io, T_new, f-evals, accepted, rejected). On
     ACCEPTED, y and K[0] are at t_new; on HANDED_BACK nothing is changed.
@@ -244,9 +273,7 @@ def coulomb_step(t, h, t_stop, y, s, ts, u0, r, p, rtol, atol, vc, t_out, io, co
         ys[i] = y[i]
     j21, j22, ft = _jacobian(phi, w, U, F0, r, wn, s, p, rtol, atol, vc, ys, dtmp)
     nf += 5
-    disc = cmath.sqrt(complex(j22 * j22 + 4.0 * j21))
-    l1 = 0.5 * (j22 + disc)
-    l2 = 0.5 * (j22 - disc)
+    disc, l1, l2 = _eigenvalues(j21, j22)
     if not (abs(disc) > 1e-6 * (abs(l1) + abs(l2)) and j21 != 0.0 and math.isfinite(j21 + j22 + ft)):
         return HANDED_BACK, t, h, io, 0.0, nf, 0, 0
     # exponential-Euler solution p0 + tau p1 + exp(tau J) c: c = J^-1 F + J^-2 F_t, p1 = -J^-1 F_t,
@@ -280,11 +307,10 @@ def coulomb_step(t, h, t_stop, y, s, ts, u0, r, p, rtol, atol, vc, t_out, io, co
         if err <= 1.0 and guard and math.isfinite(new0 + new1):
             fac = 10.0 if err == 0.0 else min(10.0, max(0.2, 0.9 * err ** (-1.0 / 3.0)))
             t_new = t_stop if h == t_stop - t else t + h
+            xs[X_PHI], xs[X_W], xs[X_A], xs[X_DX], xs[X_DXD] = phi, w, an, y[2], y[3]
+            xs[X_F0], xs[X_FT], xs[X_J21], xs[X_J22], xs[X_U], xs[X_R], xs[X_S] = F0, ft, j21, j22, U, r, s
             while io < t_out.shape[0] and t_out[io] <= t_new:
-                tau = t_out[io] - t
-                # the state there: a step of that length with the same Jacobian
-                ys[0], ys[1], _, _ = _exprb32(tau, phi, w, F0, ft, j21, j22, l1, l2, U, r, wn, s, p, ys, dtmp)
-                ys[4] = _bristle(ys[0], phi, wn, s, p)
+                state_in_step(t_out[io] - t, xs, p, ys, dtmp)
                 store(io, ys, u0 + r * (t_out[io] - ts), _SKID, offset, p, cols, phases, dtmp)
                 nf += 2
                 io += 1

@@ -121,9 +121,9 @@ def simulate(
     reuse_skids : bool
         True (default): a skid that starts from the state and sliding sign
         of a skid integrated earlier in the same run, with the same drive
-        ahead of it (its voltage, slope and knots), each within
-        1e-3 of the integrator's error scale (atol_i + rtol abs(y_i) per
-        state; the knots' times to rtol / 1000 of the skid's duration and to
+        ahead of it (its voltage, slope and knots), each within a tenth
+        of the integrator's error scale (atol_i + rtol abs(y_i) per state;
+        the knots' times to rtol / 10 of the skid's duration and to
         rounding), is copied from that skid's recording, shifted in time and
         position, instead of integrated again: the plant's equations do not
         depend on the position, a skid's first step is chosen from its
@@ -131,7 +131,8 @@ def simulate(
         and under a periodic drive the skids repeat once the layer's ringing
         has decayed. The copy differs from a fresh integration by that
         mismatch carried through the skid. Samples inside a copied skid come
-        from the recorded steps' dense output. ``stats["n_reused_skids"]``
+        from the recorded steps (their dense output), as a fresh run makes
+        them. ``stats["n_reused_skids"]``
         counts the copies. False: every skid is integrated, its first step
         carried over from the last. Not with a callable drive.
     progress : bool

@@ -22,9 +22,13 @@ def _pos(r):
 
 
 @pytest.mark.parametrize("name, mode", [("dynamic", "linear"), ("dynamic", "angular"), ("late", "linear"),
-                                        ("two_skids", "linear"), ("ringing", "angular")])
+                                        ("two_skids", "linear"), ("ringing", "angular"), ("paper", "linear")])
 def test_reused_skids_are_as_accurate_as_integrated_ones(name, mode, wide_box):
-    p = Parameters.dynamic() if name == "dynamic" else getattr(wide_box, name)
+    # the paper set: a quasi-static layer, whose skids are mostly exponential steps (their samples
+    # made again from the recorded steps' descriptions), and whose undamped stick ringing starts no
+    # two skids from exactly the same state
+    sets = {"dynamic": Parameters.dynamic(), "paper": Parameters.paper()}
+    p = sets[name] if name in sets else getattr(wide_box, name)
     fresh = simulate(p, D, mode, PERIODS * D.period, reuse_skids=False)
     reused = simulate(p, D, mode, PERIODS * D.period)
     ref = simulate(p, D, mode, PERIODS * D.period, reuse_skids=False, rtol=1e-9)
@@ -36,7 +40,7 @@ def test_reused_skids_are_as_accurate_as_integrated_ones(name, mode, wide_box):
     assert np.array_equal(reused.switch_kind, fresh.switch_kind)
     assert np.max(np.abs(reused.switch_t - fresh.switch_t)) < 1e-10
     # against the reference, the reused run's error is the integration's own (the onset's state
-    # matches a recording's to 1e-3 of the error scale, so what differs is within the tolerance):
+    # matches a recording's to a tenth of the error scale, so what differs is within the tolerance):
     # at most 1.5 x the fresh run's and 1e-4 of the largest step (rtol 1e-6, amplified by the skid)
     step = np.max(np.abs(fresh.period_displacement))
     err_fresh = np.max(np.abs(_pos(fresh) - _pos(ref))) / step
@@ -104,7 +108,7 @@ def test_reuse_skids_must_be_a_bool():
 
 
 def test_over_a_thousand_periods_reused_skids_drift_no_more_than_integrated_ones():
-    # a reused skid repeats its recording's step; what that drops (the onset's mismatch, 1e-3 of the
+    # a reused skid repeats its recording's step; what that drops (the onset's mismatch, a tenth of the
     # error scale) must not accumulate beyond the integration's own error over many steps
     p, n = Parameters.dynamic(), 1000
     reused = simulate(p, D, "linear", n * D.period, output="periods")
