@@ -206,14 +206,22 @@ def oldest(hd):
     return best
 
 
-@njit(cache=True, error_model="numpy")
-def add_step(stp, hd, s, t_rel, h, tn_rel, y, K):
-    """Record an accepted step (room is the caller's: see :func:`room`)."""
+@njit(cache=True, inline="always", error_model="numpy")
+def _new_step(stp, hd, s, t_rel, h, tn_rel, kind):
+    # the next row of slot s, its start, length, end and kind written; its index
     m = int(hd[s, H_NSTEP])
     stp[s, m, C_T] = t_rel
     stp[s, m, C_H] = h
     stp[s, m, C_TN] = tn_rel
-    stp[s, m, C_KIND] = RK
+    stp[s, m, C_KIND] = kind
+    hd[s, H_NSTEP] = m + 1
+    return m
+
+
+@njit(cache=True, error_model="numpy")
+def add_step(stp, hd, s, t_rel, h, tn_rel, y, K):
+    """Record an accepted Runge-Kutta step (room is the caller's: see :func:`room`)."""
+    m = _new_step(stp, hd, s, t_rel, h, tn_rel, RK)
     for i in range(_n):
         c0, c1, c2, c3, c4 = dense_coefficients(y, K, h, i)
         stp[s, m, C_C + 5 * i] = c0
@@ -221,20 +229,14 @@ def add_step(stp, hd, s, t_rel, h, tn_rel, y, K):
         stp[s, m, C_C + 5 * i + 2] = c2
         stp[s, m, C_C + 5 * i + 3] = c3
         stp[s, m, C_C + 5 * i + 4] = c4
-    hd[s, H_NSTEP] = m + 1
 
 
 @njit(cache=True, error_model="numpy")
 def add_exponential_step(stp, hd, s, t_rel, h, tn_rel, xs):
     """Record an accepted exponential step, `xs` its description (``_stiff.X_*``; room: see :func:`room`)."""
-    m = int(hd[s, H_NSTEP])
-    stp[s, m, C_T] = t_rel
-    stp[s, m, C_H] = h
-    stp[s, m, C_TN] = tn_rel
-    stp[s, m, C_KIND] = EXPONENTIAL
+    m = _new_step(stp, hd, s, t_rel, h, tn_rel, EXPONENTIAL)
     for j in range(NX):
         stp[s, m, C_C + j] = xs[j]
-    hd[s, H_NSTEP] = m + 1
 
 
 @njit(cache=True, error_model="numpy")
