@@ -114,22 +114,17 @@ def copied(log):
     return new
 
 
-#: Largest size (bytes) of the recordings a final state carries; larger ones are not carried.
-CARRY_BYTES = 256 * 1024
-
-
 def compact(log):
-    """`log`'s valid recordings in arrays just large enough (what a final state carries), or None.
+    """`log`'s valid recordings in arrays just large enough (what a final state carries), or None (none).
 
-    None when there is none, or when they would take more than CARRY_BYTES (a plant whose skids
-    take hundreds of steps each: a result list would grow by that much per run).
+    A list of results then grows by what its runs recorded, not by the recorder's full arrays
+    (0.8 MB) per run: 45 kB on the dynamic set, 480 kB on the paper set (hundreds of steps
+    a skid).
     """
     valid = log.hd[:, H_VALID] != 0.0
     if not valid.any():
         return None
     rows = int(max(np.max(log.hd[valid, H_NSTEP]), np.max(log.hd[valid, H_NEV])))
-    if NSLOT * rows * (NSTEPCOL + 4) * 8 > CARRY_BYTES:
-        return None
     hd = log.hd.copy()
     hd[~valid] = 0.0
     new = Log(hd, log.kn.copy(), np.empty((NSLOT, rows, NSTEPCOL)), np.empty((NSLOT, rows, 4)))

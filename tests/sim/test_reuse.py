@@ -88,8 +88,20 @@ def test_a_continued_run_reuses_the_skids_of_the_run_it_continues_and_leaves_the
     # what a state carries is the valid recordings only, in arrays just large enough: a list of
     # results must not grow by the recorder's full arrays (0.8 MB) per run
     assert sum(a.nbytes for a in first.final_state._skids[1]) <= 256 * 1024
-    paper = simulate(Parameters.paper(), D, "linear", 4 * D.period, sample_time=D.period)
-    assert paper.final_state._skids is None  # hundreds of steps a skid: not carried
+
+
+def test_a_continued_paper_set_run_is_the_long_run_to_rounding():
+    # the paper set's skids take hundreds of steps, most of them exponential (their recordings are
+    # the largest: 480 kB); its state carries them all the same, so that a run continued at a
+    # period boundary copies the skids the long run copies, and progress pieces change nothing
+    p = Parameters.paper()
+    whole = simulate(p, D, "linear", 12 * D.period)
+    first = simulate(p, D, "linear", 6 * D.period)
+    then = simulate(p, D, "linear", 12 * D.period, initial=first)
+    assert first.final_state._skids is not None and whole.stats["n_reused_skids"] >= 8
+    assert first.stats["n_reused_skids"] + then.stats["n_reused_skids"] == whole.stats["n_reused_skids"]
+    assert np.max(np.abs(then.x - whole.x[-then.x.size:])) < 1e-18  # 4.5e-7 m after 12 steps
+    assert np.array_equal(then.switch_t, whole.switch_t[-then.switch_t.size:])
 
 
 def test_recordings_of_one_plant_are_not_reused_on_another():
