@@ -29,14 +29,15 @@ from closed_loop_campaign import wide_plant  # noqa: E402 - the wide box, drawn 
 
 
 def case(p, mode, periods):
-    """(skids reused, switches, error without reuse, error with reuse, same events) of one plant and mode."""
+    """(skids reused, switches, error without reuse, error with reuse, same events) of one plant and mode;
+    None when a run fails."""
     d = Sawtooth()
     t_end = periods * d.period
     fresh = simulate(p, d, mode, t_end, reuse_skids=False)
-    if not fresh.success:
-        return None
     reused = simulate(p, d, mode, t_end)
     ref = simulate(p, d, mode, t_end, reuse_skids=False, rtol=1e-9)
+    if not (fresh.success and reused.success and ref.success):
+        return None
     step = max(np.max(np.abs(fresh.period_displacement)), 1e-300)
     e_fresh = np.max(np.abs(fresh.position - ref.position)) / step
     e_reused = np.max(np.abs(reused.position - ref.position)) / step
@@ -59,7 +60,7 @@ def main():
         for mode in ("linear", "angular"):
             c = case(p, mode, a.periods)
             if c is None:
-                print(f"{name:8s} {mode:7s} (the run fails)")
+                print(f"{name:8s} {mode:7s} (a run fails)")
                 continue
             n_reused, n_sw, e_fresh, e_reused, same = c
             ratio = e_reused / e_fresh if e_fresh > 0 else (1.0 if e_reused == 0 else np.inf)

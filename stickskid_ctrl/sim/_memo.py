@@ -19,9 +19,12 @@ description, ``_stiff``), the events up to and including the re-stick, and
 the state after it. A skid is reused when its key agrees with a
 recording's within :data:`KAPPA` times the integrator's own error scale,
 state by state (atol_i + rtol |y_i|), and the drive's knots agree in time
-within KAPPA rtol of the skid's duration (plus 16 units in the last place
-of the onset's time: the knots of a periodic drive repeat only to rounding)
-and in voltage within KAPPA rtol of the run's largest drive voltage. What
+within KAPPA rtol of the skid's duration, and within what moves the drive
+across a knot's change of slope by no more than the voltages' tolerance
+(plus 16 units in the last place of the onset's time: the knots of a
+periodic drive repeat only to rounding), and in voltage within KAPPA rtol
+of the run's largest drive voltage; of the recordings that match, the
+nearest is copied. What
 differs from a fresh integration is then that mismatch carried through the
 skid: a tenth of what the error control lets each of its steps commit.
 Against a reference at a tolerance a thousand times tighter, reused runs
@@ -52,9 +55,10 @@ NSLOT = 4
 KAPPA = 0.1
 #: Drive knots a recorded skid may span (from its onset to its re-stick).
 NKNOT = 16
-#: Steps (and events) a recording keeps; a longer skid is integrated each time (the arrays have a
-#: fixed size, so that the integrator's loop never reassigns them: that alone cost it 15-25 %; a
-#: skid of two per slope in the wide box takes 589 steps). 4 slots of 768: 0.8 MB a run.
+#: Steps (and events) a recording keeps at rtol 1e-6 and above; a longer skid is integrated each
+#: time (the arrays have a fixed size, so that the integrator's loop never reassigns them: that
+#: alone cost it 15-25 %; a skid of two per slope in the wide box takes 589 steps, the paper set's
+#: 460). 4 slots of 768: 0.8 MB a run. See :func:`capacity` for tighter tolerances.
 CAP = 768
 
 _n = NSTATE
@@ -91,6 +95,12 @@ class Log(NamedTuple):
     evs: np.ndarray  #: (NSLOT, cap, 4)
 
 
+def capacity(rtol):
+    """Steps a recording keeps in a run at `rtol`: CAP, times (1e-6 / rtol)^(1/5) below 1e-6 (a
+    Dormand-Prince skid's steps grow so; the paper set's long skid takes 460 at 1e-6, 751 at 1e-7)."""
+    return int(math.ceil(CAP * max(1.0, (1e-6 / rtol) ** 0.2)))
+
+
 def fresh(cap=CAP):
     """A Log with no recording and room for `cap` steps and events a slot."""
     return Log(np.zeros((NSLOT, NHEAD)), np.zeros((NSLOT, NKNOT, 2)), np.empty((NSLOT, cap, NSTEPCOL)),
@@ -107,9 +117,10 @@ def _copy_used(hd, stp, evs, stp2, evs2):
         evs2[s, :int(hd[s, H_NEV])] = evs[s, :int(hd[s, H_NEV])]
 
 
-def copied(log):
-    """A Log of its own with `log`'s recordings (their used rows copied) and room for CAP a slot."""
-    new = Log(log.hd.copy(), log.kn.copy(), np.empty((NSLOT, CAP, NSTEPCOL)), np.empty((NSLOT, CAP, 4)))
+def copied(log, cap=CAP):
+    """A Log of its own with `log`'s recordings (their used rows copied) and room for `cap` a slot."""
+    cap = max(cap, log.stp.shape[1])
+    new = Log(log.hd.copy(), log.kn.copy(), np.empty((NSLOT, cap, NSTEPCOL)), np.empty((NSLOT, cap, 4)))
     _copy_used(log.hd, log.stp, log.evs, new.stp, new.evs)
     return new
 
@@ -142,36 +153,56 @@ def carried(state, signature):
 
 @njit(cache=True, error_model="numpy")
 def _knots_match(kn, s, nk, kt, ku, k, t, dur, rtol, uscale):
-    # knots k+1 ... k+nk of this run at the recorded times after the onset t and voltages
+    # knots k+1 ... k+nk of this run at the recorded times after the onset t and voltages; a knot's
+    # time within KAPPA rtol of the skid's duration, and within what moves the drive by no more than
+    # the voltages' tolerance across the knot's change of slope
     if k + nk >= kt.shape[0]:
         return False
-    ttol = KAPPA * rtol * dur + 16.0 * _EPS * abs(t)
+    utol = KAPPA * rtol * uscale
+    ttol = KAPPA * rtol * dur
     for j in range(nk):
-        if abs((kt[k + 1 + j] - t) - kn[s, j, 0]) > ttol:
+        i = k + 1 + j
+        dr = abs(_slope(kt, ku, i) - _slope(kt, ku, i - 1))
+        tt = min(ttol, utol / dr) if dr > 0.0 else ttol
+        if abs((kt[i] - t) - kn[s, j, 0]) > tt + 16.0 * _EPS * abs(t):
             return False
-        if abs(ku[k + 1 + j] - kn[s, j, 1]) > KAPPA * rtol * uscale:
+        if abs(ku[i] - kn[s, j, 1]) > utol:
             return False
     return True
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _slope(kt, ku, i):
+    # the drive's slope (V/s) on the segment from knot i (0 past the last knot or on an empty one)
+    if i + 1 >= kt.shape[0] or not kt[i + 1] > kt[i]:
+        return 0.0
+    return (ku[i + 1] - ku[i]) / (kt[i + 1] - kt[i])
 
 
 @njit(cache=True, error_model="numpy")
 def find(hd, kn, t, y, s_ref, U, r, kt, ku, k, rtol, atol, uscale):
     """The slot recorded from an onset like this one at t (state y, drive segment k at U, slope r), or -1.
 
-    `uscale` (V) is the drive's largest magnitude in the run, the scale of its voltages' tolerance.
+    Of the slots that match, the one whose onset is nearest (the largest of the states' mismatches
+    in units of the error scale). `uscale` (V) is the drive's largest magnitude in the run, the
+    scale of its voltages' tolerance.
     """
+    best, best_m = -1, math.inf
     for s in range(NSLOT):
         if hd[s, H_VALID] == 0.0 or hd[s, H_SREF] != s_ref:
             continue
-        ok = True
+        m = 0.0
         for i in range(_n):
-            ok = ok and abs(y[i] - hd[s, H_Y0 + i]) <= KAPPA * (atol[i] + rtol * abs(y[i]))
-        dur = hd[s, H_DUR]
-        ok = ok and abs(r - hd[s, H_R]) <= KAPPA * rtol * abs(r)
+            d = abs(y[i] - hd[s, H_Y0 + i]) / (atol[i] + rtol * abs(y[i]))
+            if not d <= m:  # (a NaN stays: it matches nothing)
+                m = d
+        if not (m <= KAPPA and m < best_m):
+            continue
+        ok = abs(r - hd[s, H_R]) <= KAPPA * rtol * abs(r)
         ok = ok and abs(U - hd[s, H_U]) <= KAPPA * rtol * uscale + abs(r) * 16.0 * _EPS * abs(t)
-        if ok and _knots_match(kn, s, int(hd[s, H_NKNOT]), kt, ku, k, t, dur, rtol, uscale):
-            return s
-    return -1
+        if ok and _knots_match(kn, s, int(hd[s, H_NKNOT]), kt, ku, k, t, hd[s, H_DUR], rtol, uscale):
+            best, best_m = s, m
+    return best
 
 
 @njit(cache=True, error_model="numpy")

@@ -95,7 +95,8 @@ def prepare(plant, drive, initial, t_end, sample_time, options, max_samples, ski
     if reuse_skids and not py:
         carried = _memo.carried(initial, signature)
         if kt.size >= 7:  # a Sawtooth has 3 knots a period
-            reuse, memo = 2, _memo.fresh() if carried is None else _memo.copied(carried)
+            cap = _memo.capacity(float(rtol))
+            reuse, memo = 2, _memo.fresh(cap) if carried is None else _memo.copied(carried, cap)
         else:
             reuse, memo = 1, _memo.EMPTY if carried is None else carried
     pb = _engine.Problem(p, kt, ku, py, float(rtol), atol_v, float(max_step), int(max_events), int(max_steps),

@@ -123,8 +123,8 @@ def simulate(
         of a skid integrated earlier in the same run, with the same drive
         ahead of it (its voltage, slope and knots), each within a tenth
         of the integrator's error scale (atol_i + rtol abs(y_i) per state;
-        the knots' times to rtol / 10 of the skid's duration and to
-        rounding), is copied from that skid's recording, shifted in time and
+        the knots' times to rtol / 10 of the skid's duration, to what moves
+        the drive by that much, and to rounding), is copied from that skid's recording, shifted in time and
         position, instead of integrated again: the plant's equations do not
         depend on the position, a skid's first step is chosen from its
         onset's state alone (Hairer's starting rule, as scipy's RK45 starts),

@@ -11,7 +11,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from stickskid_ctrl import Parameters, PiecewiseLinear, Sawtooth, simulate
+from stickskid_ctrl import Parameters, PiecewiseLinear, PlantState, Sawtooth, simulate
+from stickskid_ctrl.sim import _engine, _events, _memo, _output, _run
 
 D = Sawtooth()
 PERIODS = 30
@@ -24,9 +25,9 @@ def _pos(r):
 @pytest.mark.parametrize("name, mode", [("dynamic", "linear"), ("dynamic", "angular"), ("late", "linear"),
                                         ("two_skids", "linear"), ("ringing", "angular"), ("paper", "linear")])
 def test_reused_skids_are_as_accurate_as_integrated_ones(name, mode, wide_box):
-    # the paper set: a quasi-static layer, whose skids are mostly exponential steps (their samples
-    # made again from the recorded steps' descriptions), and whose undamped stick ringing starts no
-    # two skids from exactly the same state
+    # the paper set: a quasi-static layer, whose slide is exponential steps over most of its time (72
+    # of a skid's 460 steps, 63 % of its duration; their samples made again from the recorded steps'
+    # descriptions), and whose undamped stick ringing starts no two skids from exactly the same state
     sets = {"dynamic": Parameters.dynamic(), "paper": Parameters.paper()}
     p = sets[name] if name in sets else getattr(wide_box, name)
     fresh = simulate(p, D, mode, PERIODS * D.period, reuse_skids=False)
@@ -46,7 +47,8 @@ def test_reused_skids_are_as_accurate_as_integrated_ones(name, mode, wide_box):
     err_fresh = np.max(np.abs(_pos(fresh) - _pos(ref))) / step
     err_reused = np.max(np.abs(_pos(reused) - _pos(ref))) / step
     assert err_reused <= 1.5 * err_fresh + 1e-9 and err_reused < 1e-4
-    # and every sample, inside the reused skids too (from the recorded steps' dense output)
+    # and every sample, inside the reused skids too (from the recorded steps: their dense output, or
+    # an exponential step's description)
     assert np.array_equal(reused.t, fresh.t)
     assert np.max(np.abs(_pos(reused) - _pos(fresh))) <= 2 * err_fresh * step + 1e-18
     assert np.array_equal(reused.phase, fresh.phase)
@@ -91,9 +93,9 @@ def test_a_continued_run_reuses_the_skids_of_the_run_it_continues_and_leaves_the
 
 
 def test_a_continued_paper_set_run_is_the_long_run_to_rounding():
-    # the paper set's skids take hundreds of steps, most of them exponential (their recordings are
-    # the largest: 480 kB); its state carries them all the same, so that a run continued at a
-    # period boundary copies the skids the long run copies, and progress pieces change nothing
+    # the paper set's skids take hundreds of steps (their recordings are the largest: 480 kB); its
+    # state carries them all the same, so that a run continued at a period boundary copies the skids
+    # the long run copies, and progress pieces change nothing
     p = Parameters.paper()
     whole = simulate(p, D, "linear", 12 * D.period)
     first = simulate(p, D, "linear", 6 * D.period)
@@ -129,3 +131,36 @@ def test_over_a_thousand_periods_reused_skids_drift_no_more_than_integrated_ones
     assert reused.stats["n_reused_skids"] >= n - 20
     err_fresh, err_reused = abs(fresh.x[-1] - ref.x[-1]), abs(reused.x[-1] - ref.x[-1])
     assert err_reused <= 1.2 * err_fresh  # 3000 periods: 3.1e-4 against 3.0e-4 of a step
+
+
+def test_a_recorded_skid_replayed_at_its_own_onset_gives_the_samples_its_integration_stored():
+    # what a copy's samples are made from, checked without the onset's mismatch: each recording of
+    # a run (no copy yet: 2.2 periods) replayed at the onset it was recorded from, every state of
+    # every sample inside it (1 ns apart: thousands, most in exponential steps on the paper set)
+    # equal to the integration's own to rounding (a few ulps of each state's largest value)
+    for p, mode in ((Parameters.paper(), "linear"), (Parameters.paper(), "angular"), (Parameters.dynamic(), "linear")):
+        options = (1e-6, None, np.inf, None, 50_000_000, "auto")
+        plant = _run.plant(p, mode, D, D.u_max, options)
+        run = _run.prepare(plant, D, PlantState.rest(mode, params=p), 2.2 * D.period, 1e-9, options, 10**8)
+        (_, _, _, _, _, _, log), ev, kinds, stats = _run.kernel(run, D, checked=True)
+        assert stats[_engine.S_NREUSED] == 0
+        onsets = ev[0][kinds == _events.ONSET]
+        t_out, cols = run.smp.t, run.smp.cols
+        k_on = np.searchsorted(run.pb.kt, onsets, side="right") - 1
+        checked = 0
+        for s in np.flatnonzero(log.hd[:, _memo.H_VALID] != 0.0):
+            # its onset: where its replay ends exactly at a recorded re-stick of the run
+            for t, k in zip(onsets, k_on):
+                io = int(np.searchsorted(t_out, t, side="right"))
+                c2 = np.zeros_like(cols)
+                io2 = _memo.replay_samples(log.stp, log.hd, s, t, io, t_out, run.pb.kt, run.pb.ku, int(k), 0.0,
+                                           run.pb.p, c2, np.zeros_like(run.smp.phases), np.zeros((1, 5)),
+                                           np.zeros(5))
+                if io2 > io and np.isclose(t + log.hd[s, _memo.H_DUR], ev[0], rtol=0, atol=1e-15).any():
+                    scale = np.max(np.abs(cols[:5, io:io2]), axis=1, keepdims=True) + 1e-300
+                    err = np.abs(c2[:5, io:io2] - cols[:5, io:io2]) / scale
+                    if err.max() < 1e-6:  # this slot's own onset (another's differs by the skids' gap)
+                        assert err.max() < 1e-14
+                        assert np.array_equal(c2[_output.ROW_U, io:io2], cols[_output.ROW_U, io:io2])
+                        checked += io2 - io
+        assert checked > 1000
