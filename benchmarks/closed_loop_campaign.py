@@ -240,8 +240,9 @@ def report(rows, refused):
               "  (budget 1.2 x steps at full frequency + 5 ms)")
     a = np.array(allrows, dtype=float)
     print(f"\nall: {len(allrows)} runs, success {100 * a[:, 0].mean():.1f} %; refused (not reachable): {len(refused)}")
-    print(f"closed-loop real-time factor (per core): {a[:, 5].sum() / a[:, 6].sum():.1f} x slower than real time "
-          f"({a[:, 5].sum():.1f} s of wall time for {a[:, 6].sum() * 1e3:.0f} ms simulated)")
+    print(f"closed-loop real-time factor (wall time / simulated time, per core; under 1: faster than the device): "
+          f"{a[:, 5].sum() / a[:, 6].sum():.2f} ({a[:, 5].sum():.1f} s of wall time for {a[:, 6].sum() * 1e3:.0f} ms "
+          "simulated)")
 
 
 def main():

@@ -110,7 +110,8 @@ class ClosedLoopResult:
     wall_time : float
         (s).
     real_time_factor : float
-        wall_time / t_end: how many times slower than real time.
+        wall_time / t_end: how many times slower than real time (under 1:
+        faster than the device).
     n_simulate : int
         Spans run by :func:`stickskid_ctrl.simulate` (its lean path for a loop,
         :class:`~stickskid_ctrl.sim.spans.SpanSimulator`).
