@@ -164,3 +164,27 @@ def test_a_recorded_skid_replayed_at_its_own_onset_gives_the_samples_its_integra
                         assert np.array_equal(c2[_output.ROW_U, io:io2], cols[_output.ROW_U, io:io2])
                         checked += io2 - io
         assert checked > 1000
+
+
+@pytest.mark.parametrize("shift, copied", [(0.5, True), (5.0, False)])
+def test_a_knot_moved_by_half_the_key_tolerance_is_the_same_drive_and_by_five_times_another(shift, copied):
+    # the key holds a knot's time after the onset to KAPPA rtol of the skid's duration and to what
+    # moves the drive by the voltages' tolerance (KAPPA rtol of its peak) across the knot's change of
+    # slope: on the default fall (150 V in 2 us, a skid of 2.46 us) 2e-13 s, the second the smaller.
+    # One period's fall ends that much later times 0.5 (its skid is still a copy) or 5 (it is not,
+    # nor is the next: the state it leaves is another)
+    p, P, n, k_moved = Parameters.dynamic(), D.period, 16, 10
+    tol = min(_memo.KAPPA * 1e-6 * 2.46e-6, _memo.KAPPA * 1e-6 * D.amplitude / (D.amplitude / D.fall_time))
+
+    def drive(dt):
+        t, u = [0.0], [0.0]
+        for k in range(n):
+            t += [k * P + P - D.fall_time - D.lull, k * P + P - D.lull + (dt if k == k_moved else 0.0), (k + 1) * P]
+            u += [D.amplitude, 0.0, 0.0]
+        return PiecewiseLinear(t, u)
+
+    periodic = simulate(p, drive(0.0), "linear", n * P)
+    moved = simulate(p, drive(shift * tol), "linear", n * P)
+    assert periodic.stats["n_reused_skids"] >= n // 2
+    lost = periodic.stats["n_reused_skids"] - moved.stats["n_reused_skids"]
+    assert lost == (0 if copied else 2)
