@@ -77,14 +77,19 @@ def _py_stage_voltages(t, h, Us):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def slope(kt, ku, k):
+    """The drive's slope (V/s) on segment k, from knot k to knot k + 1 (0 on an empty one)."""
+    dt = kt[k + 1] - kt[k]
+    return (ku[k + 1] - ku[k]) / dt if dt > 0 else 0.0
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def segment(kt, ku, k, t):
     """Index of the drive segment holding t (from k on), its start, start voltage and slope."""
     nk = kt.shape[0]
     while k < nk - 2 and kt[k + 1] <= t:
         k += 1
-    dt = kt[k + 1] - kt[k]
-    r = (ku[k + 1] - ku[k]) / dt if dt > 0 else 0.0
-    return k, kt[k], ku[k], r
+    return k, kt[k], ku[k], slope(kt, ku, k)
 
 
 @njit(cache=True, inline="always", error_model="numpy")

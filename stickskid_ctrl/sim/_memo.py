@@ -45,7 +45,7 @@ import numpy as np
 from numba import njit
 
 from ..model.plant import NSTATE, SKID
-from ._dopri import dense_coefficients, drive_at, segment
+from ._dopri import dense_coefficients, drive_at, segment, slope
 from ._output import grow, store
 from ._stiff import NX, state_in_step
 
@@ -162,21 +162,14 @@ def _knots_match(kn, s, nk, kt, ku, k, t, dur, rtol, uscale):
     ttol = KAPPA * rtol * dur
     for j in range(nk):
         i = k + 1 + j
-        dr = abs(_slope(kt, ku, i) - _slope(kt, ku, i - 1))
+        # the slope after the knot (none known past the run's last knot) less the slope before it
+        dr = abs((slope(kt, ku, i) if i + 1 < kt.shape[0] else 0.0) - slope(kt, ku, i - 1))
         tt = min(ttol, utol / dr) if dr > 0.0 else ttol
         if abs((kt[i] - t) - kn[s, j, 0]) > tt + 16.0 * _EPS * abs(t):
             return False
         if abs(ku[i] - kn[s, j, 1]) > utol:
             return False
     return True
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _slope(kt, ku, i):
-    # the drive's slope (V/s) on the segment from knot i (0 past the last knot or on an empty one)
-    if i + 1 >= kt.shape[0] or not kt[i + 1] > kt[i]:
-        return 0.0
-    return (ku[i + 1] - ku[i]) / (kt[i + 1] - kt[i])
 
 
 @njit(cache=True, error_model="numpy")
@@ -313,7 +306,8 @@ def finish(hd, kn, s, t_rel, y, phase, off_rel, s_ref, T_after, h, K0, kt, ku, k
 
 @njit(cache=True, error_model="numpy")
 def replay_samples(stp, hd, s, t, io, t_out, kt, ku, k, offset, p, cols, phases, dtmp, yint):
-    """Store the samples in the recorded skid after the onset at t from its steps' dense output; the new io."""
+    """Store the samples in the recorded skid after the onset at t, from its steps as a fresh run makes them
+    (a Runge-Kutta step's dense output, an exponential step's ``_stiff.state_in_step``); the new io."""
     t_fin = t + hd[s, H_DUR]
     m = 0
     nst = int(hd[s, H_NSTEP])
