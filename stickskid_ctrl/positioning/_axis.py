@@ -52,6 +52,7 @@ class _Axis:
         self.sat = 0
         self.settle = 0
         self.hold_since = None
+        self.recheck = False  # handed to fine while another mode waited: decide again before its first tick
         self.fine_from = -math.inf  # no fine voltage before this time (a skid may still run)
         self.dwell_until = -math.inf  # no coarse chunk before this time (its last chunk is not seen yet)
         self.steps_commanded = 0
@@ -61,7 +62,7 @@ class _Axis:
                                  r.step_amplitudes)
         self.lowest = min(r.threshold, ctl.amplitude)  # the floor: not below the model's threshold
         self._sequence = None  # (estimate before, move planned, largest amplitude) of the coarse chunks since
-        self._full_planned = None  # the learnt full step when the last chunk was planned
+        self._full_planned = {1: None, -1: None}  # per direction, the learnt full step at its last long chunk
         self.history = []  # (t, state)
 
     def set_state(self, t, state):
@@ -79,12 +80,12 @@ class _Axis:
     def next_chunk(self, t):
         """(n periods, amplitude V, direction) of the next coarse chunk, or None when in the fine window."""
         ctl = self.ctl
-        x, std = self.obs.estimate(t)
+        # at the present voltage (0 V: a chunk starts from it), not at the fine filter's last reading's
+        x, std = self.obs.estimate(t, U=self.U)
         kappa = self.obs.kappa
         g = self.obs.fine_gain
         lo, hi = ctl.u_range
         half = 0.5 * abs(g) * (hi - lo)
-        D = self.target - x - g * 0.5 * (lo + hi)  # aim at the middle of the fine window
         enter = 0.5 * half  # hysteresis: fine mode leaves only when its voltage saturates
         missing = self.steps.observe(x, std)
         if missing is not None:  # a single step the plant did not make: it does not skid there
@@ -92,6 +93,8 @@ class _Axis:
             self.floor = min(ctl.amplitude, max(self.floor, 1.15 * missing))
         if self.obs.kind == "fine":
             self._learn_floor(x)
+        # the skids not read yet at the learnt steps of their bands, not at the observer's kappa a(A)
+        D = self.target - (x + self.steps.unread_correction()) - g * 0.5 * (lo + hi)  # the window's middle
         if abs(D) <= enter:
             return None
         way = 1 if D > 0 else -1
@@ -131,7 +134,7 @@ class _Axis:
             # curve's shape between amplitudes is the model's, and a plant's may differ by a fifth); the
             # first chunk of a move at most FIRST_CHUNK periods, so the step is learnt before a long run
             chunk = n - 3
-            if not self._step_learnt():
+            if not self._step_learnt(sgn):
                 chunk = min(chunk, FIRST_CHUNK)
             return chunk, ctl.amplitude, sgn
         if abs(abs(D) - s_floor) <= enter:
@@ -140,15 +143,17 @@ class _Axis:
         back = min(2.0 * s_floor - abs(D), self.steps.step(ctl.amplitude, -sgn))
         return 1, self.steps.amplitude_for(back, floor, -sgn), -sgn
 
-    def _step_learnt(self):
-        """The learnt full step moved by under 5 % since the last chunk was planned (False before the first).
+    def _step_learnt(self, sgn):
+        """The learnt full step in direction `sgn` moved by under 5 % since the last long chunk that way
+        was planned (False before the first).
 
-        Near the skid threshold the plant's step at a given amplitude may be many times the model's:
-        until the estimate has settled, chunks stay short (at most FIRST_CHUNK periods), so a long run
-        never goes out on a step still being learnt.
+        Near the skid threshold the plant's step at a given amplitude may be many times the model's,
+        and a plant may step unequally both ways: until the estimate has settled in that direction,
+        chunks stay short (at most FIRST_CHUNK periods), so a long run never goes out on a step still
+        being learnt.
         """
-        full, before = self.steps.step(self.ctl.amplitude), self._full_planned
-        self._full_planned = full
+        full, before = self.steps.step(self.ctl.amplitude, sgn), self._full_planned[sgn]
+        self._full_planned[sgn] = full
         return before is not None and abs(full - before) <= 0.05 * abs(full)
 
     def _landing(self, dist, s_floor, s_max, sgn):

@@ -76,6 +76,7 @@ class StepLearner:
         self.long_amplitude = None  # amplitude of the last long run (kappa is learnt there)
         self._pending = []  # (first, last blank end (s), n, amplitude, direction) of the chunks not yet all seen
         self._last = None  # (the estimate of the skids seen, the observer's time) at the last plan
+        self._unread = []  # (chunk, skids of it not read yet) at the last plan
 
     @property
     def obs(self):
@@ -144,6 +145,15 @@ class StepLearner:
         if n >= 4:
             self.long_amplitude = float(amplitude)
 
+    def unread_correction(self):
+        """What the skids not read yet at the last :meth:`observe` add to the estimate beyond the observer's
+        prediction (m or rad): each at the learnt step of its band (:meth:`step`) rather than at kappa a(A).
+
+        Near the threshold the two differ many-fold, and a landing step planned on the learnt curve is
+        otherwise judged, until its readings arrive, as if it had made the observer's prediction.
+        """
+        return sum(c[4] * k * (self.step(c[3], c[4]) - self.predicted(c[3])) for c, k in self._unread)
+
     def observe(self, estimate, std):
         """At a plan, with the present `estimate` and its `std`: learn from the skids seen since the last plan.
 
@@ -163,7 +173,7 @@ class StepLearner:
         """
         t_now = self.obs.t
         # the estimate counts the skids it has not read yet at the present prediction: take them out
-        unread = [(c, c[2] - self._seen_between(c, c[0] - 1.0, t_now)) for c in self._pending]
+        unread = self._unread = [(c, c[2] - self._seen_between(c, c[0] - 1.0, t_now)) for c in self._pending]
         x_seen = estimate - sum(c[4] * k * self.predicted(c[3]) for c, k in unread)
         # and their spread, which is no error of what was read (the observer's spread of a step at A)
         spread = sum(k * self.obs.step_std(c[3]) ** 2 for c, k in unread)

@@ -329,6 +329,7 @@ class Session:
         was_coarse = a.state == SupervisorState.COARSE
         chunk = a.next_chunk(t)
         a.set_state(t, SupervisorState.FINE if chunk is None else SupervisorState.COARSE)
+        a.recheck = chunk is None and any(b.state == SupervisorState.WAIT for b in self.axes.values())
         if chunk is None and was_coarse:
             # the last skid may outlast the lull: no fine voltage until the hemisphere sticks again
             a.fine_from = t + self.ctl.late_skid[a.mode]
@@ -351,7 +352,9 @@ class Session:
                     if chunk is not None:
                         return a, chunk
                 return None, None
-            if a.state == SupervisorState.EXIT and a.U == 0.0:
+            if (a.state == SupervisorState.EXIT and a.U == 0.0) or a.recheck:
+                # a mode handed to fine while another waited has run no fine tick yet: its hand-over is
+                # decided again on the estimate of now, with its last steps' readings in
                 chunk = self._take_coarse(t, a)
                 if chunk is not None:
                     return a, chunk
