@@ -14,10 +14,12 @@ from enum import IntEnum
 from ._pi import HOLD_BAND, TO_EXIT, TO_HOLD, pi_tick
 from ._step_learning import StepLearner
 
-__all__ = ["FIRST_CHUNK", "SupervisorState", "STATES"]
+__all__ = ["DWELL", "FIRST_CHUNK", "SupervisorState", "STATES"]
 
 #: Longest first coarse chunk of a move (periods): the plant's step may differ from the model's.
 FIRST_CHUNK = 16
+#: What :meth:`_Axis.next_chunk` returns for a dwell at 0 V until its last skids are read.
+DWELL = "dwell"
 
 class SupervisorState(IntEnum):
     """Supervisor state of one mode, in the order a move goes through them."""
@@ -78,7 +80,8 @@ class _Axis:
 
     # ---------------------------------------------------------------- coarse
     def next_chunk(self, t):
-        """(n periods, amplitude V, direction) of the next coarse chunk, or None when in the fine window."""
+        """(n periods, amplitude V, direction) of the next coarse chunk, None when in the fine window, or
+        DWELL (wait at 0 V until ``self.dwell_until``)."""
         ctl = self.ctl
         # at the present voltage (0 V: a chunk starts from it), not at the fine filter's last reading's
         x, std = self.obs.estimate(t, U=self.U)
@@ -96,6 +99,13 @@ class _Axis:
         # the skids not read yet at the learnt steps of their bands, not at the observer's kappa a(A)
         D = self.target - (x + self.steps.unread_correction()) - g * 0.5 * (lo + hi)  # the window's middle
         if abs(D) <= enter:
+            unread_until = self.steps.unread_until()
+            if std > enter and unread_until > self.obs.t:
+                # the hand-over would rest on skids not read yet whose spread exceeds its band: first
+                # their readings (the first stick reading after the last skid, once its latency is over)
+                sensor = ctl.sensor
+                self.dwell_until = max(unread_until + sensor.latency + 2.0 * sensor.period, t + sensor.period)
+                return DWELL
             return None
         way = 1 if D > 0 else -1
         if (self.floor > self.lowest and self.steps.seen_near(self.floor, way)

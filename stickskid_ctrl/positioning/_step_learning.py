@@ -154,6 +154,12 @@ class StepLearner:
         """
         return sum(c[4] * k * (self.step(c[3], c[4]) - self.predicted(c[3])) for c, k in self._unread)
 
+    def unread_until(self):
+        """When (s) the first stick reading after the last skid not read yet at the last :meth:`observe`
+        is taken (-inf when every skid was read)."""
+        ends = [c[1] for c, k in self._unread if k > 0]
+        return max(ends) if ends else -np.inf
+
     def observe(self, estimate, std):
         """At a plan, with the present `estimate` and its `std`: learn from the skids seen since the last plan.
 

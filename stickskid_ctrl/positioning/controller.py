@@ -21,8 +21,15 @@ voltage alone (fine) and finally holds:
   a plant's step may jump by a fifth between those amplitudes, elsewhere
   than the model's). When no n lands
   exactly, the nearer of n - 1 full steps and n at the floor. Chunks stay
-  at most ``FIRST_CHUNK`` periods until the learnt full step has settled
-  (moved under 5 % over a chunk). The steps planned are the observer's
+  at most ``FIRST_CHUNK`` periods until the learnt full step in their
+  direction has settled (moved under 5 % over a chunk that way: a plant may
+  step unequally both ways). Each plan reads the estimate at the present
+  voltage (0 V after a fine phase's exit, not the voltage of the fine
+  filter's last reading), with the skids not read yet at their bands'
+  learnt steps. A mode handed to fine while the other waits for its turn
+  runs no fine tick before the other's coarse move is over; its hand-over
+  is then decided again on the estimate of that instant, its last steps
+  read. The steps planned are the observer's
   ``kappa a(A)`` corrected per band of amplitude and direction by the
   steps seen (:class:`~stickskid_ctrl.positioning._step_learning.StepLearner`:
   near the threshold a shift of the threshold changes the step at a given
@@ -84,7 +91,7 @@ from ..analysis.reach import check_u_range, reachability
 from ..model.params import MODES, check_params
 from ..sim.clock import last_sample
 from ..sim.drive import PiecewiseLinear, Sawtooth
-from ._axis import FIRST_CHUNK, STATES, SupervisorState, _Axis
+from ._axis import DWELL, FIRST_CHUNK, STATES, SupervisorState, _Axis
 from .fine_loop import FineLoopDesign, check_latency, design_fine_loop
 from .observer import AxisObserver
 from .sensor import PositionSensor
@@ -328,6 +335,10 @@ class Session:
         """The next coarse chunk of axis a, or None after sending a to fine mode."""
         was_coarse = a.state == SupervisorState.COARSE
         chunk = a.next_chunk(t)
+        if chunk is DWELL:
+            a.set_state(t, SupervisorState.COARSE)
+            a.recheck = False
+            return chunk
         a.set_state(t, SupervisorState.FINE if chunk is None else SupervisorState.COARSE)
         a.recheck = chunk is None and any(b.state == SupervisorState.WAIT for b in self.axes.values())
         if chunk is None and was_coarse:
@@ -342,6 +353,8 @@ class Session:
             return coarse, None  # the dwell after a chunk the coarse filter cannot see
         if coarse is not None:
             chunk = self._take_coarse(t, coarse)
+            if chunk is DWELL:
+                return coarse, None
             if chunk is not None:
                 return coarse, chunk
         # hand out the coarse token
@@ -350,14 +363,14 @@ class Session:
                 if a.obs.n_updates >= 3:
                     chunk = self._take_coarse(t, a)
                     if chunk is not None:
-                        return a, chunk
+                        return a, (None if chunk is DWELL else chunk)
                 return None, None
             if (a.state == SupervisorState.EXIT and a.U == 0.0) or a.recheck:
                 # a mode handed to fine while another waited has run no fine tick yet: its hand-over is
                 # decided again on the estimate of now, with its last steps' readings in
                 chunk = self._take_coarse(t, a)
                 if chunk is not None:
-                    return a, chunk
+                    return a, (None if chunk is DWELL else chunk)
         return None, None
 
     def _coarse_span(self, t, axis, chunk):

@@ -77,6 +77,27 @@ def test_learnt_step_recovers_steps_far_from_the_prediction_each_way():
     assert 20.0 <= steps.amplitude_for(5.5 * p, 20.0, 1) <= 30.0
 
 
+def test_a_step_not_read_yet_counts_at_its_learnt_size():
+    # the same plant (forward 11 x the prediction): a forward step planned and not read yet at the next
+    # plan (its blanked time ends after the observer's last reading) is in the estimate at the observer's
+    # prediction p; the supervisor's estimate adds the learnt step instead, 10 p more (to the learnt
+    # step's 3 %); once read, nothing is added
+    p = KAPPA * 30.0
+    steps, _ = _run_single_steps({1: 11.0 * p, -1: 0.5 * p}, 40, 0.02)
+    d, obs = Sawtooth(), steps.obs
+    t = 40 * d.period
+    x, s = obs.estimate(t)
+    steps.observe(x, s)
+    steps.planned(t, 1, 30.0, 1)
+    obs.skids.append((t + d.period - d.lull + max(1e-6, d.lull), 11.0 * p, p))
+    x, s = obs.estimate(t + d.period)  # the last reading 40 us before: the skid is not read
+    steps.observe(x, s)
+    assert steps.unread_correction() == pytest.approx(10.0 * p, rel=0.03)
+    x, s = obs.estimate(t + 2 * d.period)
+    steps.observe(x, s)
+    assert steps.unread_correction() == 0.0
+
+
 def test_steps_that_go_missing_are_reported():
     # the plant does not skid at 30 V either way: within a few plans the band's step is under a tenth of
     # the prediction
@@ -184,3 +205,47 @@ def test_lands_on_a_plant_whose_step_curve_has_two_regimes():
     full = reachability(r.params, "linear", u_range=ctl.u_range, drive=ctl.drives["linear"]).full_step
     needed = math.ceil(abs(r.target[0]) / full)
     assert r.steps_commanded["linear"] <= needed + 20
+
+
+@pytest.mark.parametrize("draw, copy, target, seed", [
+    # the linear copy steps 12 x its model forward (29.5 nm at 150 V, the model's threshold near 150 V)
+    # and overshot by 21 nm; the fine voltage reached its bound and ramped back to 0 V, and the plan
+    # after the exit read the estimate at the fine filter's last voltage (7 nm off, 50 standard
+    # deviations); a backward step then looked missing and a backward run of 76 periods went out on the
+    # model's backward step, never seen: 2.2 um off, 1.27 x the budget
+    (dict(q31=0.6893787736264947, a1=5.198206422924125e-13, b1=9.160158870597404e-08,
+          a2=1.888063819976106e-12, b2=2.3448378689059703e-07, N=0.023803806871051828,
+          sigma1=20.894000474095765),
+     dict(q33=1.0656890887527242, N=0.02243896258986349, mu_c=0.2015417080255516, mu_s=0.2519271350319395),
+     (3.493372541404884e-06, 0.00036738225966393735), 810284350),
+    # the copy's linear steps are 41 nm against the observer's 32 nm prediction: each landing step,
+    # judged before its readings at the prediction, looked 9 nm short of the fine window's hand-over
+    # band, and the supervisor alternated full steps forward and back for 5 ms: 1.13 x the budget
+    (dict(q31=0.6835345866834373, a1=3.499881661568164e-13, b1=7.582455360135934e-08,
+          a2=9.149433105996669e-13, b2=1.6935620067701926e-07, N=0.03247268302735204,
+          sigma1=0.7101534828292186),
+     dict(q33=0.9583167668544639, N=0.02567351290253206, mu_c=0.2009443723835184, mu_s=0.251180465479398),
+     (-6.122206041960674e-07, 4.299189999893761e-05), 718020704),
+    # another geometry: the linear mode was handed to fine on an estimate with its last steps unread and
+    # 3.3 nm short once read, beyond the copy's fine window (5.8 nm of stick travel); decided again only
+    # after 10 ms at the voltage bound (an exit and a step at 13.5 ms): 1.51 x the budget
+    (dict(e=0.0006018398748406832, ri=0.0014991207210389244, q31=0.7705872461597305,
+          a1=2.6827798146716655e-14, b1=1.5168936789034607e-08, a2=7.456242865195751e-14,
+          b2=4.842624760530605e-08, rs=0.0005719306806111111, m=1.5594514876802926e-06,
+          J_C=2.0404156655289124e-13, J_O=1.1291768671744403e-10, R=0.00792970153022328,
+          N=0.01791074581770573, sigma1=1.0245716478444666),
+     dict(q33=0.9499326619287217, N=0.020876206670499515, mu_c=0.2008957306605127, mu_s=0.25111966332564084),
+     (2.2488419502817878e-07, 9.029351081524901e-05), 2093097416),
+])
+def test_landing_decisions_read_the_steps_as_learnt(draw, copy, target, seed):
+    # wide-box plants designed on the draw and run on a perturbed copy: each decision of a landing is
+    # taken on the estimate at the present voltage, with the steps not read yet at their learnt sizes;
+    # within the tolerances inside the settling budget, and no hunt (the periods commanded are the
+    # move's own at the copy's full steps, plus a landing of a few single ones)
+    ctl = PositioningController(dataclasses.replace(P, **draw))
+    r = run_closed_loop(dataclasses.replace(P, **{**draw, **copy}), ctl, target=target,
+                        sensor=dataclasses.replace(ctl.sensor, seed=seed))
+    assert_reaches(r, max_settling_time="budget")
+    for mode, tgt in (("linear", target[0]), ("angular", target[1])):
+        full = reachability(r.params, mode, u_range=ctl.u_range, drive=ctl.drives[mode]).full_step
+        assert r.steps_commanded[mode] <= math.ceil(abs(tgt) / full) + 20
