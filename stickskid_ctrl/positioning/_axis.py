@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from enum import IntEnum
 
-from ._pi import HOLD_BAND, TO_EXIT, TO_HOLD, pi_tick
+from ._pi import TO_EXIT, TO_HOLD, held, pi_tick
 from ._step_learning import StepLearner
 
 __all__ = ["DWELL", "FIRST_CHUNK", "SupervisorState", "STATES"]
@@ -207,6 +207,8 @@ class _Axis:
 
     def hold_check(self, t):
         x, s = self.obs.estimate(t, U=self.U)
-        # in hold the estimate is certain (std < tol / 4): a drift past a quarter tol is real
-        if abs(self.target - x) > HOLD_BAND * self.tol:
+        # in hold the estimate is certain (std < tol / 4): a drift past a quarter tol is real (at a bound:
+        # past what is surely within the tolerance)
+        lo, hi = self.design.u_range
+        if not held(self.U, self.target - x, self.obs.fine_gain, lo, hi, self.tol, s):
             self.set_state(t, SupervisorState.FINE)

@@ -8,12 +8,27 @@ decisions to the bit.
 
 from numba import njit
 
-__all__ = ["HOLD_BAND", "NONE", "TO_EXIT", "TO_HOLD", "pi_tick"]
+__all__ = ["HOLD_BAND", "NONE", "TO_EXIT", "TO_HOLD", "held", "pi_tick"]
 
 NONE, TO_EXIT, TO_HOLD = 0, 1, 2  # what the tick asks of the supervisor's state
 #: Half-width of the hold band as a fraction of the tolerance: an error (and a standard deviation)
 #: inside it is held; an estimate drifting out of it in hold is real.
 HOLD_BAND = 0.25
+
+
+@njit(cache=True)
+def held(U, e, gain, lo, hi, tol, s):
+    """Whether an error `e` (target - estimate, m or rad) of standard deviation `s` may be held at `U` (V).
+
+    Inside the hold band (``HOLD_BAND * tol``); or, with U at a bound of [lo, hi] that the error pushes
+    past (read with the learnt `gain`, m/V or rad/V), surely (by two standard deviations) within the
+    tolerance: there the fine loop can do no better, and a coarse step to land again costs milliseconds
+    on a plant whose steps are several fine windows long.
+    """
+    if abs(e) <= HOLD_BAND * tol:
+        return True
+    push = (U >= hi and e * gain > 0) or (U <= lo and e * gain < 0)
+    return push and abs(e) + 2.0 * s <= tol
 
 
 @njit(cache=True)
@@ -54,7 +69,7 @@ def pi_tick(U, e, e_prev, gain, dc_gain, kp, ki, dt, slew, lo, hi, tol, s, sat, 
         ``NONE``, ``TO_EXIT`` (three ticks pushing at a bound with the error
         outside the hold band, by two standard deviations or with a standard
         deviation within the band: the target is beyond the window) or ``TO_HOLD`` (two ticks inside a quarter tolerance
-        with a certain estimate).
+        with a certain estimate, or at a bound surely within the tolerance: :func:`held`).
     """
     # the learnt gain's sign too: the push-pull residual is a difference of two near terms, and a
     # plant within q33 +-10 % of the model may move the other way per volt
@@ -67,11 +82,12 @@ def pi_tick(U, e, e_prev, gain, dc_gain, kp, ki, dt, slew, lo, hi, tol, s, sat, 
     # outside the hold band, pushing at a bound: surely (by two standard deviations), or as surely as a
     # hold is (the estimate's standard deviation within the band; the band's edge is then within 1 sd)
     out = abs(e) > HOLD_BAND * tol and (abs(e) > HOLD_BAND * tol + 2 * s or s <= HOLD_BAND * tol)
-    sat = sat + 1 if (push and out) else 0
+    keep = held(u, e, gain, lo, hi, tol, s)
+    sat = sat + 1 if (push and out and not keep) else 0
     verdict = NONE
     if sat >= 3:
         verdict = TO_EXIT
-    elif abs(e) <= HOLD_BAND * tol and s <= HOLD_BAND * tol:
+    elif keep and s <= HOLD_BAND * tol:
         settle += 1
         if settle >= 2:
             verdict = TO_HOLD

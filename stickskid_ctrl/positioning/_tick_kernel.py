@@ -32,7 +32,7 @@ from ..sim._events import first_nonfinite
 from ..sim._output import NROWS, ROW_POS, ROW_U, sample_grid, store
 from ..sim._stick import state_at, stick_samples, stick_segment
 from ._kalman import _fine_span
-from ._pi import HOLD_BAND, NONE, pi_tick  # compiled in: numba's cache sees no change to _pi.py, edit both
+from ._pi import NONE, held, pi_tick  # compiled in: numba's cache sees no change to _pi.py, edit both
 # (last edit of pi_tick: the learnt gain's sign)
 from .drive_log import _interp
 
@@ -103,7 +103,8 @@ def _hold_ends(t, g, xs, Ps, Hs, fp, st):
     certain = True
     for m in range(2):
         x, s = _estimate(m, xs, Ps, Hs, fp, st, st[m, S_U])
-        if abs(fp[m, F_TARGET] - x) > HOLD_BAND * fp[m, F_TOL]:
+        g_m = fp[m, F_G] + xs[m][xs[m].shape[0] - 1, 0]
+        if not held(st[m, S_U], fp[m, F_TARGET] - x, g_m, fp[m, F_LO], fp[m, F_HI], fp[m, F_TOL], s):
             return True  # back to fine
         since = max(since, fp[m, F_HOLD_SINCE])
         certain = certain and s <= g[G_VERIFY] * fp[m, F_TOL]

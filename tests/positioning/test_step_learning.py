@@ -236,11 +236,23 @@ def test_lands_on_a_plant_whose_step_curve_has_two_regimes():
           N=0.01791074581770573, sigma1=1.0245716478444666),
      dict(q33=0.9499326619287217, N=0.020876206670499515, mu_c=0.2008957306605127, mu_s=0.25111966332564084),
      (2.2488419502817878e-07, 9.029351081524901e-05), 2093097416),
+    # another geometry, an angular fine window of 1.1 urad (steps of 0.7-1.4 urad near the floor): the
+    # angular mode was handed to fine on an estimate 0.11 urad off the target, uncertain by 0.74 urad (a
+    # landing step not read yet), and 0.83 urad off once read; each fine phase then sat at a bound
+    # until sure it was outside the hold band (6.5 and 3.8 ms, twice): 1.09 x the budget
+    (dict(e=0.0005364365288554312, ri=0.0008894122548516177, q31=0.7253427854269177,
+          a1=1.4357948887191425e-13, b1=1.0223024914020243e-08, a2=4.510083551792892e-13,
+          b2=1.1781970522154902e-07, rs=0.000345829308977427, m=3.4476810068848095e-07,
+          J_C=1.6493417841513882e-14, J_O=9.379857753917093e-11, R=0.016147046992959845,
+          N=0.02175367154203703, sigma1=54.31464860463886),
+     dict(q33=1.0541092074561353, N=0.025128371689991623, mu_c=0.20379792052927567,
+          mu_s=0.25474740066159457),
+     (2.106991778004181e-06, -0.0003949586556203624), 763320246),
 ])
 def test_landing_decisions_read_the_steps_as_learnt(draw, copy, target, seed):
     # wide-box plants designed on the draw and run on a perturbed copy: each decision of a landing is
-    # taken on the estimate at the present voltage, with the steps not read yet at their learnt sizes;
-    # within the tolerances inside the settling budget, and no hunt (the periods commanded are the
+    # taken on the estimate at the present voltage, with the steps not read yet at their learnt sizes,
+    # and a hand-over to fine waits for them when their spread exceeds its band; within the tolerances inside the settling budget, and no hunt (the periods commanded are the
     # move's own at the copy's full steps, plus a landing of a few single ones)
     ctl = PositioningController(dataclasses.replace(P, **draw))
     r = run_closed_loop(dataclasses.replace(P, **{**draw, **copy}), ctl, target=target,
