@@ -29,7 +29,9 @@ voltage alone (fine) and finally holds:
   learnt steps. A mode handed to fine while the other waits for its turn
   runs no fine tick before the other's coarse move is over; its hand-over
   is then decided again on the estimate of that instant, its last steps
-  read. The steps planned are the observer's
+  read; a hand-over whose estimate is less certain than its band because
+  of skids not read yet waits at 0 V for their readings first. The steps
+  planned are the observer's
   ``kappa a(A)`` corrected per band of amplitude and direction by the
   steps seen (:class:`~stickskid_ctrl.positioning._step_learning.StepLearner`:
   near the threshold a shift of the threshold changes the step at a given
@@ -61,9 +63,13 @@ voltage alone (fine) and finally holds:
   sits at a bound while the error pushes past it and lies outside the hold
   band (by two standard deviations, or with a standard deviation within
   the band, as certain as a hold), the residual is outside the fine window:
-  the voltage ramps back to 0 and coarse mode resumes.
-* **hold**: U frozen once the error is small and the estimate certain;
-  back to fine when the estimate leaves a wider band (hysteresis).
+  the voltage ramps back to 0 and coarse mode resumes, unless the error
+  is surely (two standard deviations) within the tolerance: the loop can
+  do no better at the bound, and it holds there.
+* **hold**: U frozen once the error is small and the estimate certain (two
+  fine ticks in a row inside a quarter tolerance); back to fine when the
+  estimate leaves that band (held at a bound: once it is no longer surely
+  within the tolerance).
 
 Both modes: the linear move first, then the angular one, one mode stepping
 at a time while the other holds its voltage in stick; fine and hold run on

@@ -285,19 +285,23 @@ def test_fine_saturation_hands_back_to_coarse_and_hold_has_hysteresis(ctl):
     assert ax.state == SupervisorState.FINE
 
 
-@pytest.mark.parametrize("short, std, exits", [
-    (0.35, 0.10, True),  # certain as a hold is (std within the band): the target is beyond the window
-    (0.35, 0.20, True),
-    (0.35, 0.30, False),  # 0.35 tol with std 0.3 tol: the band is a third of a std away, wait
-    (0.95, 0.30, True),  # beyond the band by more than two std
-    (0.20, 0.05, False),  # inside the band: held, not exited
+@pytest.mark.parametrize("short, std, outcome", [
+    (0.35, 0.10, SupervisorState.HOLD),  # at the bound, surely (2 std) within the tolerance: held there
+    (0.55, 0.20, SupervisorState.HOLD),  # 0.55 + 2 x 0.2 = 0.95 tol
+    (0.70, 0.20, SupervisorState.EXIT),  # 1.1 tol at two std: perhaps beyond the tolerance; surely
+                                         # outside the band (0.7 > 0.25 + 2 x 0.2): a coarse step
+    (0.95, 0.30, SupervisorState.EXIT),  # beyond the band by more than two std
+    (0.35, 0.30, SupervisorState.FINE),  # std above the band: no hold yet, and the band a third of a
+                                         # std away: no exit either, wait
+    (0.20, 0.05, SupervisorState.HOLD),  # inside the band: held
 ])
-def test_a_voltage_at_its_bound_exits_once_the_error_is_surely_outside_the_hold_band(ctl, short, std, exits):
-    # the voltage can reach 6 nm; the target lies `short` tolerances beyond it. A hold needs the error
-    # within a quarter tolerance and a std within it too; pushing at a bound the loop leaves for a
-    # coarse step as surely: out of the band by two std, or out of it with a std within the band
-    # (the std's floor, the sensor's noise averaged against the drift, is 0.1 tol: exiting only past
-    # two std left errors of 0.25-0.45 tol at the bound for ever)
+def test_a_voltage_at_its_bound_holds_when_surely_within_tolerance_else_exits(ctl, short, std, outcome):
+    # the voltage can reach 6 nm; the target lies `short` tolerances beyond it. A hold needs a std
+    # within a quarter tolerance, and the error within that band too, or, pushing at a bound where the
+    # fine loop can do no better, surely (two std) within the tolerance. Pushing at a bound otherwise,
+    # the loop leaves for a coarse step as surely as it would hold: out of the band by two std, or out
+    # of it with a std within the band (the std's floor, the sensor's noise averaged against the
+    # drift, is 0.1 tol)
     ax = ctl.start((0.0, 0.0)).axes["linear"]
     reach = 150.0 * 4e-11
     ax.obs = _StubObserver(-(reach + short * 1e-9), std * 1e-9, g=4e-11)
@@ -306,8 +310,15 @@ def test_a_voltage_at_its_bound_exits_once_the_error_is_surely_outside_the_hold_
         ax.U = ax.fine_tick(k * 1e-4, 1e-4)
         if ax.state != SupervisorState.FINE:
             break
-    assert ax.state == (SupervisorState.EXIT if exits else
-                        SupervisorState.HOLD if short <= 0.25 else SupervisorState.FINE)
+    assert ax.state == outcome
+    if outcome == SupervisorState.HOLD and short > 0.25:
+        assert ax.U == pytest.approx(150.0)
+        # held at the bound while the estimate stays surely within the tolerance, back to fine past it
+        ax.hold_check(0.05)
+        assert ax.state == SupervisorState.HOLD
+        ax.obs.x -= (1.0 - short) * 1e-9  # now a whole tolerance short
+        ax.hold_check(0.05)
+        assert ax.state == SupervisorState.FINE
 
 
 def test_fine_mode_follows_a_learnt_gain_of_the_other_sign(ctl):
