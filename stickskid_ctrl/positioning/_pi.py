@@ -8,12 +8,18 @@ decisions to the bit.
 
 from numba import njit
 
-__all__ = ["HOLD_BAND", "NONE", "TO_EXIT", "TO_HOLD", "held", "pi_tick"]
+__all__ = ["HOLD_BAND", "NONE", "TO_EXIT", "TO_HOLD", "held", "pi_tick", "pushes"]
 
 NONE, TO_EXIT, TO_HOLD = 0, 1, 2  # what the tick asks of the supervisor's state
 #: Half-width of the hold band as a fraction of the tolerance: an error (and a standard deviation)
 #: inside it is held; an estimate drifting out of it in hold is real.
 HOLD_BAND = 0.25
+
+
+@njit(cache=True, inline="always")
+def pushes(U, e, gain, lo, hi):
+    """Whether U (V) sits at a bound of [lo, hi] that the error `e` pushes past (read with the learnt `gain`)."""
+    return (U >= hi and e * gain > 0) or (U <= lo and e * gain < 0)
 
 
 @njit(cache=True)
@@ -27,8 +33,7 @@ def held(U, e, gain, lo, hi, tol, s):
     """
     if abs(e) <= HOLD_BAND * tol:
         return True
-    push = (U >= hi and e * gain > 0) or (U <= lo and e * gain < 0)
-    return push and abs(e) + 2.0 * s <= tol
+    return pushes(U, e, gain, lo, hi) and abs(e) + 2.0 * s <= tol
 
 
 @njit(cache=True)
@@ -78,7 +83,7 @@ def pi_tick(U, e, e_prev, gain, dc_gain, kp, ki, dt, slew, lo, hi, tol, s, sat, 
     lim = slew * dt
     du = min(max(du, -lim), lim)
     u = min(max(U + du, lo), hi)
-    push = (u >= hi and e * gain > 0) or (u <= lo and e * gain < 0)
+    push = pushes(u, e, gain, lo, hi)
     # outside the hold band, pushing at a bound: surely (by two standard deviations), or as surely as a
     # hold is (the estimate's standard deviation within the band; the band's edge is then within 1 sd)
     out = abs(e) > HOLD_BAND * tol and (abs(e) > HOLD_BAND * tol + 2 * s or s <= HOLD_BAND * tol)

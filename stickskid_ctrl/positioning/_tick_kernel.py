@@ -33,7 +33,7 @@ from ..sim._output import NROWS, ROW_POS, ROW_U, sample_grid, store
 from ..sim._stick import state_at, stick_samples, stick_segment
 from ._kalman import _fine_span
 from ._pi import NONE, held, pi_tick  # compiled in: numba's cache sees no change to _pi.py, edit both
-# (last edit of pi_tick: a hold at a voltage bound, _pi.held)
+# (last edit of pi_tick: a hold at a voltage bound, _pi.held; the push at a bound, _pi.pushes)
 from .drive_log import _interp
 
 _N, _MUS = PACK_INDEX["N"], PACK_INDEX["mu_s"]
@@ -75,9 +75,15 @@ def _estimate(m, xs, Ps, Hs, fp, st, U):
         for j in range(n):
             r += P[i, j] * h[0, j]
         var += h[0, i] * r
-    g = fp[m, F_G] + x[n - 1, 0]  # the fine gain learnt: the one the filter is scaled to, plus dg
+    g = _gain(m, xs, fp)
     x0 = hx + fp[m, F_D] * u_then - g * u_then
     return x0 + g * U, math.sqrt(max(var, 0.0))
+
+
+@njit(cache=True, inline="always")
+def _gain(m, xs, fp):
+    """The fine gain learnt in mode m (m/V or rad/V): the one the filter is scaled to, plus dg (its last state)."""
+    return fp[m, F_G] + xs[m][xs[m].shape[0] - 1, 0]
 
 
 @njit(cache=True)
@@ -89,7 +95,7 @@ def _pi_tick(m, dt, xs, Ps, Hs, fp, st, ist):
     e_prev = st[m, S_E_PREV]
     if math.isnan(e_prev):
         e_prev = e  # bumpless entry
-    g = fp[m, F_G] + xs[m][xs[m].shape[0] - 1, 0]
+    g = _gain(m, xs, fp)
     u, sat, settle, verdict = pi_tick(U, e, e_prev, g, fp[m, F_DC], fp[m, F_KP], fp[m, F_KI], dt, fp[m, F_SLEW],
                                       fp[m, F_LO], fp[m, F_HI], fp[m, F_TOL], s, ist[m, I_SAT], ist[m, I_SETTLE])
     change = verdict != NONE
@@ -103,8 +109,7 @@ def _hold_ends(t, g, xs, Ps, Hs, fp, st):
     certain = True
     for m in range(2):
         x, s = _estimate(m, xs, Ps, Hs, fp, st, st[m, S_U])
-        g_m = fp[m, F_G] + xs[m][xs[m].shape[0] - 1, 0]
-        if not held(st[m, S_U], fp[m, F_TARGET] - x, g_m, fp[m, F_LO], fp[m, F_HI], fp[m, F_TOL], s):
+        if not held(st[m, S_U], fp[m, F_TARGET] - x, _gain(m, xs, fp), fp[m, F_LO], fp[m, F_HI], fp[m, F_TOL], s):
             return True  # back to fine
         since = max(since, fp[m, F_HOLD_SINCE])
         certain = certain and s <= g[G_VERIFY] * fp[m, F_TOL]

@@ -338,7 +338,8 @@ class Session:
         return t_next, drives
 
     def _take_coarse(self, t, a):
-        """The next coarse chunk of axis a, or None after sending a to fine mode."""
+        """The next coarse chunk of axis a, DWELL (a stays in coarse mode and waits at 0 V until its
+        ``dwell_until``), or None after sending a to fine mode."""
         was_coarse = a.state == SupervisorState.COARSE
         chunk = a.next_chunk(t)
         if chunk is DWELL:
@@ -359,10 +360,8 @@ class Session:
             return coarse, None  # the dwell after a chunk the coarse filter cannot see
         if coarse is not None:
             chunk = self._take_coarse(t, coarse)
-            if chunk is DWELL:
-                return coarse, None
             if chunk is not None:
-                return coarse, chunk
+                return coarse, (None if chunk is DWELL else chunk)
         # hand out the coarse token
         for a in axes:
             if a.state == SupervisorState.WAIT:
