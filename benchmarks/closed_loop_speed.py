@@ -24,7 +24,9 @@ move by turns with its spans through either path (CPU time, ratio).
 With ``--campaign N``: N moves of random targets (x in +-10 um, theta in
 +-1 mrad) through :func:`stickskid_ctrl.campaign.run_campaign` on 1 and on
 2 local workers and, with dask installed, on a 2-worker Dask
-``LocalCluster`` (this code only): wall times, their ratios, and whether the
+``LocalCluster`` (this code only), taking turns ``--rounds`` times (at
+least once): min / median wall times, the cores the runs obtained, the
+ratios (of the mins, of the medians, and turn by turn), and whether the
 results are the same bit for bit.
 
     python benchmarks/closed_loop_speed.py [--base /path/to/checkout ...] [--rounds 2] [--repeats 5]
@@ -244,22 +246,26 @@ def _controller():
     return PositioningController(Parameters.dynamic())
 
 
-def campaign(n, seed):
+def campaign(n, seed, rounds):
     rng = np.random.default_rng(seed)
     targets = [(rng.uniform(-10e-6, 10e-6), rng.uniform(-1e-3, 1e-3)) for _ in range(n)]
     _controller()
     _move(targets[0], None)  # compile and warm up before the clock, and before forking
-    walls, rows, loads = {}, {}, {}
     engines = {"1 worker": dict(workers=1), "2 workers": dict(workers=2)}
     cluster = _local_cluster()
     if cluster is not None:
         cluster.run(_move, targets[0], None)  # each worker compiles, designs its controller and warms up
         engines["Dask LocalCluster, 2 workers"] = dict(scheduler=cluster)
-    for name, kw in engines.items():
-        loads[name] = load()
-        start = time.perf_counter()
-        rows[name] = run_campaign(_move, targets, seed=seed, progress=False, **kw)
-        walls[name] = time.perf_counter() - start
+    walls = {name: [] for name in engines}
+    cpus = {name: [] for name in engines}
+    rows, loads = {}, []
+    for _ in range(rounds):  # take turns, so that a change in the machine's load falls on every engine
+        for name, kw in engines.items():
+            loads.append(load())
+            start = time.perf_counter()
+            rows[name] = run_campaign(_move, targets, seed=seed, progress=False, **kw)
+            walls[name].append(time.perf_counter() - start)
+            cpus[name].append(sum(r["cpu"] for r in rows[name]))
     if cluster is not None:
         local = cluster.cluster
         cluster.close()
@@ -269,14 +275,19 @@ def campaign(n, seed):
         return [[v.hex() if isinstance(v, float) else v for k, v in r.items() if k != "cpu"] for r in rs]
 
     same = all(bits(r) == bits(rows["1 worker"]) for r in rows.values())
-    print(f"\ncampaign of {n} moves ({available_cores()} cores), results {'identical' if same else 'DIFFERENT'} "
+    print(f"\ncampaign of {n} moves ({available_cores()} cores), {rounds} turns of each engine, load average "
+          f"{min(loads):.2f}-{max(loads):.2f} before a turn; results {'identical' if same else 'DIFFERENT'} "
           f"bit for bit on {', '.join(engines)}:")
     for name in engines:
-        cpu = sum(r["cpu"] for r in rows[name])
-        print(f"  {name}: wall {walls[name]:.2f} s, CPU of the runs {cpu:.2f} s, cores obtained "
-              f"{cpu / walls[name]:.2f} (load average {loads[name]:.2f} before)")
+        obtained = [c / w for c, w in zip(cpus[name], walls[name])]
+        print(f"  {name}: wall min / median {min(walls[name]):.2f} / {statistics.median(walls[name]):.2f} s, "
+              f"cores obtained (CPU of the runs / wall) {min(obtained):.2f}-{max(obtained):.2f}")
+    one = walls["1 worker"]
     for name in list(engines)[1:]:
-        print(f"  ratio 1 worker / {name}: {walls['1 worker'] / walls[name]:.2f}x in wall time")
+        w = walls[name]
+        turns = ", ".join(f"{a / b:.2f}" for a, b in zip(one, w))
+        print(f"  ratio 1 worker / {name} in wall time: min {min(one) / min(w):.2f}x, median "
+              f"{statistics.median(one) / statistics.median(w):.2f}x; turn by turn {turns}")
 
 
 def _local_cluster():
@@ -307,7 +318,7 @@ def main():
     if args.spans:
         spans(args.rounds, args.repeats)
     if args.campaign:
-        campaign(args.campaign, args.seed)
+        campaign(args.campaign, args.seed, max(args.rounds, 1))
 
 
 if __name__ == "__main__":

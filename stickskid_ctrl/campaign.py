@@ -21,7 +21,7 @@ import multiprocessing
 import os
 import sys
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
@@ -214,11 +214,12 @@ def _run_local(task, items, todo, seed, workers, finish, out):
     context = multiprocessing.get_context("fork" if sys.platform == "linux" else None)
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
     try:
-        pending = {pool.submit(_run_one, task, items[i], seed, i): i for i in todo}
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                _collect(pending.pop(future), future.result, finish, out)
+        # as_completed waits on each future once; wait(FIRST_COMPLETED) in a
+        # loop would register on every pending future at each result, a
+        # parent's CPU that the workers' two cores pay for.
+        runs = {pool.submit(_run_one, task, items[i], seed, i): i for i in todo}
+        for future in as_completed(runs):
+            _collect(runs[future], future.result, finish, out)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
