@@ -98,7 +98,9 @@ class _Axis:
             self._learn_floor(x)
         # the skids not read yet at the learnt steps of their bands, not at the observer's kappa a(A)
         D = self.target - (x + self.steps.unread_correction()) - g * 0.5 * (lo + hi)  # the window's middle
-        if abs(D) <= enter:
+        # within the band (half the reach); or, read in the fine filter (its gain the fine phase's own),
+        # surely inside the reach
+        if abs(D) <= enter or (self.obs.kind == "fine" and abs(D) + 2.0 * std <= half):
             unread_until = self.steps.unread_until()
             if std > enter and unread_until > self.obs.t:
                 # the hand-over would rest on skids not read yet whose spread exceeds its band: first

@@ -13,7 +13,11 @@ observer predicted, and keeps the step the plant made at that amplitude.
 
 The learnt step at an amplitude A is the observer's ``kappa * a(A)`` times a
 ratio interpolated between the ratios seen (one at the amplitude of the
-long runs, which kappa has learnt). A band is *missing* its skids (the
+long runs, which kappa has learnt). A direction with no step seen at the
+full amplitude takes there the other direction's ratio, when it has one:
+the ratio of its highest band, carried up to the full amplitude, may be a
+missing band's, a twentieth of the prediction (a backward run planned on it
+went 20 times its distance). A band is *missing* its skids (the
 floor goes up) when its step is under a tenth of the prediction or within
 two standard deviations of nothing, and surely under half the prediction
 (its step plus two standard deviations): a band the corrections have not
@@ -90,7 +94,16 @@ class StepLearner:
     def _ratios(self, direction):
         seen = self.seen[direction]
         amps = sorted(seen)
-        return np.array(amps), np.array([seen[a] for a in amps])
+        ratios = [seen[a] for a in amps]
+        other = self.seen[-direction]
+        top = max(other, default=0.0)
+        if amps[-1] < 0.99 * self.full <= top:
+            # nothing seen at the full amplitude this way, but the other way: there the other way's ratio
+            # (what kappa lacks at the long runs' amplitude), not the highest band's of this way (which may
+            # be a missing band's, a twentieth of the prediction, near the threshold)
+            amps.append(self.full)
+            ratios.append(other[top])
+        return np.array(amps), np.array(ratios)
 
     def step(self, amplitude, direction=1):
         """The step (m or rad, magnitude) expected at `amplitude` (V) in `direction` (+1 or -1): the

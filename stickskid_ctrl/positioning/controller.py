@@ -30,12 +30,17 @@ voltage alone (fine) and finally holds:
   runs no fine tick before the other's coarse move is over; its hand-over
   is then decided again on the estimate of that instant, its last steps
   read; a hand-over whose estimate is less certain than its band because
-  of skids not read yet waits at 0 V for their readings first. The steps
-  planned are the observer's
+  of skids not read yet waits at 0 V for their readings first. The band is
+  half the fine window's reach (hysteresis: fine mode leaves only at a
+  voltage bound); once read in the fine filter (after a wait or a fine
+  phase, whose gain is the one the fine phase uses, not the coarse filter's
+  gain learnt on ramps), a target surely (two standard deviations) inside
+  the reach is handed over too. The steps planned are the observer's
   ``kappa a(A)`` corrected per band of amplitude and direction by the
   steps seen (:class:`~stickskid_ctrl.positioning._step_learning.StepLearner`:
   near the threshold a shift of the threshold changes the step at a given
-  amplitude many-fold). No amplitude goes below the *floor*, the model's
+  amplitude many-fold; a direction with no step seen at the full amplitude
+  takes the other direction's correction there). No amplitude goes below the *floor*, the model's
   skid threshold times ``1 + threshold_margin``: the threshold scales as
   mu_s N / q33, and the margin covers the plant's uncertainty; lowered
   where the model's step is half the stick travel when a floor step would

@@ -233,18 +233,22 @@ def test_landing_between_whole_numbers_of_steps_takes_the_nearer():
 
 
 def test_floor_rises_when_the_steps_near_it_do_not_move_the_plant(ctl):
-    # 4 nm to go: one floor step (5.35 nm) lands within the window's inner half (3 nm); read in stick
-    # afterwards, the estimate has not moved: the plant does not skid there, the floor rises 15 %
-    ax = ctl.start((4e-9, 0.0)).axes["linear"]
-    ax.obs = _StubObserver(0.0, 1e-10)
-    ax.floor = 21.4
-    assert ax.next_chunk(0.0) == (1, pytest.approx(21.4), 1)
-    n, A, sgn = ax.next_chunk(0.0)
-    assert ax.floor == pytest.approx(1.15 * 21.4) and (n, A, sgn) == (1, pytest.approx(ax.floor), 1)
-    # steps that did move it leave the floor where it is
-    ax.obs.x = n * sgn * 2.5e-10 * A
-    assert ax.next_chunk(0.0) is None
-    assert ax.floor == pytest.approx(1.15 * 21.4)
+    # 4 nm to go on an estimate uncertain to 1.5 nm, not surely inside the window's reach (6 nm): one
+    # floor step (5.35 nm) lands within the hand-over band, half the reach (3 nm)
+    for moved in (False, True):
+        ax = ctl.start((4e-9, 0.0)).axes["linear"]
+        ax.obs = _StubObserver(0.0, 1.5e-9)
+        ax.floor = 21.4
+        n, A, sgn = ax.next_chunk(0.0)
+        assert (n, A, sgn) == (1, pytest.approx(21.4), 1)
+        # read in stick afterwards, to 0.1 nm: an estimate that has not moved says the plant does not
+        # skid there, and the floor rises 15 %; steps that did move it leave the floor where it is.
+        # Either way the target is now surely (two standard deviations) inside the reach: to fine
+        ax.obs.s = 1e-10
+        if moved:
+            ax.obs.x = n * sgn * 2.5e-10 * A
+        assert ax.next_chunk(0.0) is None
+        assert ax.floor == pytest.approx(21.4 if moved else 1.15 * 21.4)
 
 
 def test_floor_step_fits_in_half_the_stick_travel(ctl):

@@ -41,23 +41,25 @@ class _Observer:
         return x + self.rng.normal(0.0, self.noise), math.sqrt(self.noise**2 + unseen)
 
 
-def _run_single_steps(made_per_direction, n_plans, noise_fraction, seed=0, spread=0.0):
-    """Single-period chunks at 30 V, three forward then three backward, planned one after the other.
+def _run_single_steps(made_per_direction, n_plans, noise_fraction, seed=0, spread=0.0, amplitudes=None):
+    """Single-period chunks at 30 V (or at ``amplitudes[direction]``), three forward then three backward,
+    planned one after the other.
 
     (Strictly alternating steps would be seen in pairs only: a forward skid's blanked time ends as the
     next period's reverse skid starts, so only their difference would be seen.)"""
     d = Sawtooth()
     obs = _Observer(np.random.default_rng(seed), noise_fraction * KAPPA * 30.0, spread)
     steps = StepLearner(SimpleNamespace(obs=obs), d, 1e-6, 150.0, [20.0, 150.0])
+    amplitudes = amplitudes or {1: 30.0, -1: 30.0}
     t, missing = 0.0, []
     for k in range(n_plans):
         x, s = obs.estimate(t)
         missing.append(steps.observe(x, s))
         way = 1 if k % 6 < 3 else -1
-        steps.planned(t, 1, 30.0, way)
+        steps.planned(t, 1, amplitudes[way], way)
         # where the observer reads the skid again (the end of its blanked time, as the supervisor reckons it)
         end = t + (d.period - d.lull if way == 1 else d.fall_time) + max(1e-6, d.lull)
-        obs.skids.append((end, way * made_per_direction[way], way * KAPPA * 30.0))
+        obs.skids.append((end, way * made_per_direction[way], way * KAPPA * amplitudes[way]))
         t += d.period
     return steps, missing
 
@@ -103,6 +105,21 @@ def test_steps_that_go_missing_are_reported():
     # the prediction
     steps, missing = _run_single_steps({1: 0.0, -1: 0.0}, 8, 0.02)
     assert pytest.approx(30.0) in missing and steps.step(30.0, 1) < 0.1 * KAPPA * 30.0
+
+
+def test_a_missing_band_says_nothing_of_the_full_step():
+    # forward, full-amplitude steps 1.3 x the prediction (kappa still learning); backward, steps at 30 V
+    # that the plant does not make (the band goes missing, its ratio to the floor of a twentieth). The
+    # backward full step, never seen, is the forward ratio's at the full amplitude: 1.3 x the prediction
+    # (to the learnt ratio's few percent), not the missing band's twentieth carried up to 150 V; between
+    # the band and the full amplitude the curve rises from the one to the other
+    p150 = KAPPA * 150.0
+    steps, missing = _run_single_steps({1: 1.3 * p150, -1: 0.0}, 24, 0.02, amplitudes={1: 150.0, -1: 30.0})
+    assert any(m == pytest.approx(30.0) for m in missing)
+    assert steps.step(150.0, 1) == pytest.approx(1.3 * p150, rel=0.03)
+    assert steps.step(150.0, -1) == pytest.approx(1.3 * p150, rel=0.03)
+    assert steps.step(30.0, -1) < 0.1 * KAPPA * 30.0
+    assert KAPPA * 90.0 * 0.05 < steps.step(90.0, -1) < KAPPA * 90.0 * 1.3
 
 
 def test_a_step_the_estimate_cannot_resolve_is_not_called_missing():
@@ -248,6 +265,28 @@ def test_lands_on_a_plant_whose_step_curve_has_two_regimes():
      dict(q33=1.0541092074561353, N=0.025128371689991623, mu_c=0.20379792052927567,
           mu_s=0.25474740066159457),
      (2.106991778004181e-06, -0.0003949586556203624), 763320246),
+    # the wait for the unread landing steps read the linear estimate 9.2 +- 1.4 nm from the window's
+    # middle: past the hand-over band (7.5 nm), well inside the fine window's reach (15 nm); the
+    # supervisor landed again with single steps of 26-49 nm, each unread to +-15-44 nm, and hunted for
+    # 3 ms: 1.54 x the budget. Read, in the fine filter, a target surely inside the reach is handed over
+    (dict(q31=0.7001588813556934, a1=4.4889219318262425e-13, b1=1.3140071706047813e-07,
+          a2=2.5068867901708917e-12, b2=1.8945922077691215e-07, N=0.018766192065260805,
+          sigma1=202.7101292561087),
+     dict(q33=1.0199228772226947, N=0.017663533705246388, mu_c=0.20064991466684012,
+          mu_s=0.25081239333355015),
+     (3.297200007531725e-07, -2.3339409365574033e-05), 639554220),
+    # another geometry: a backward landing step at 104.8 V moved the copy 20 nm forward; its band went
+    # missing, and with no backward step seen at the full amplitude the missing band's ratio (a
+    # twentieth) was carried up to 150 V: a backward run of 10 periods planned for 23 nm went 447 nm,
+    # 1.05 x the budget. The full step that way is now the other way's learnt ratio
+    (dict(e=0.0005010588312763679, ri=0.0008632606712802759, q31=0.8050956136656551,
+          a1=1.330295827537743e-13, b1=1.7707346244070263e-08, a2=5.28452271255047e-13,
+          b2=1.443463039134125e-07, rs=0.0003738481306453706, m=4.355392770081909e-07,
+          J_C=2.434881017786329e-14, J_O=3.758053366795106e-11, R=0.008912117482557267,
+          N=0.04471631796217686, sigma1=5.867322347855075),
+     dict(q33=1.039087865861874, N=0.04920018631379699, mu_c=0.19845224333846845,
+          mu_s=0.24806530417308556),
+     (5.985166510724186e-07, 0.0002081194524742578), 1701872672),
 ])
 def test_landing_decisions_read_the_steps_as_learnt(draw, copy, target, seed):
     # wide-box plants designed on the draw and run on a perturbed copy: each decision of a landing is
