@@ -43,8 +43,7 @@ from .._validate import check_real
 from ..model.params import check_mode, check_params
 from ..sim.drive import Sawtooth
 from .linear import linearize_stick
-from .reach import Reachability, check_u_range, reachability
-from .steps import measure_steps
+from .reach import Reachability, _reliable, check_u_range, reachability
 
 __all__ = ["DriveDesign", "design_drive"]
 
@@ -102,14 +101,15 @@ def _shaped_falls(params, mode, default_fall):
 
 
 def _restick(params, mode, drive):
-    """(latest re-stick after the abrupt slope at full amplitude, both directions (s), '') or (NaN, reason)."""
-    worst = 0.0
-    for direction in (1, -1):
-        m = measure_steps(params, mode, dataclasses.replace(drive, direction=direction), 4)
-        if not m.reliable:
-            return math.nan, f"{'forward' if direction == 1 else 'reverse'}, {m.reason}"
-        worst = max(worst, m.restick_time)
-    return worst, ""
+    """(latest re-stick after the abrupt slope at full amplitude, both directions (s), '') or (NaN, reason).
+
+    Reliable as reachability judges the full drive (settled from rest, see
+    :data:`~stickskid_ctrl.analysis.reach.SETTLE`).
+    """
+    pair, bad = _reliable(params, mode, drive, drive.amplitude, periods=4, settle=True)
+    if pair is None:
+        return math.nan, f"{'forward' if bad.drive.direction == 1 else 'reverse'}, {bad.reason}"
+    return max(m.restick_time for m in pair), ""
 
 
 def design_drive(params, mode, *, amplitude=150.0, frequency=9800.0, u_range=(-150.0, 150.0), margin=0.5e-6):

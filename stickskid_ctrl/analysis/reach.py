@@ -108,19 +108,32 @@ class Reachability:
         return self.stick_travel / self.smallest_step if self.smallest_step > 0 else math.inf
 
 
-def _reliable(params, mode, drive, A, periods=4):
+#: Periods from rest the full drive may take to settle: a layer just above its skid threshold at the
+#: full amplitude may miss a skid in the second or third period from rest (the first abrupt slope from
+#: rest skids, the next finds the layer's ringing against it), then step alike period after period. The
+#: full drive's verdict and step are then read from period SETTLE + 1 on; the amplitudes below it, the
+#: step curve the supervisor lands on, are still judged from period 2.
+SETTLE = 3
+
+
+def _reliable(params, mode, drive, A, periods=4, settle=False):
     """(forward, reverse) StepMeasurements at amplitude A and None, or None and the first unreliable one.
 
     Reliable as :func:`stickskid_ctrl.analysis.steps.measure_steps` says:
     after the first period from rest every period skids, sticks again before
     the next abrupt slope and steps its way, the steps within 10 % of each
     other. Just below the threshold the hemisphere skids in some periods
-    only, or not at all.
+    only, or not at all. With `settle`, a direction that fails is measured
+    again over as many periods from period ``SETTLE + 1`` on, and is
+    reliable when it steps reliably there.
     """
     out = []
     for direction in (1, -1):
         d = dataclasses.replace(drive, amplitude=float(A), direction=direction, t0=0.0)
         m = measure_steps(params, mode, d, periods)
+        if not m.reliable and settle:
+            late = measure_steps(params, mode, d, periods + SETTLE - 1, skip=SETTLE)
+            m = late if late.reliable else m
         if not m.reliable:
             return None, m
         out.append(m)
@@ -176,7 +189,7 @@ def _reach(params, mode, u_range, drive, margin, resolution):
     g = float(control.dcgain(G)[0, 0])
     travel = abs(g) * (u_range[1] - u_range[0])
     unit, scale = ("nm", 1e9) if mode == "linear" else ("urad", 1e6)
-    full, bad = _reliable(params, mode, drive, drive.amplitude, periods=6)
+    full, bad = _reliable(params, mode, drive, drive.amplitude, periods=6, settle=True)
     if full is None:
         way = "forward" if bad.drive.direction == 1 else "reverse"
         msg = f"{mode}: not steppable with the drive ({_drive_text(drive)}): {way}, {bad.reason}"
@@ -210,7 +223,10 @@ def reachability(params, mode, *, u_range=(-150.0, 150.0), drive=None, margin=0.
     within 10 % of each other): from the full amplitude down by 15 % a
     time, both directions over four periods from rest, while the drive steps
     reliably and the step shrinks, then the edge bisected to `resolution`;
-    the step is measured at ``edge * (1 + margin)`` over six periods. A plant
+    the step is measured at ``edge * (1 + margin)`` over six periods. The
+    full drive may settle first: a direction that misses a skid in the
+    second or third period from rest and steps reliably from the fourth on
+    (:data:`SETTLE`) is steppable, its step read there. A plant
     that the full drive does not step reliably is refused with the reason
     (never re-sticks, does not skid, ...), its figures and the drive. The
     stick travel is the static

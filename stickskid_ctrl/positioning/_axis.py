@@ -57,6 +57,7 @@ class _Axis:
         self.recheck = False  # handed to fine while another mode waited: decide again before its first tick
         self.fine_from = -math.inf  # no fine voltage before this time (a skid may still run)
         self.dwell_until = -math.inf  # no coarse chunk before this time (its last chunk is not seen yet)
+        self._waited_std = math.inf  # the estimate's std at the last wait for one that can tell the reach
         self.steps_commanded = 0
         self.floor = ctl.floor[mode]  # raised when steps near it go missing on the plant
         r = ctl.reach[mode]
@@ -74,6 +75,7 @@ class _Axis:
         if state == SupervisorState.HOLD:
             self.hold_since = t
         if state == SupervisorState.FINE:
+            self._waited_std = math.inf
             self.e_prev = None
             self.sat = 0
             self.settle = 0
@@ -109,6 +111,15 @@ class _Axis:
                 self.dwell_until = max(unread_until + sensor.latency + 2.0 * sensor.period, t + sensor.period)
                 return DWELL
             return None
+        sensor = ctl.sensor
+        if std > enter and abs(D) - 2.0 * std <= half and std < 0.9 * self._waited_std:
+            # the estimate cannot tell whether the target is inside the fine window's reach: a step taken
+            # on it is a draw on the readings' noise; first more readings at 0 V, while they still make it
+            # surer (by a tenth a wait)
+            self._waited_std = std
+            self.dwell_until = t + sensor.latency + 2.0 * sensor.period
+            return DWELL
+        self._waited_std = math.inf
         way = 1 if D > 0 else -1
         if (self.floor > self.lowest and self.steps.seen_near(self.floor, way)
                 and self.steps.step(self.floor, way) > half):

@@ -1,7 +1,10 @@
 """The drive designed from the model: shaped fall, lull from the re-stick, refusals with the reason."""
 
+import dataclasses
+
 import control
 import numpy as np
+import pytest
 
 from stickskid_ctrl import Parameters, Sawtooth
 from stickskid_ctrl.analysis.drive_design import design_drive
@@ -36,3 +39,28 @@ def test_no_drive_within_the_bounds_for_a_hemisphere_that_never_sticks_again(wid
     d = design_drive(wide_box.slider, "linear")
     assert d.drive is None and not d.clean
     assert "no drive within the bounds" in d.reason and "never re-sticks" in d.reason
+
+
+# another geometry whose linear reverse drive, at the full amplitude, is just above the skid threshold:
+# the first abrupt slope from rest skids, the second does not (the layer's ringing against it), and from
+# the third on every period steps -30.4 nm alike (a wide-box draw)
+SETTLING = dict(e=0.0005390756576757586, ri=0.0014251935575736834, q31=0.5917470320211535,
+                a1=2.8030326761742726e-14, b1=2.7575290114435015e-08, a2=5.386556333421563e-14,
+                b2=4.327146444847318e-08, rs=0.000631981625160246, m=2.1040450766792104e-06,
+                J_C=3.361428933172565e-13, J_O=4.928549142476244e-10, R=0.01466775214637611,
+                N=0.016810466041883618, sigma1=119.23021391873203)
+
+
+def test_a_drive_that_settles_after_its_first_periods_from_rest_is_steppable():
+    p = dataclasses.replace(Parameters.dynamic(), **SETTLING)
+    reverse = Sawtooth(direction=-1)
+    early = measure_steps(p, "linear", reverse)  # judged from period 2
+    assert not early.reliable and "do not skid" in early.reason
+    later = measure_steps(p, "linear", reverse, periods=8, skip=3)  # the campaign's verdict: periods 4 on
+    assert later.reliable
+    d = design_drive(p, "linear")
+    assert d.drive is not None and d.reach.covered, d.reason
+    # the drive chosen steps the same way once settled: reverse periods 4-8 step as its forward full step
+    # does, to the verdict's 10 % spread
+    settled = measure_steps(p, "linear", dataclasses.replace(d.drive, direction=-1), periods=8, skip=3)
+    assert settled.reliable and d.reach.full_step == pytest.approx(-settled.mean, rel=0.1)

@@ -13,6 +13,7 @@ from stickskid_ctrl.analysis.linear import discrete_stick_model
 from stickskid_ctrl.analysis.reach import reachability
 from stickskid_ctrl.analysis.steps import analytic_step_gain
 from stickskid_ctrl.positioning.closed_loop import assert_reaches, perturbed, run_closed_loop
+from stickskid_ctrl.positioning._axis import DWELL
 from stickskid_ctrl.positioning.controller import FIRST_CHUNK, PositioningController, SupervisorState, design_fine_loop
 
 P = Parameters.dynamic()
@@ -249,6 +250,27 @@ def test_floor_rises_when_the_steps_near_it_do_not_move_the_plant(ctl):
             ax.obs.x = n * sgn * 2.5e-10 * A
         assert ax.next_chunk(0.0) is None
         assert ax.floor == pytest.approx(21.4 if moved else 1.15 * 21.4)
+
+
+def test_no_step_on_an_estimate_that_cannot_tell_the_reach(ctl):
+    # 8 nm from the window's middle, uncertain to 4 nm: the target may be inside the fine window's reach
+    # (6 nm; 8 - 2 x 4 = 0) or not, and 4 nm exceeds the hand-over band (3 nm). A step on it is a draw on
+    # the readings' noise: the supervisor waits at 0 V for more readings, as long as they make the
+    # estimate surer by a tenth a wait, then steps anyway
+    sensor = ctl.sensor
+    ax = ctl.start((8e-9, 0.0)).axes["linear"]
+    ax.obs = _StubObserver(0.0, 4e-9)
+    assert ax.next_chunk(1e-3) is DWELL
+    assert ax.dwell_until == pytest.approx(1e-3 + sensor.latency + 2 * sensor.period)
+    ax.obs.s = 3.5e-9  # surer by more than a tenth: wait again
+    assert ax.next_chunk(1.1e-3) is DWELL
+    ax.obs.s = 3.3e-9  # by less: a step
+    n, A, sgn = ax.next_chunk(1.2e-3)
+    assert n >= 1 and sgn == 1
+    # an estimate surer than the band steps at once (here surely outside the reach: 8 - 2 x 0.9 > 6)
+    ax = ctl.start((8e-9, 0.0)).axes["linear"]
+    ax.obs = _StubObserver(0.0, 0.9e-9)
+    assert ax.next_chunk(1e-3) not in (None, DWELL)
 
 
 def test_floor_step_fits_in_half_the_stick_travel(ctl):

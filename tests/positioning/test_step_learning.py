@@ -300,3 +300,26 @@ def test_landing_decisions_read_the_steps_as_learnt(draw, copy, target, seed):
     for mode, tgt in (("linear", target[0]), ("angular", target[1])):
         full = reachability(r.params, mode, u_range=ctl.u_range, drive=ctl.drives[mode]).full_step
         assert r.steps_commanded[mode] <= math.ceil(abs(tgt) / full) + 20
+
+
+def test_no_landing_step_on_the_readings_noise():
+    # another geometry, an angular copy whose fine gain is 1.8 x its model's (a push-pull residual near
+    # cancelling) and whose steps jump from 0.03 urad at 127.5 V to 2 urad at 150 V: each landing step
+    # was read, after its wait, to +-0.35 urad against a hand-over band of 0.08 urad, and the next step
+    # was chosen on that noise: 25 steps in 4 ms, 1.05 x the budget. The supervisor now waits at 0 V
+    # while the readings make such an estimate surer: within the budget, and the angular periods
+    # commanded are the move's own plus a landing of a few. (Its linear copy steps 20 times its model,
+    # 25.6 nm in 5.3 nm of stick travel: 54 periods for a move of 14, learning that step.)
+    draw = dict(e=0.0006741117193626064, ri=0.0011600683418313074, q31=0.6147339516762297,
+                a1=2.7710630286120055e-14, b1=2.861205320294517e-08, a2=1.5311946694844046e-13,
+                b2=7.416309894817614e-08, rs=0.00031244591442519513, m=2.5425308794064816e-07,
+                J_C=9.92832368908125e-15, J_O=4.568651939677854e-11, R=0.013090915369375272,
+                N=0.04641838022954697, sigma1=43.388277725240364)
+    copy = dict(q33=1.0910052646314643, N=0.056356484744186905, mu_c=0.1775538613872645, mu_s=0.22194232673408062)
+    target = (3.3503266616685605e-07, 0.0007229622534393552)
+    ctl = PositioningController(dataclasses.replace(P, **draw))
+    r = run_closed_loop(dataclasses.replace(P, **{**draw, **copy}), ctl, target=target,
+                        sensor=dataclasses.replace(ctl.sensor, seed=513427056))
+    assert_reaches(r, max_settling_time="budget")
+    full = reachability(r.params, "angular", u_range=ctl.u_range, drive=ctl.drives["angular"]).full_step
+    assert r.steps_commanded["angular"] <= math.ceil(abs(target[1]) / full) + 20
