@@ -20,8 +20,10 @@ given layer and contact:
 * each candidate is judged by :func:`stickskid_ctrl.analysis.reach.reachability`;
   the one kept covers its smallest reliable step with the largest ratio of
   stick travel to that step, a clean one (stuck again within the lull with
-  the margin) before any other. The default drive is kept when it is clean
-  and covered.
+  the margin) before any other, and one that steps reliably from the
+  second period from rest before one that must settle first
+  (:data:`~stickskid_ctrl.analysis.reach.SETTLE`). The default drive is
+  kept when it is clean, covered and needs no settling.
 
 Examples
 --------
@@ -154,7 +156,7 @@ def design_drive(params, mode, *, amplitude=150.0, frequency=9800.0, u_range=(-1
         return r, clean
 
     r, clean = judge(default)
-    if clean and r.covered:
+    if clean and r.covered and not r.settled:
         return DriveDesign(mode, default, r, True, default.lull - r.restick_time, tuple(tried),
                            f"the default drive sticks again {r.restick_time * 1e6:.2f} us into its "
                            f"{default.lull * 1e6:g} us lull; {r.message}")
@@ -179,7 +181,9 @@ def _choose(mode, tried, margin, refused):
         clean = math.isfinite(r.threshold) and r.restick_time + margin <= drive.lull
         return (r.covered, clean, r.ratio if math.isfinite(r.threshold) else -1.0)
 
-    drive, r = max(tried, key=key)
+    # a drive that steps reliably from the second period from rest before any that must settle first
+    unsettled = [(d, r) for d, r in tried if math.isfinite(r.threshold) and not r.settled]
+    drive, r = max(unsettled or tried, key=key)
     if not math.isfinite(r.threshold):
         reasons = "; ".join([rr.message for _, rr in tried] + refused)
         return DriveDesign(mode, None, None, False, math.nan, tuple(tried),

@@ -74,6 +74,9 @@ class Reachability:
         The step curve measured from ``threshold`` to the full amplitude
         (V ascending; m or rad, the mean magnitude of both directions); the
         step grows with the amplitude along it. Empty when not steppable.
+    settled : bool
+        The full drive steps reliably only once settled from rest (it
+        misses a skid in its second or third period, see :data:`SETTLE`).
     """
 
     mode: str
@@ -89,6 +92,7 @@ class Reachability:
     message: str
     step_amplitudes: np.ndarray = field(repr=False, compare=False, default=None)
     step_sizes: np.ndarray = field(repr=False, compare=False, default=None)
+    settled: bool = False
 
     def step_at(self, amplitude):
         """Step size (m or rad, magnitude) the model makes at `amplitude` (V), from the measured curve.
@@ -196,6 +200,7 @@ def _reach(params, mode, u_range, drive, margin, resolution):
         return Reachability(mode, u_range, g, travel, math.inf, math.inf, drive, 0.0, math.nan, False, msg,
                             np.zeros(0), np.zeros(0))
     full_step = full[0].mean
+    settled = any(m.all_steps.size - m.steps.size == SETTLE for m in full)  # read from period SETTLE + 1 on
     restick = max(m.restick_time for m in full)
     amps, sizes, edge = _walk_down(params, mode, drive, full, resolution)
     A = min(edge * (1.0 + margin), drive.amplitude)
@@ -210,7 +215,7 @@ def _reach(params, mode, u_range, drive, margin, resolution):
            f"(amplitude {A:.2f} V of the drive {_drive_text(drive)}; reliable down to {edge:.2f} V)")
     return Reachability(mode, u_range, g, travel, float(edge), smallest,
                         dataclasses.replace(drive, amplitude=float(A), direction=1, t0=0.0), full_step, restick,
-                        covered, msg, amps, sizes)
+                        covered, msg, amps, sizes, settled)
 
 
 def reachability(params, mode, *, u_range=(-150.0, 150.0), drive=None, margin=0.1, resolution=0.05):

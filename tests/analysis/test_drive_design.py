@@ -64,3 +64,17 @@ def test_a_drive_that_settles_after_its_first_periods_from_rest_is_steppable():
     # does, to the verdict's 10 % spread
     settled = measure_steps(p, "linear", dataclasses.replace(d.drive, direction=-1), periods=8, skip=3)
     assert settled.reliable and d.reach.full_step == pytest.approx(-settled.mean, rel=0.1)
+
+
+def test_a_drive_that_needs_no_settling_is_preferred():
+    # a wide-box layer whose skids outlast any lull: the default drive steps reliably from the second
+    # period (its skid runs 60 us into the next ramp); a 0.5 us fall with a 50 us lull covers a smaller
+    # step (a larger ratio of travel to step) but steps alike only from the fourth period from rest. Its
+    # perturbed copies may never stick again under it: the design keeps the drive that needs no settling
+    p = dataclasses.replace(Parameters.dynamic(), q31=0.8063184737409904, a1=2.4369046500571362e-14,
+                            b1=2.1949319184670116e-08, a2=4.367075402942545e-14, b2=5.6436881142982865e-09,
+                            N=0.014363211328141104, sigma1=1.5776405709884598)
+    d = design_drive(p, "linear")
+    settled = [r for _, r in d.candidates if r.settled]
+    assert settled and max(r.ratio for r in settled) > d.reach.ratio
+    assert d.drive is not None and d.reach.covered and not d.reach.settled
