@@ -112,10 +112,11 @@ class _Axis:
                 return DWELL
             return None
         sensor = ctl.sensor
-        if std > enter and abs(D) - 2.0 * std <= half and std < 0.9 * self._waited_std:
-            # the estimate cannot tell whether the target is inside the fine window's reach: a step taken
-            # on it is a draw on the readings' noise; first more readings at 0 V, while they still make it
-            # surer (by a tenth a wait)
+        if (self.obs.kind == "fine" and std > enter and abs(D) - 2.0 * std <= half
+                and std < 0.9 * self._waited_std):
+            # read at 0 V, the estimate cannot tell whether the target is inside the fine window's reach:
+            # a step taken on it is a draw on the readings' noise; first more readings at 0 V, while they
+            # still make it surer (by a tenth a wait)
             self._waited_std = std
             self.dwell_until = t + sensor.latency + 2.0 * sensor.period
             return DWELL

@@ -35,10 +35,11 @@ voltage alone (fine) and finally holds:
   voltage bound); once read in the fine filter (after a wait or a fine
   phase, whose gain is the one the fine phase uses, not the coarse filter's
   gain learnt on ramps), a target surely (two standard deviations) inside
-  the reach is handed over too. An estimate less certain than the band
-  that cannot tell whether the target is inside the reach takes no step
-  either: it waits at 0 V for more readings, as long as they make it surer
-  by a tenth a wait (a step on it would be a draw on the readings' noise).
+  the reach is handed over too. Such an estimate, less certain than the
+  band, that cannot tell whether the target is inside the reach takes no
+  step either: it waits at 0 V for more readings, as long as they make it
+  surer by a tenth a wait (a step on it would be a draw on the readings'
+  noise).
   The steps planned are the observer's
   ``kappa a(A)`` corrected per band of amplitude and direction by the
   steps seen (:class:`~stickskid_ctrl.positioning._step_learning.StepLearner`:

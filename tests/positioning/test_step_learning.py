@@ -323,3 +323,22 @@ def test_no_landing_step_on_the_readings_noise():
     assert_reaches(r, max_settling_time="budget")
     full = reachability(r.params, "angular", u_range=ctl.u_range, drive=ctl.drives["angular"]).full_step
     assert r.steps_commanded["angular"] <= math.ceil(abs(target[1]) / full) + 20
+
+
+def test_the_coarse_filter_estimate_is_no_reason_to_wait():
+    # another geometry whose angular copy steps 100 times its model (2.1 urad against 0.02 urad) with a
+    # fine gain whose sign the coarse filter has wrong: its landings went in and out of fine mode, and
+    # waiting at 0 V on the coarse filter's estimates (its gain learnt on ramps, of the wrong sign) for
+    # readings made it 1.42 x the budget. The wait for an estimate that cannot tell the reach is taken
+    # on the fine filter's estimates only, read at 0 V: within the budget, as without it
+    draw = dict(e=0.000360366211968805, ri=0.0014378282128073283, q31=0.815895659618147,
+                a1=2.2963920222592835e-13, b1=5.403975361553866e-08, a2=3.2332991544878155e-13,
+                b2=6.340050041044354e-08, rs=0.0003319415337054669, m=3.0487827220200586e-07,
+                J_C=1.3437227139625214e-14, J_O=3.869401436865194e-11, R=0.010931814502774882,
+                N=0.039411449863893576, sigma1=122.00366153359154)
+    copy = dict(q33=1.048454487924579, N=0.029533348356873854, mu_c=0.19988424423755155, mu_s=0.24985530529693942)
+    ctl = PositioningController(dataclasses.replace(P, **draw))
+    r = run_closed_loop(dataclasses.replace(P, **{**draw, **copy}), ctl,
+                        target=(5.08413509147304e-06, -0.0002294531781804639),
+                        sensor=dataclasses.replace(ctl.sensor, seed=1445838953))
+    assert_reaches(r, max_settling_time="budget")
