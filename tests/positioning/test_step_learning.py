@@ -224,6 +224,14 @@ def test_lands_on_a_plant_whose_step_curve_has_two_regimes():
     assert r.steps_commanded["linear"] <= needed + 20
 
 
+def _run_on_copy(draw, copy, target, seed):
+    """The default controller designed on the draw (Parameters.dynamic() with `draw`), run on its copy."""
+    ctl = PositioningController(dataclasses.replace(P, **draw))
+    r = run_closed_loop(dataclasses.replace(P, **{**draw, **copy}), ctl, target=target,
+                        sensor=dataclasses.replace(ctl.sensor, seed=seed))
+    return ctl, r
+
+
 @pytest.mark.parametrize("draw, copy, target, seed", [
     # the linear copy steps 12 x its model forward (29.5 nm at 150 V, the model's threshold near 150 V)
     # and overshot by 21 nm; the fine voltage reached its bound and ramped back to 0 V, and the plan
@@ -293,9 +301,7 @@ def test_landing_decisions_read_the_steps_as_learnt(draw, copy, target, seed):
     # taken on the estimate at the present voltage, with the steps not read yet at their learnt sizes,
     # and a hand-over to fine waits for them when their spread exceeds its band; within the tolerances inside the settling budget, and no hunt (the periods commanded are the
     # move's own at the copy's full steps, plus a landing of a few single ones)
-    ctl = PositioningController(dataclasses.replace(P, **draw))
-    r = run_closed_loop(dataclasses.replace(P, **{**draw, **copy}), ctl, target=target,
-                        sensor=dataclasses.replace(ctl.sensor, seed=seed))
+    ctl, r = _run_on_copy(draw, copy, target, seed)
     assert_reaches(r, max_settling_time="budget")
     for mode, tgt in (("linear", target[0]), ("angular", target[1])):
         full = reachability(r.params, mode, u_range=ctl.u_range, drive=ctl.drives[mode]).full_step
@@ -317,9 +323,7 @@ def test_no_landing_step_on_the_readings_noise():
                 N=0.04641838022954697, sigma1=43.388277725240364)
     copy = dict(q33=1.0910052646314643, N=0.056356484744186905, mu_c=0.1775538613872645, mu_s=0.22194232673408062)
     target = (3.3503266616685605e-07, 0.0007229622534393552)
-    ctl = PositioningController(dataclasses.replace(P, **draw))
-    r = run_closed_loop(dataclasses.replace(P, **{**draw, **copy}), ctl, target=target,
-                        sensor=dataclasses.replace(ctl.sensor, seed=513427056))
+    ctl, r = _run_on_copy(draw, copy, target, 513427056)
     assert_reaches(r, max_settling_time="budget")
     full = reachability(r.params, "angular", u_range=ctl.u_range, drive=ctl.drives["angular"]).full_step
     assert r.steps_commanded["angular"] <= math.ceil(abs(target[1]) / full) + 20
@@ -337,8 +341,5 @@ def test_the_coarse_filter_estimate_is_no_reason_to_wait():
                 J_C=1.3437227139625214e-14, J_O=3.869401436865194e-11, R=0.010931814502774882,
                 N=0.039411449863893576, sigma1=122.00366153359154)
     copy = dict(q33=1.048454487924579, N=0.029533348356873854, mu_c=0.19988424423755155, mu_s=0.24985530529693942)
-    ctl = PositioningController(dataclasses.replace(P, **draw))
-    r = run_closed_loop(dataclasses.replace(P, **{**draw, **copy}), ctl,
-                        target=(5.08413509147304e-06, -0.0002294531781804639),
-                        sensor=dataclasses.replace(ctl.sensor, seed=1445838953))
+    _, r = _run_on_copy(draw, copy, (5.08413509147304e-06, -0.0002294531781804639), 1445838953)
     assert_reaches(r, max_settling_time="budget")
