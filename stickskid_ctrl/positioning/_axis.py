@@ -96,29 +96,26 @@ class _Axis:
         if missing is not None:  # a single step the plant did not make: it does not skid there
             self.lowest = max(self.lowest, min(1.05 * missing, ctl.amplitude))
             self.floor = min(ctl.amplitude, max(self.floor, 1.15 * missing))
-        if self.obs.kind == "fine":
+        read = self.obs.kind == "fine"  # an estimate of the fine filter: read at 0 V, the fine phase's gain
+        if read:
             self._learn_floor(x)
         # the skids not read yet at the learnt steps of their bands, not at the observer's kappa a(A)
         D = self.target - (x + self.steps.unread_correction()) - g * 0.5 * (lo + hi)  # the window's middle
-        # within the band (half the reach); or, read in the fine filter (its gain the fine phase's own),
-        # surely inside the reach
-        if abs(D) <= enter or (self.obs.kind == "fine" and abs(D) + 2.0 * std <= half):
+        # within the band (half the reach); or, read, surely inside the reach
+        if abs(D) <= enter or (read and abs(D) + 2.0 * std <= half):
             unread_until = self.steps.unread_until()
             if std > enter and unread_until > self.obs.t:
                 # the hand-over would rest on skids not read yet whose spread exceeds its band: first
-                # their readings (the first stick reading after the last skid, once its latency is over)
-                sensor = ctl.sensor
-                self.dwell_until = max(unread_until + sensor.latency + 2.0 * sensor.period, t + sensor.period)
+                # their readings (the first stick readings after the last skid)
+                self.dwell_until = max(self._readings_after(unread_until), t + ctl.sensor.period)
                 return DWELL
             return None
-        sensor = ctl.sensor
-        if (self.obs.kind == "fine" and std > enter and abs(D) - 2.0 * std <= half
-                and std < 0.9 * self._waited_std):
-            # read at 0 V, the estimate cannot tell whether the target is inside the fine window's reach:
-            # a step taken on it is a draw on the readings' noise; first more readings at 0 V, while they
-            # still make it surer (by a tenth a wait)
+        if read and std > enter and abs(D) - 2.0 * std <= half and std < 0.9 * self._waited_std:
+            # read, the estimate cannot tell whether the target is inside the fine window's reach: a step
+            # taken on it is a draw on the readings' noise; first more readings at 0 V, while they still
+            # make it surer (by a tenth a wait)
             self._waited_std = std
-            self.dwell_until = t + sensor.latency + 2.0 * sensor.period
+            self.dwell_until = self._readings_after(t)
             return DWELL
         self._waited_std = math.inf
         way = 1 if D > 0 else -1
@@ -132,6 +129,11 @@ class _Axis:
         x0, planned, a_max = self._sequence
         self._sequence = (x0, planned + n * sgn * kappa * self.obs.effective_amplitude(A), max(a_max, A))
         return chunk
+
+    def _readings_after(self, since):
+        """When (s) a wait at 0 V ends: two readings taken after `since` (s) have arrived, their latency over."""
+        sensor = self.ctl.sensor
+        return since + sensor.latency + 2.0 * sensor.period
 
     def _learn_floor(self, x):
         """From an estimate in stick: the coarse chunks since the last one moved it by under half the
