@@ -11,18 +11,31 @@ matters, and each of them is seen: :class:`StepLearner` compares the
 estimate after the readings that follow a single step's skid with what the
 observer predicted, and keeps the step the plant made at that amplitude.
 
-The learnt step at an amplitude A is the observer's ``kappa * a(A)`` times a
-ratio interpolated between the ratios seen (one at the amplitude of the
-long runs, which kappa has learnt). A direction with no step seen at the
+The learnt step at an amplitude A is the model's own step there (the
+observer's prior ``kappa0 * a(A)``) times a ratio interpolated between the
+ratios seen. The ratios are to the model's step, not to the observer's
+``kappa * a(A)``: kappa, learnt on the long runs at the full amplitude,
+scales the model's whole curve, and near the threshold the plant's curve is
+not the model's scaled (a plant that steps 20 times its model at 150 V may
+step as its model a few volts lower; judged against the scaled curve, that
+step was a twentieth of the prediction, "missing"). A direction with no
+step seen yet takes the observer's prediction. A direction with no step seen at the
 full amplitude takes there the other direction's ratio, when it has one:
 the ratio of its highest band, carried up to the full amplitude, may be a
 missing band's, a twentieth of the prediction (a backward run planned on it
 went 20 times its distance). A band is *missing* its skids (the
-floor goes up) when its step is under a tenth of the prediction or within
-two standard deviations of nothing, and surely under half the prediction
+floor goes up) when its step is under a tenth of the model's or within
+two standard deviations of nothing, and surely under half the model's
 (its step plus two standard deviations): a band the corrections have not
-resolved (its standard deviation near its prior's, the prediction itself)
-says nothing of whether the plant skids there. Each correction is weighed
+resolved (its standard deviation near its prior's, the observer's
+prediction +- itself) says nothing of whether the plant skids there.
+
+The first step of a chunk that reverses the direction is its band's step
+plus an offset of its own (prior: nothing +- the prediction): its abrupt
+slope comes right after the last skid of the other way, and on some plants
+the two skids meet (a backward step right after a forward run moved
+forward). Taken as its band's, that one step made the band go missing and
+the lowest amplitude rise to the full one. Each correction is weighed
 by the variance of the part of the estimate already read: the estimate at
 a plan also carries the predictions of the skids not read yet, whose
 spread (near the threshold half a step) is no error of what was read.
@@ -78,9 +91,12 @@ class StepLearner:
         self._ata, self._atd = {}, {}  # normal equations of the steps per band
         self.seen = {1: {}, -1: {}}  # per direction, mean amplitude of a band (V) -> step made / prediction
         self.long_amplitude = None  # amplitude of the last long run (kappa is learnt there)
-        self._pending = []  # (first, last blank end (s), n, amplitude, direction) of the chunks not yet all seen
+        # (first, last blank end (s), n, amplitude, direction, reverses the last chunk's) of the chunks not yet
+        # all seen
+        self._pending = []
         self._last = None  # (the estimate of the skids seen, the observer's time) at the last plan
         self._unread = []  # (chunk, skids of it not read yet) at the last plan
+        self._direction = None  # of the last chunk planned
 
     @property
     def obs(self):
@@ -90,6 +106,13 @@ class StepLearner:
     def predicted(self, amplitude):
         """The observer's own prediction of a step at `amplitude` (V): kappa a(A) (m or rad)."""
         return self.obs.kappa * self.obs.effective_amplitude(amplitude)
+
+    def model(self, amplitude):
+        """The model's own step at `amplitude` (V) (m or rad): the observer's prior kappa a(A). The learnt
+        ratios are to it: the observer's kappa, once learnt on the long runs, scales the model's curve, whose
+        shape near the threshold is not the plant's (a plant that steps 20 times its model at the full
+        amplitude may step as its model a few volts lower)."""
+        return self.obs.kappa0 * self.obs.effective_amplitude(amplitude)
 
     def _ratios(self, direction):
         seen = self.seen[direction]
@@ -107,12 +130,9 @@ class StepLearner:
 
     def step(self, amplitude, direction=1):
         """The step (m or rad, magnitude) expected at `amplitude` (V) in `direction` (+1 or -1): the
-        prediction times the ratio learnt in that direction (a plant may step unequally both ways)."""
-        base = self.predicted(amplitude)
-        if not self.seen[direction]:
-            return base
-        amps, ratios = self._ratios(direction)
-        return base * max(float(np.interp(amplitude, amps, ratios)), 0.05)  # a missing step: raised floor
+        model's step times the ratio learnt in that direction (a plant may step unequally both ways); the
+        observer's prediction in a direction not seen yet."""
+        return float(self._steps(np.array([amplitude], dtype=float), direction)[0])
 
     def seen_near(self, amplitude, direction=1):
         """A step in `direction` has been seen within 2 % of the full amplitude of `amplitude` (V)."""
@@ -127,12 +147,12 @@ class StepLearner:
         return float(np.interp(size, steps, grid))
 
     def _steps(self, amplitudes, direction):
-        # step(a, direction) for each of the `amplitudes` (an array) at once: the same numbers
-        base = self.obs.kappa * np.array([self.obs.effective_amplitude(a) for a in amplitudes])
+        # step(a, direction) for each of the `amplitudes` (an array) at once
+        a = np.array([self.obs.effective_amplitude(A) for A in amplitudes])
         if not self.seen[direction]:
-            return base
+            return self.obs.kappa * a
         amps, ratios = self._ratios(direction)
-        return base * np.maximum(np.interp(amplitudes, amps, ratios), 0.05)
+        return self.obs.kappa0 * a * np.maximum(np.interp(amplitudes, amps, ratios), 0.05)  # missing: raised floor
 
     # ------------------------------------------------------------ learning
     def _blank_ends(self, t0, n, direction):
@@ -143,7 +163,7 @@ class StepLearner:
 
     def _seen_between(self, chunk, t0, t1):
         """Skids of `chunk` whose blanked time ends in (t0, t1]: the first stick reading after them is in."""
-        first, _, n, _, _ = chunk
+        first, n = chunk[0], chunk[2]
         P = self.drive.period
         lo = max(int(np.floor((t0 - first) / P + 1e-9)) + 1, 0)
         hi = min(int(np.floor((t1 - first) / P + 1e-9)), n - 1)
@@ -154,7 +174,9 @@ class StepLearner:
         if n == 0:
             return
         first, last = self._blank_ends(t, n, direction)
-        self._pending.append((first, last, n, float(amplitude), direction))
+        reverses = self._direction is not None and direction != self._direction
+        self._direction = direction
+        self._pending.append((first, last, n, float(amplitude), direction, reverses))
         if n >= 4:
             self.long_amplitude = float(amplitude)
 
@@ -183,12 +205,14 @@ class StepLearner:
         least-squares fit of the steps per band (weighted by the variance
         of the read part of both estimates: the estimate's less the spread
         of the skids not read yet, at least ``READ_FLOOR`` of it; with a
-        prior of the present prediction +- itself).
+        prior of the observer's present prediction +- itself). The first
+        skid of a chunk that reverses the direction adds an offset of its
+        own to its band's step (prior: nothing +- the prediction).
 
         Returns the highest amplitude (V) of a band whose steps go missing:
-        a step under a tenth of the prediction or within two standard
+        a step under a tenth of the model's or within two standard
         deviations of nothing, and surely (plus two standard deviations)
-        under half the prediction; else None.
+        under half the model's; else None.
         """
         t_now = self.obs.t
         # the estimate counts the skids it has not read yet at the present prediction: take them out
@@ -202,12 +226,19 @@ class StepLearner:
         if last is not None:
             for c in self._pending:
                 k = self._seen_between(c, last[1], t_now)
-                if k:
-                    b = (c[4], round(100.0 * c[3] / self.full))  # the band: direction and 1 % of the amplitude
-                    row[b] = row.get(b, 0.0) + c[4] * k
-                    band = self._bins.setdefault(b, [0.0, 0])
-                    band[0] += c[3] * k
-                    band[1] += k
+                if not k:
+                    continue
+                b = (c[4], round(100.0 * c[3] / self.full))  # the band: direction and 1 % of the amplitude
+                parts = [(b, k)]
+                if c[5] and self._seen_between(c, c[0] - 1.0, last[1]) == 0:
+                    # the first step after a reversal is its band's step plus an offset of its own (the
+                    # skids of both directions meet in it; it may not step at all)
+                    parts.append((b + ("reversal",), 1))
+                for bb, kk in parts:
+                    row[bb] = row.get(bb, 0.0) + c[4] * kk
+                    band = self._bins.setdefault(bb, [0.0, 0])
+                    band[0] += c[3] * kk
+                    band[1] += kk
         self._pending = [c for c in self._pending if c[1] > t_now]
         if not row:
             return None
@@ -219,17 +250,23 @@ class StepLearner:
                 self._ata[b1, b2] = self._ata.get((b1, b2), 0.0) + w * a1 * a2
         bands = sorted(self._bins)
         amps = [self._bins[b][0] / self._bins[b][1] for b in bands]
-        p = np.array([max(self.predicted(a), 1e-150) for a in amps])  # 1 / p**2 stays finite
-        N = np.array([[self._ata.get((b1, b2), 0.0) for b2 in bands] for b1 in bands]) + np.diag(1.0 / p**2)
+        # the prior of each band: the observer's prediction +- itself (1 / q**2 stays finite); of a reversal's
+        # offset: nothing +- the prediction
+        q = np.array([max(self.predicted(a), 1e-150) for a in amps])
+        N = np.array([[self._ata.get((b1, b2), 0.0) for b2 in bands] for b1 in bands]) + np.diag(1.0 / q**2)
         cov = np.linalg.inv(N)
-        m = cov @ (np.array([self._atd.get(b, 0.0) for b in bands]) + 1.0 / p)
+        prior = np.array([0.0 if len(b) == 3 else 1.0 / qi for b, qi in zip(bands, q)])
+        m = cov @ (np.array([self._atd.get(b, 0.0) for b in bands]) + prior)
+        p = np.array([max(self.model(a), 1e-150) for a in amps])  # the model's step: the ratios' reference
         self.seen = {1: {}, -1: {}}
         for b, a, mi, pi in zip(bands, amps, m, p):
-            self.seen[b[0]][a] = float(mi / pi)
+            if len(b) == 2:
+                self.seen[b[0]][a] = float(mi / pi)
         sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
-        # missing: a step under a tenth of the prediction, or within two standard deviations of nothing
-        # (a step much smaller than predicted is still a step: the learnt ratio takes it), and surely
-        # under half the prediction (a band known to its prior alone is within 2 sd of nothing too)
-        low = [a for a, mi, si, pi in zip(amps, m, sd, p)
-               if mi < max(2.0 * si, 0.1 * pi) and mi + 2.0 * si < 0.5 * pi]
+        # missing (a band, not a reversal's offset): a step under a tenth of the model's, or within two
+        # standard deviations of nothing (a step much smaller than the model's is still a step: the learnt
+        # ratio takes it), and surely under half the model's (a band known to its prior alone is within
+        # 2 sd of nothing too)
+        low = [a for b, a, mi, si, pi in zip(bands, amps, m, sd, p)
+               if len(b) == 2 and mi < max(2.0 * si, 0.1 * pi) and mi + 2.0 * si < 0.5 * pi]
         return max(low) if low else None

@@ -40,12 +40,18 @@ voltage alone (fine) and finally holds:
   step either: it waits at 0 V for more readings, as long as they make it
   surer by a tenth a wait (a step on it would be a draw on the readings'
   noise).
-  The steps planned are the observer's
-  ``kappa a(A)`` corrected per band of amplitude and direction by the
-  steps seen (:class:`~stickskid_ctrl.positioning._step_learning.StepLearner`:
-  near the threshold a shift of the threshold changes the step at a given
-  amplitude many-fold; a direction with no step seen at the full amplitude
-  takes the other direction's correction there). No amplitude goes below the *floor*, the model's
+  The steps planned are the model's step curve corrected per band of
+  amplitude and direction by the steps seen
+  (:class:`~stickskid_ctrl.positioning._step_learning.StepLearner`: near
+  the threshold a shift of the threshold changes the step at a given
+  amplitude many-fold, and the plant's curve is not the model's scaled; a
+  direction with no step seen yet takes the observer's ``kappa a(A)``, one
+  with no step seen at the full amplitude the other direction's correction
+  there; the first step after a reversal carries an offset of its own).
+  The observer's prior on kappa covers the analytic step
+  (:func:`kappa_prior_std`): a model whose full amplitude sits near its
+  threshold steps far less than a plant whose threshold is lower, and the
+  first chunk's surprise is then learnt as kappa. No amplitude goes below the *floor*, the model's
   skid threshold times ``1 + threshold_margin``: the threshold scales as
   mu_s N / q33, and the margin covers the plant's uncertainty; lowered
   where the model's step is half the stick travel when a floor step would
@@ -53,7 +59,7 @@ voltage alone (fine) and finally holds:
   the model's threshold) when a step seen at the floor does not fit in it,
   and raised 15 % when steps near it go missing (the estimate in stick
   moved by under half the steps planned, or a band's learnt step is under
-  a tenth of the prediction or within two standard deviations of nothing,
+  a tenth of the model's or within two standard deviations of nothing,
   and surely under half of it; the learner weighs each correction by the
   read part of the estimate). A distance shorter than a step at the floor is
   covered by one step at the floor when the overshoot lands in the fine
@@ -104,6 +110,7 @@ import math
 from .._validate import check_real
 from ..analysis.drive_design import design_drive
 from ..analysis.reach import check_u_range, reachability
+from ..analysis.steps import analytic_step_gain
 from ..model.params import MODES, check_params
 from ..sim.clock import last_sample
 from ..sim.drive import PiecewiseLinear, Sawtooth
@@ -112,13 +119,49 @@ from .fine_loop import FineLoopDesign, check_latency, design_fine_loop
 from .observer import AxisObserver
 from .sensor import PositionSensor
 
-__all__ = ["SupervisorState", "STATES", "FIRST_CHUNK", "FineLoopDesign", "design_fine_loop", "PositioningController"]
+__all__ = ["SupervisorState", "STATES", "FIRST_CHUNK", "FineLoopDesign", "design_fine_loop", "PositioningController",
+           "kappa_prior_std"]
 
 #: The observers' step nonlinearity: relative standard deviation of a step at the model's skid
 #: threshold. The plant's threshold (mu_s N / q33) may lie up to 1.73 times either side of the
 #: model's, so its step there is anywhere from nothing to a multiple of the model's: known to about
 #: half of itself (0.5); the spread falls as (A_th / A)^2 up to the full amplitude.
 STEP_SPREAD = 0.5
+#: The observers' relative prior standard deviation of kappa alone (beside q33's share), on a model
+#: whose full step is the analytic one or more (the observer's own default).
+KAPPA_SPREAD = 0.02
+
+
+def kappa_prior_std(kappa, analytic):
+    """The observer's relative prior standard deviation of kappa alone, from the model's step per volt
+    `kappa` (its full step over the full amplitude) and the `analytic` one (m/V or rad/V, both).
+
+    A model whose full amplitude sits near its skid threshold steps far less than
+    :func:`~stickskid_ctrl.analysis.steps.analytic_step_gain` (the step far above the threshold); a
+    plant whose threshold is lower (it scales as mu_s N / q33) steps up to about the analytic step
+    there. The prior covers that: ``KAPPA_SPREAD`` and the relative shortfall ``analytic / kappa - 1``
+    in quadrature, so that the first chunk's surprise is learnt as kappa, not spread over the position
+    and the fine gain.
+
+    Parameters
+    ----------
+    kappa : float
+        The model's step per volt (m/V or rad/V), positive.
+    analytic : float
+        :func:`~stickskid_ctrl.analysis.steps.analytic_step_gain` of the model (same unit).
+
+    Returns
+    -------
+    float
+        The relative standard deviation, at least ``KAPPA_SPREAD``.
+
+    Examples
+    --------
+    >>> round(kappa_prior_std(1.0, 0.9), 3), round(kappa_prior_std(0.02, 1.0), 1)
+    (0.02, 49.0)
+    """
+    shortfall = max(analytic / kappa - 1.0, 0.0) if kappa > 0 else 0.0
+    return math.hypot(KAPPA_SPREAD, shortfall)
 
 
 # ------------------------------------------------------------- supervisor
@@ -167,7 +210,9 @@ class PositioningController:
         remaining error is seen, and corrected, before the end.
     observer_options : dict, optional
         Keyword arguments for :class:`~stickskid_ctrl.positioning.observer.AxisObserver`
-        (its ``nonlinearity`` defaults to ``STEP_SPREAD``, 0.5, here).
+        (its ``nonlinearity`` defaults to ``STEP_SPREAD``, 0.5, here, and its
+        ``kappa_uncertainty`` to :func:`kappa_prior_std` of the model's step
+        per volt and the analytic one).
     drive : Sawtooth, optional
         The coarse drive's shape (fall time, lull; its amplitude and
         frequency are set from `amplitude` and `frequency`). Default: designed
@@ -184,6 +229,10 @@ class PositioningController:
     reach : dict
         Per mode, the model's :class:`~stickskid_ctrl.analysis.reach.Reachability`
         with that drive.
+    kappa, kappa_uncertainty : dict
+        Per mode, the observers' prior step per volt (m/V or rad/V: the
+        model's full step over the full amplitude) and its relative standard
+        deviation alone (:func:`kappa_prior_std`).
 
     Raises
     ------
@@ -224,6 +273,7 @@ class PositioningController:
             raise TypeError(f"`drive` must be a Sawtooth or None, got {type(drive).__name__}")
         self.observer_options = dict(observer_options or {})
         self.reach, self.fine, self.kappa, self.floor, self.drives, self.drive_design = {}, {}, {}, {}, {}, {}
+        self.kappa_uncertainty = {}
         self.skid_time, self.late_skid, self.dwell = {}, {}, {}
         check_latency(self.sensor.latency, bandwidth, self.control_period)  # before the costly work below
         for mode in MODES:
@@ -251,6 +301,7 @@ class PositioningController:
             blind = d.period - d.fall_time - max(self.skid_time[mode], d.lull) < 0.25 * self.sensor.period
             self.dwell[mode] = (self.late_skid[mode] + self.sensor.latency + 8.0 * self.sensor.period) if blind else 0.0
             self.kappa[mode] = r.full_step / self.amplitude
+            self.kappa_uncertainty[mode] = kappa_prior_std(self.kappa[mode], analytic_step_gain(params, mode))
             floor = min(self.amplitude, r.threshold * (1.0 + self.threshold_margin))
             if r.step_at(floor) > 0.5 * r.stick_travel:
                 # a step at the floor must fit in half the stick travel, or a short distance has no
@@ -275,7 +326,8 @@ class PositioningController:
 
         r = self.reach[mode]
         opts = dict(kappa=self.kappa[mode], threshold=r.threshold, skid_time=self.skid_time[mode],
-                    step_curve=(r.step_amplitudes, r.step_sizes), nonlinearity=STEP_SPREAD)
+                    step_curve=(r.step_amplitudes, r.step_sizes), nonlinearity=STEP_SPREAD,
+                    kappa_uncertainty=self.kappa_uncertainty[mode])
         opts.update(self.observer_options)
         return AxisObserver(self.params, mode, self.sensor, **opts)
 

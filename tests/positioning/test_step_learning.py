@@ -24,8 +24,9 @@ class _Observer:
     reading are seen (the plant's step), the later ones predicted (kappa A), plus the estimate's noise;
     its standard deviation counts each step not seen yet at the prediction's spread (`spread` of it)."""
 
-    def __init__(self, rng, noise, spread=0.0):
-        self.kappa, self.t, self.rng, self.noise, self.spread = KAPPA, -math.inf, rng, noise, spread
+    def __init__(self, rng, noise, spread=0.0, kappa=KAPPA):
+        self.kappa, self.kappa0 = kappa, KAPPA  # learnt, and the model's (the prior)
+        self.t, self.rng, self.noise, self.spread = -math.inf, rng, noise, spread
         self.skids = []  # (end of the blanked time, plant's step, predicted step)
 
     def effective_amplitude(self, A):
@@ -41,14 +42,16 @@ class _Observer:
         return x + self.rng.normal(0.0, self.noise), math.sqrt(self.noise**2 + unseen)
 
 
-def _run_single_steps(made_per_direction, n_plans, noise_fraction, seed=0, spread=0.0, amplitudes=None):
+def _run_single_steps(made_per_direction, n_plans, noise_fraction, seed=0, spread=0.0, amplitudes=None,
+                      kappa=KAPPA, made_on_reversal=None):
     """Single-period chunks at 30 V (or at ``amplitudes[direction]``), three forward then three backward,
-    planned one after the other.
+    planned one after the other; the observer predicts kappa A (`kappa`, the model's KAPPA by default).
+    The first step of each three after the first three makes ``made_on_reversal[direction]`` when given.
 
     (Strictly alternating steps would be seen in pairs only: a forward skid's blanked time ends as the
     next period's reverse skid starts, so only their difference would be seen.)"""
     d = Sawtooth()
-    obs = _Observer(np.random.default_rng(seed), noise_fraction * KAPPA * 30.0, spread)
+    obs = _Observer(np.random.default_rng(seed), noise_fraction * KAPPA * 30.0, spread, kappa)
     steps = StepLearner(SimpleNamespace(obs=obs), d, 1e-6, 150.0, [20.0, 150.0])
     amplitudes = amplitudes or {1: 30.0, -1: 30.0}
     t, missing = 0.0, []
@@ -57,9 +60,12 @@ def _run_single_steps(made_per_direction, n_plans, noise_fraction, seed=0, sprea
         missing.append(steps.observe(x, s))
         way = 1 if k % 6 < 3 else -1
         steps.planned(t, 1, amplitudes[way], way)
+        made = made_per_direction[way]
+        if made_on_reversal is not None and k >= 3 and k % 3 == 0:
+            made = made_on_reversal[way]
         # where the observer reads the skid again (the end of its blanked time, as the supervisor reckons it)
         end = t + (d.period - d.lull if way == 1 else d.fall_time) + max(1e-6, d.lull)
-        obs.skids.append((end, way * made_per_direction[way], way * KAPPA * amplitudes[way]))
+        obs.skids.append((end, way * made, way * kappa * amplitudes[way]))
         t += d.period
     return steps, missing
 
@@ -126,13 +132,42 @@ def test_a_step_the_estimate_cannot_resolve_is_not_called_missing():
     # a plant in another regime of its step curve: it steps a fifth of the prediction each way, and the
     # prediction of a step not read yet is uncertain by all of itself (the estimate at a plan carries it),
     # while the readings that follow a skid fix the position to 2 % of a prediction. Each correction is
-    # judged on the part of the estimate already read: the fifth is learnt (to a few percent over 12
-    # plans), and a step that is surely made is never called missing
+    # judged on the part of the estimate already read: the fifth is learnt, and a step that is surely
+    # made is never called missing. The first step after each reversal is seen together with the skid
+    # before it and carries an offset of its own (prior: nothing +- the prediction, five times the step
+    # here), so those pairs say little of either band: over 40 plans each way's fifth to 15 % (the prior,
+    # the prediction +- itself, still pulls the forward band up by about a tenth)
     p = KAPPA * 30.0
-    steps, missing = _run_single_steps({1: 0.2 * p, -1: 0.2 * p}, 12, 0.02, spread=1.0)
+    steps, missing = _run_single_steps({1: 0.2 * p, -1: 0.2 * p}, 40, 0.02, spread=1.0)
     assert all(m is None for m in missing)
-    assert steps.step(30.0, 1) == pytest.approx(0.2 * p, rel=0.1)
-    assert steps.step(30.0, -1) == pytest.approx(0.2 * p, rel=0.1)
+    assert steps.step(30.0, 1) == pytest.approx(0.2 * p, rel=0.15)
+    assert steps.step(30.0, -1) == pytest.approx(0.2 * p, rel=0.15)
+
+
+def test_a_first_step_after_a_reversal_is_not_its_band():
+    # a plant whose first step after each reversal makes nothing either way (the skid in the new
+    # direction meets the last one of the old: seen on the wide box, a backward step right after a
+    # forward run moving forward), and whose other steps make the prediction p: the band is learnt as
+    # p (to 3 %, the estimate's 2 % noise over ~25 corrections) and is never called missing; the
+    # reversals' shortfall goes to their offset. (Without the offset, the band's least-squares step is
+    # pulled a third of the way to nothing.)
+    p = KAPPA * 30.0
+    steps, missing = _run_single_steps({1: p, -1: p}, 40, 0.02, made_on_reversal={1: 0.0, -1: 0.0})
+    assert all(m is None for m in missing)
+    assert steps.step(30.0, 1) == pytest.approx(p, rel=0.03)
+    assert steps.step(30.0, -1) == pytest.approx(p, rel=0.03)
+
+
+def test_missing_is_judged_against_the_models_step():
+    # the observer's kappa learnt on long runs at 20 x the model's (a model whose full amplitude sits
+    # near its threshold, a plant whose threshold is lower): at 30 V the plant steps as its model, a
+    # twentieth of the observer's prediction. That is a step (the plant's curve is not the model's
+    # scaled), never missing, and it is learnt (to 3 %)
+    p = KAPPA * 30.0
+    steps, missing = _run_single_steps({1: p, -1: p}, 24, 0.02, kappa=20.0 * KAPPA)
+    assert all(m is None for m in missing)
+    assert steps.step(30.0, 1) == pytest.approx(p, rel=0.03)
+    assert steps.step(30.0, -1) == pytest.approx(p, rel=0.03)
 
 
 def test_a_step_known_only_to_its_prior_is_not_called_missing():
@@ -343,3 +378,39 @@ def test_the_coarse_filter_estimate_is_no_reason_to_wait():
     copy = dict(q33=1.048454487924579, N=0.029533348356873854, mu_c=0.19988424423755155, mu_s=0.24985530529693942)
     _, r = _run_on_copy(draw, copy, (5.08413509147304e-06, -0.0002294531781804639), 1445838953)
     assert_reaches(r, max_settling_time="budget")
+
+
+@pytest.mark.parametrize("draw, copy, target, seed", [
+    # another geometry whose angular model's threshold (146 V) sits just under the full amplitude: its
+    # full step is 0.032 urad, the analytic one 1.44 urad, and its copy (threshold 119 V) steps 1.75 urad.
+    # With kappa's prior at the model's step +- a few percent, the first chunk's 28 urad surprise went to
+    # the position, the fine gain (of the wrong sign) and kappa (negative); the observer later lost the
+    # angle by 5 urad and the landing hunted: 1.46 x the budget
+    (dict(e=0.00044328591828615525, ri=0.0010994268970652668, q31=0.5252975880436125,
+          a1=2.0156507418950222e-13, b1=3.9815255708358415e-08, a2=4.93704171785339e-13,
+          b2=5.4471821641588804e-08, rs=0.00037059316488874936, m=4.2426177136393907e-07,
+          J_C=2.330712483674996e-14, J_O=1.3610521448188107e-10, R=0.017538897851293526,
+          N=0.036393185737121324, sigma1=3.4736919556496724),
+     dict(q33=1.0219368046057589, N=0.02741757070899133, mu_c=0.2215524691354258, mu_s=0.27694058641928226),
+     (-3.989842599285125e-06, -0.0003106697370599587), 960021044),
+    # another, threshold 148 V (full step 0.033 urad, analytic 1.70 urad; the copy's threshold 104 V, its
+    # full step 2.49 urad): its angular fine phases entered and left at a voltage bound a dozen times on
+    # a fine gain learnt at a fraction of the copy's: 1.62 x the budget
+    (dict(e=0.0006150612884563783, ri=0.001444863099999806, q31=0.9071412152058931,
+          a1=1.0400603504687325e-13, b1=2.5716554216961456e-08, a2=3.863636982963804e-13,
+          b2=5.858565474985725e-08, rs=0.0003413895351217737, m=3.3165939055899654e-07,
+          J_C=1.546153821275874e-14, J_O=3.83404510238985e-11, R=0.010408274048944828,
+          N=0.03960643326628068, sigma1=0.8322511134244523),
+     dict(q33=1.079458102070928, N=0.0324759305516146, mu_c=0.18495602649297116, mu_s=0.23119503311621395),
+     (-2.5870294117224683e-07, 0.00010846766024765224), 1531356155),
+])
+def test_a_model_near_its_threshold_learns_the_full_step_as_kappa(draw, copy, target, seed):
+    # kappa's prior covers the analytic step: the first chunk's surprise is learnt as kappa (the
+    # observer's full step within 5 % of the copy's, measured by reachability from rest: the long runs'
+    # readings fix it to about a percent, and each run's first step from rest differs) rather than spread
+    # over the position and the fine gain; within the tolerances inside the settling budget, with no hunt
+    ctl, r = _run_on_copy(draw, copy, target, seed)
+    assert_reaches(r, max_settling_time="budget")
+    full = reachability(r.params, "angular", u_range=ctl.u_range, drive=ctl.drives["angular"]).full_step
+    assert r.kappa["angular"] * ctl.amplitude == pytest.approx(full, rel=0.05)
+    assert r.steps_commanded["angular"] <= math.ceil(abs(target[1]) / full) + 20
