@@ -30,12 +30,18 @@ two standard deviations of nothing, and surely under half the model's
 resolved (its standard deviation near its prior's, the observer's
 prediction +- itself) says nothing of whether the plant skids there.
 
-The first step of a chunk that reverses the direction is its band's step
-plus an offset of its own (prior: nothing +- the prediction): its abrupt
-slope comes right after the last skid of the other way, and on some plants
-the two skids meet (a backward step right after a forward run moved
-forward). Taken as its band's, that one step made the band go missing and
-the lowest amplitude rise to the full one. Each correction is weighed
+The first step of a chunk that reverses a run (a chunk of four periods or
+more the other way, planned just before) is its band's step plus an offset
+of its own (prior: nothing +- the prediction): its abrupt slope comes right
+after the run's last skid, and on some plants the two skids meet (a
+backward step right after a forward run moved forward). Taken as its
+band's, that one step made the band go missing and the lowest amplitude
+rise to the full one. Single landing steps that alternate in direction
+are each other's reversals too, but every step of their band is then one:
+an offset for each would leave the band itself unlearnt (a landing that
+alternated 2 ms longer).
+
+Each correction is weighed
 by the variance of the part of the estimate already read: the estimate at
 a plan also carries the predictions of the skids not read yet, whose
 spread (near the threshold half a step) is no error of what was read.
@@ -91,12 +97,11 @@ class StepLearner:
         self._ata, self._atd = {}, {}  # normal equations of the steps per band
         self.seen = {1: {}, -1: {}}  # per direction, mean amplitude of a band (V) -> step made / prediction
         self.long_amplitude = None  # amplitude of the last long run (kappa is learnt there)
-        # (first, last blank end (s), n, amplitude, direction, reverses the last chunk's) of the chunks not yet
-        # all seen
+        # (first, last blank end (s), n, amplitude, direction, reverses a run) of the chunks not yet all seen
         self._pending = []
         self._last = None  # (the estimate of the skids seen, the observer's time) at the last plan
         self._unread = []  # (chunk, skids of it not read yet) at the last plan
-        self._direction = None  # of the last chunk planned
+        self._run = None  # direction of the last chunk planned when it was a run, else None
 
     @property
     def obs(self):
@@ -174,8 +179,9 @@ class StepLearner:
         if n == 0:
             return
         first, last = self._blank_ends(t, n, direction)
-        reverses = self._direction is not None and direction != self._direction
-        self._direction = direction
+        # the first step reversing a run (four periods or more) the other way
+        reverses = self._run is not None and direction != self._run
+        self._run = direction if n >= 4 else None
         self._pending.append((first, last, n, float(amplitude), direction, reverses))
         if n >= 4:
             self.long_amplitude = float(amplitude)
@@ -206,7 +212,7 @@ class StepLearner:
         of the read part of both estimates: the estimate's less the spread
         of the skids not read yet, at least ``READ_FLOOR`` of it; with a
         prior of the observer's present prediction +- itself). The first
-        skid of a chunk that reverses the direction adds an offset of its
+        skid of a chunk that reverses a run adds an offset of its
         own to its band's step (prior: nothing +- the prediction).
 
         Returns the highest amplitude (V) of a band whose steps go missing:

@@ -47,7 +47,7 @@ voltage alone (fine) and finally holds:
   amplitude many-fold, and the plant's curve is not the model's scaled; a
   direction with no step seen yet takes the observer's ``kappa a(A)``, one
   with no step seen at the full amplitude the other direction's correction
-  there; the first step after a reversal carries an offset of its own).
+  there; the first step reversing a run carries an offset of its own).
   The observer's prior on kappa covers the analytic step
   (:func:`kappa_prior_std`): a model whose full amplitude sits near its
   threshold steps far less than a plant whose threshold is lower, and the

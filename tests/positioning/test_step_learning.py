@@ -132,27 +132,37 @@ def test_a_step_the_estimate_cannot_resolve_is_not_called_missing():
     # a plant in another regime of its step curve: it steps a fifth of the prediction each way, and the
     # prediction of a step not read yet is uncertain by all of itself (the estimate at a plan carries it),
     # while the readings that follow a skid fix the position to 2 % of a prediction. Each correction is
-    # judged on the part of the estimate already read: the fifth is learnt, and a step that is surely
-    # made is never called missing. The first step after each reversal is seen together with the skid
-    # before it and carries an offset of its own (prior: nothing +- the prediction, five times the step
-    # here), so those pairs say little of either band: over 40 plans each way's fifth to 15 % (the prior,
-    # the prediction +- itself, still pulls the forward band up by about a tenth)
+    # judged on the part of the estimate already read: the fifth is learnt (to a few percent over 12
+    # plans), and a step that is surely made is never called missing
     p = KAPPA * 30.0
-    steps, missing = _run_single_steps({1: 0.2 * p, -1: 0.2 * p}, 40, 0.02, spread=1.0)
+    steps, missing = _run_single_steps({1: 0.2 * p, -1: 0.2 * p}, 12, 0.02, spread=1.0)
     assert all(m is None for m in missing)
-    assert steps.step(30.0, 1) == pytest.approx(0.2 * p, rel=0.15)
-    assert steps.step(30.0, -1) == pytest.approx(0.2 * p, rel=0.15)
+    assert steps.step(30.0, 1) == pytest.approx(0.2 * p, rel=0.1)
+    assert steps.step(30.0, -1) == pytest.approx(0.2 * p, rel=0.1)
 
 
-def test_a_first_step_after_a_reversal_is_not_its_band():
-    # a plant whose first step after each reversal makes nothing either way (the skid in the new
-    # direction meets the last one of the old: seen on the wide box, a backward step right after a
-    # forward run moving forward), and whose other steps make the prediction p: the band is learnt as
-    # p (to 3 %, the estimate's 2 % noise over ~25 corrections) and is never called missing; the
-    # reversals' shortfall goes to their offset. (Without the offset, the band's least-squares step is
-    # pulled a third of the way to nothing.)
+def test_the_first_step_reversing_a_run_is_not_its_band():
+    # two single steps then a run of four periods at 30 V, each way in turn; the first single step after
+    # each run makes nothing (its abrupt slope meets the run's last skid the other way: seen on the wide
+    # box, a backward step right after a forward run moving forward), every other step the prediction p. The band is learnt as p (to 3 %, the estimate's 2 % noise over ~20
+    # corrections) and never called missing; the reversals' shortfall goes to their offset. (Taken as
+    # the band's, the steps that made nothing pull the band towards nothing, and it goes missing.)
+    d = Sawtooth()
     p = KAPPA * 30.0
-    steps, missing = _run_single_steps({1: p, -1: p}, 40, 0.02, made_on_reversal={1: 0.0, -1: 0.0})
+    obs = _Observer(np.random.default_rng(0), 0.02 * p)
+    steps = StepLearner(SimpleNamespace(obs=obs), d, 1e-6, 150.0, [20.0, 150.0])
+    t, missing = 0.0, []
+    for k in range(12):
+        way = 1 if k % 2 == 0 else -1
+        for j, n in enumerate((1, 1, 4)):
+            x, s = obs.estimate(t)
+            missing.append(steps.observe(x, s))
+            steps.planned(t, n, 30.0, way)
+            for _ in range(n):
+                end = t + (d.period - d.lull if way == 1 else d.fall_time) + max(1e-6, d.lull)
+                made = 0.0 if (k > 0 and j == 0) else p
+                obs.skids.append((end, way * made, way * p))
+                t += d.period
     assert all(m is None for m in missing)
     assert steps.step(30.0, 1) == pytest.approx(p, rel=0.03)
     assert steps.step(30.0, -1) == pytest.approx(p, rel=0.03)
