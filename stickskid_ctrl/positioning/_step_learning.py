@@ -95,7 +95,7 @@ class StepLearner:
         self.after = max(skid_time, drive.lull)  # from the end of an abrupt slope to the first stick reading
         self._bins = {}  # amplitude band (1 % of the full amplitude) -> [sum of amplitudes, skids], seen
         self._ata, self._atd = {}, {}  # normal equations of the steps per band
-        self.seen = {1: {}, -1: {}}  # per direction, mean amplitude of a band (V) -> step made / prediction
+        self.seen = {1: {}, -1: {}}  # per direction, mean amplitude of a band (V) -> step made / model's step
         self.long_amplitude = None  # amplitude of the last long run (kappa is learnt there)
         # (first, last blank end (s), n, amplitude, direction, reverses a run) of the chunks not yet all seen
         self._pending = []
@@ -237,8 +237,8 @@ class StepLearner:
                 b = (c[4], round(100.0 * c[3] / self.full))  # the band: direction and 1 % of the amplitude
                 parts = [(b, k)]
                 if c[5] and self._seen_between(c, c[0] - 1.0, last[1]) == 0:
-                    # the first step after a reversal is its band's step plus an offset of its own (the
-                    # skids of both directions meet in it; it may not step at all)
+                    # the first step reversing a run is its band's step plus an offset of its own (the
+                    # run's last skid and its own meet; it may not step at all)
                     parts.append((b + ("reversal",), 1))
                 for bb, kk in parts:
                     row[bb] = row.get(bb, 0.0) + c[4] * kk

@@ -160,7 +160,9 @@ def kappa_prior_std(kappa, analytic):
     >>> round(kappa_prior_std(1.0, 0.9), 3), round(kappa_prior_std(0.02, 1.0), 1)
     (0.02, 49.0)
     """
-    shortfall = max(analytic / kappa - 1.0, 0.0) if kappa > 0 else 0.0
+    kappa = check_real("kappa", kappa, "positive")
+    analytic = check_real("analytic", analytic, "positive")
+    shortfall = max(analytic / kappa - 1.0, 0.0)
     return math.hypot(KAPPA_SPREAD, shortfall)
 
 

@@ -11,7 +11,8 @@ import pytest
 from stickskid_ctrl import Parameters, Sawtooth
 from stickskid_ctrl.analysis.reach import reachability
 from stickskid_ctrl.positioning.closed_loop import assert_reaches, run_closed_loop
-from stickskid_ctrl.positioning.controller import PositioningController
+from stickskid_ctrl.analysis.steps import analytic_step_gain
+from stickskid_ctrl.positioning.controller import KAPPA_SPREAD, PositioningController
 from stickskid_ctrl.positioning._step_learning import StepLearner
 
 P = Parameters.dynamic()
@@ -390,19 +391,23 @@ def test_the_coarse_filter_estimate_is_no_reason_to_wait():
     assert_reaches(r, max_settling_time="budget")
 
 
+# an angular model whose threshold (146 V) sits just under the full amplitude, and its copy
+_NEAR_FULL = (dict(e=0.00044328591828615525, ri=0.0010994268970652668, q31=0.5252975880436125,
+                    a1=2.0156507418950222e-13, b1=3.9815255708358415e-08, a2=4.93704171785339e-13,
+                    b2=5.4471821641588804e-08, rs=0.00037059316488874936, m=4.2426177136393907e-07,
+                    J_C=2.330712483674996e-14, J_O=1.3610521448188107e-10, R=0.017538897851293526,
+                    N=0.036393185737121324, sigma1=3.4736919556496724),
+               dict(q33=1.0219368046057589, N=0.02741757070899133, mu_c=0.2215524691354258, mu_s=0.27694058641928226),
+               (-3.989842599285125e-06, -0.0003106697370599587), 960021044)
+
+
 @pytest.mark.parametrize("draw, copy, target, seed", [
     # another geometry whose angular model's threshold (146 V) sits just under the full amplitude: its
     # full step is 0.032 urad, the analytic one 1.44 urad, and its copy (threshold 119 V) steps 1.75 urad.
     # With kappa's prior at the model's step +- a few percent, the first chunk's 28 urad surprise went to
     # the position, the fine gain (of the wrong sign) and kappa (negative); the observer later lost the
     # angle by 5 urad and the landing hunted: 1.46 x the budget
-    (dict(e=0.00044328591828615525, ri=0.0010994268970652668, q31=0.5252975880436125,
-          a1=2.0156507418950222e-13, b1=3.9815255708358415e-08, a2=4.93704171785339e-13,
-          b2=5.4471821641588804e-08, rs=0.00037059316488874936, m=4.2426177136393907e-07,
-          J_C=2.330712483674996e-14, J_O=1.3610521448188107e-10, R=0.017538897851293526,
-          N=0.036393185737121324, sigma1=3.4736919556496724),
-     dict(q33=1.0219368046057589, N=0.02741757070899133, mu_c=0.2215524691354258, mu_s=0.27694058641928226),
-     (-3.989842599285125e-06, -0.0003106697370599587), 960021044),
+    _NEAR_FULL,
     # another, threshold 148 V (full step 0.033 urad, analytic 1.70 urad; the copy's threshold 104 V, its
     # full step 2.49 urad): its angular fine phases entered and left at a voltage bound a dozen times on
     # a fine gain learnt at a fraction of the copy's: 1.62 x the budget
@@ -424,3 +429,21 @@ def test_a_model_near_its_threshold_learns_the_full_step_as_kappa(draw, copy, ta
     full = reachability(r.params, "angular", u_range=ctl.u_range, drive=ctl.drives["angular"]).full_step
     assert r.kappa["angular"] * ctl.amplitude == pytest.approx(full, rel=0.05)
     assert r.steps_commanded["angular"] <= math.ceil(abs(target[1]) / full) + 20
+
+
+def test_kappas_prior_covers_the_analytic_step():
+    # the dynamic set: its full steps are the analytic ones, to a few tenths of a percent above: kappa's
+    # prior keeps its 2 % (the observers of before, to the bit)
+    ctl = PositioningController(P)
+    assert ctl.kappa_uncertainty == {"linear": KAPPA_SPREAD, "angular": KAPPA_SPREAD}
+    # a model whose angular threshold sits at 146 V steps 0.032 urad at 150 V, the analytic step 1.44
+    # urad: its prior is 44 times kappa, and a copy whose threshold the box puts at 119 V (1.75 urad)
+    # is within about one standard deviation of it; the linear mode, far above its threshold, keeps 2 %
+    draw, copy, _, _ = _NEAR_FULL
+    ctl = PositioningController(dataclasses.replace(P, **draw))
+    sd = ctl.kappa_uncertainty["angular"]
+    assert sd == pytest.approx(analytic_step_gain(ctl.params, "angular") / ctl.kappa["angular"] - 1.0, rel=1e-3)
+    assert ctl.kappa_uncertainty["linear"] == KAPPA_SPREAD
+    full = reachability(dataclasses.replace(ctl.params, **copy), "angular", u_range=ctl.u_range,
+                        drive=ctl.drives["angular"]).full_step
+    assert abs(full / ctl.amplitude - ctl.kappa["angular"]) <= 1.5 * sd * ctl.kappa["angular"]
