@@ -116,7 +116,7 @@ from ..sim.clock import last_sample
 from ..sim.drive import PiecewiseLinear, Sawtooth
 from ._axis import DWELL, FIRST_CHUNK, STATES, SupervisorState, _Axis
 from .fine_loop import FineLoopDesign, check_latency, design_fine_loop
-from .observer import AxisObserver
+from .observer import KAPPA_UNCERTAINTY, AxisObserver
 from .sensor import PositionSensor
 
 __all__ = ["SupervisorState", "STATES", "FIRST_CHUNK", "FineLoopDesign", "design_fine_loop", "PositioningController",
@@ -127,9 +127,6 @@ __all__ = ["SupervisorState", "STATES", "FIRST_CHUNK", "FineLoopDesign", "design
 #: model's, so its step there is anywhere from nothing to a multiple of the model's: known to about
 #: half of itself (0.5); the spread falls as (A_th / A)^2 up to the full amplitude.
 STEP_SPREAD = 0.5
-#: The observers' relative prior standard deviation of kappa alone (beside q33's share), on a model
-#: whose full step is the analytic one or more (the observer's own default).
-KAPPA_SPREAD = 0.02
 
 
 def kappa_prior_std(kappa, analytic):
@@ -139,9 +136,10 @@ def kappa_prior_std(kappa, analytic):
     A model whose full amplitude sits near its skid threshold steps far less than
     :func:`~stickskid_ctrl.analysis.steps.analytic_step_gain` (the step far above the threshold); a
     plant whose threshold is lower (it scales as mu_s N / q33) steps up to about the analytic step
-    there. The prior covers that: ``KAPPA_SPREAD`` and the relative shortfall ``analytic / kappa - 1``
-    in quadrature, so that the first chunk's surprise is learnt as kappa, not spread over the position
-    and the fine gain.
+    there. The prior covers that: the observer's default ``KAPPA_UNCERTAINTY`` (kept by a model whose
+    full step is the analytic one or more) and the relative shortfall ``analytic / kappa - 1`` in
+    quadrature, so that the first chunk's surprise is learnt as kappa, not spread over the position and
+    the fine gain.
 
     Parameters
     ----------
@@ -153,7 +151,7 @@ def kappa_prior_std(kappa, analytic):
     Returns
     -------
     float
-        The relative standard deviation, at least ``KAPPA_SPREAD``.
+        The relative standard deviation, at least ``KAPPA_UNCERTAINTY``.
 
     Examples
     --------
@@ -163,7 +161,7 @@ def kappa_prior_std(kappa, analytic):
     kappa = check_real("kappa", kappa, "positive")
     analytic = check_real("analytic", analytic, "positive")
     shortfall = max(analytic / kappa - 1.0, 0.0)
-    return math.hypot(KAPPA_SPREAD, shortfall)
+    return math.hypot(KAPPA_UNCERTAINTY, shortfall)
 
 
 # ------------------------------------------------------------- supervisor

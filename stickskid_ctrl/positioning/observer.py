@@ -79,9 +79,12 @@ from .drive_log import DriveLog, n_periods, period_args, steps_before
 from .filters import coarse_filter, fine_filter
 from .stick_model import FineModel, fine_model
 
-__all__ = ["FineModel", "fine_model", "AxisObserver"]
+__all__ = ["FineModel", "fine_model", "AxisObserver", "KAPPA_UNCERTAINTY"]
 
 ENGINES = ("compiled", "filterpy")
+#: Default relative prior standard deviation of kappa alone, beside q33's share (friction and load move
+#: the step slightly).
+KAPPA_UNCERTAINTY = 0.02
 _NO_READINGS = np.zeros(0, dtype=np.int64)
 
 
@@ -164,7 +167,7 @@ class AxisObserver:
     """
 
     def __init__(self, params, mode, sensor, *, kappa=None, threshold=None, q33_uncertainty=0.1,
-                 kappa_uncertainty=0.02, gain_uncertainty=0.1, drift=None, amplifier_noise=0.01,
+                 kappa_uncertainty=KAPPA_UNCERTAINTY, gain_uncertainty=0.1, drift=None, amplifier_noise=0.01,
                  repeatability=2e-4, nonlinearity=0.05, kappa_walk=1e-5, first_step=0.02, initial_std=None,
                  engine="compiled", skid_time=0.0, step_curve=None):
         if engine not in ENGINES:

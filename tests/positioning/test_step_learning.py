@@ -12,7 +12,8 @@ from stickskid_ctrl import Parameters, Sawtooth
 from stickskid_ctrl.analysis.reach import reachability
 from stickskid_ctrl.positioning.closed_loop import assert_reaches, run_closed_loop
 from stickskid_ctrl.analysis.steps import analytic_step_gain
-from stickskid_ctrl.positioning.controller import KAPPA_SPREAD, PositioningController
+from stickskid_ctrl.positioning.controller import PositioningController
+from stickskid_ctrl.positioning.observer import KAPPA_UNCERTAINTY
 from stickskid_ctrl.positioning._step_learning import StepLearner
 
 P = Parameters.dynamic()
@@ -435,7 +436,7 @@ def test_kappas_prior_covers_the_analytic_step():
     # the dynamic set: its full steps are the analytic ones, to a few tenths of a percent above: kappa's
     # prior keeps its 2 % (the observers of before, to the bit)
     ctl = PositioningController(P)
-    assert ctl.kappa_uncertainty == {"linear": KAPPA_SPREAD, "angular": KAPPA_SPREAD}
+    assert ctl.kappa_uncertainty == {"linear": KAPPA_UNCERTAINTY, "angular": KAPPA_UNCERTAINTY}
     # a model whose angular threshold sits at 146 V steps 0.032 urad at 150 V, the analytic step 1.44
     # urad: its prior is 44 times kappa, and a copy whose threshold the box puts at 119 V (1.75 urad)
     # is within about one standard deviation of it; the linear mode, far above its threshold, keeps 2 %
@@ -443,7 +444,7 @@ def test_kappas_prior_covers_the_analytic_step():
     ctl = PositioningController(dataclasses.replace(P, **draw))
     sd = ctl.kappa_uncertainty["angular"]
     assert sd == pytest.approx(analytic_step_gain(ctl.params, "angular") / ctl.kappa["angular"] - 1.0, rel=1e-3)
-    assert ctl.kappa_uncertainty["linear"] == KAPPA_SPREAD
+    assert ctl.kappa_uncertainty["linear"] == KAPPA_UNCERTAINTY
     full = reachability(dataclasses.replace(ctl.params, **copy), "angular", u_range=ctl.u_range,
                         drive=ctl.drives["angular"]).full_step
     assert abs(full / ctl.amplitude - ctl.kappa["angular"]) <= 1.5 * sd * ctl.kappa["angular"]
