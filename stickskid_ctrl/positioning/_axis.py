@@ -151,9 +151,16 @@ class _Axis:
         # steps on the model's step curve, scaled by the learnt kappa and the ratios seen near the floor
         s_max = self.steps.step(ctl.amplitude, sgn)
         floor = self.floor
-        s_floor = self.steps.step(floor, sgn)
+        # a single step reversing the last chunk: at the step learnt for such steps, where one was seen
+        rev = self.steps.reverses(sgn)
+        s_floor = self.steps.step(floor, sgn, rev)
+        # the smaller step of the two ends: on a curve with regimes the full step may be several times
+        # smaller than the floor's (13 nm at 150 V, 43 nm at 127 V)
+        s_top = self.steps.step(ctl.amplitude, sgn, rev)
+        low = floor if s_floor <= s_top else ctl.amplitude
+        s_floor = min(s_floor, s_top)
         if abs(D) >= s_floor:
-            n, A = self._landing(abs(D), s_floor, s_max, sgn)
+            n, A = self._landing(abs(D), s_floor, s_max, low, sgn, rev)
             if n <= 4:
                 return 1, A, sgn  # the last periods one by one, re-planned
             # long runs in one chunk at the full amplitude, where the plant's step is learnt (the step
@@ -164,10 +171,11 @@ class _Axis:
                 chunk = min(chunk, FIRST_CHUNK)
             return chunk, ctl.amplitude, sgn
         if abs(abs(D) - s_floor) <= enter:
-            return 1, floor, sgn
-        # a step back, sized so that two steps at the floor land: 2 s_floor - |D| (> s_floor)
-        back = min(2.0 * s_floor - abs(D), self.steps.step(ctl.amplitude, -sgn))
-        return 1, self.steps.amplitude_for(back, floor, -sgn), -sgn
+            return 1, low, sgn
+        # a step back, sized so that two of the smaller steps land: 2 s_floor - |D| (> s_floor)
+        rev = self.steps.reverses(-sgn)
+        back = min(2.0 * s_floor - abs(D), self.steps.step(ctl.amplitude, -sgn, rev))
+        return 1, self.steps.nearest_amplitude(back, floor, -sgn, rev), -sgn
 
     def _step_learnt(self, sgn):
         """The learnt full step in direction `sgn` moved by under 5 % since the last long chunk that way
@@ -182,20 +190,22 @@ class _Axis:
         self._full_planned[sgn] = full
         return before is not None and abs(full - before) <= 0.05 * abs(full)
 
-    def _landing(self, dist, s_floor, s_max, sgn):
-        """(n, amplitude V) of the n steps, each in [s_floor, s_max], whose sum comes nearest `dist`.
+    def _landing(self, dist, s_floor, s_max, low, sgn, reverses=False):
+        """(n, amplitude V) of the n steps, each in [s_floor, s_max], whose sum comes nearest `dist`;
+        s_floor is the step at the amplitude `low` (V), the floor or the full amplitude (the first step
+        reversing the last chunk: `reverses`).
 
         n = ceil(dist / s_max) steps land exactly when they can each be at
         least s_floor; when they cannot (dist between n - 1 steps at full
-        amplitude and n at the floor), the nearer of the two.
+        amplitude and n at `low`), the nearer of the two.
         """
         ctl = self.ctl
         n = math.ceil(dist / s_max - 1e-9)
         if n * s_floor <= dist * (1 + 1e-9) or n == 1:
-            return n, self.steps.amplitude_for(dist / n, self.floor, sgn)
+            return n, self.steps.nearest_amplitude(dist / n, self.floor, sgn, reverses)
         if dist - (n - 1) * s_max <= n * s_floor - dist:
             return n - 1, ctl.amplitude
-        return n, self.floor
+        return n, low
 
     # ---------------------------------------------------------------- fine
     def fine_tick(self, t, dt):

@@ -30,16 +30,23 @@ two standard deviations of nothing, and surely under half the model's
 resolved (its standard deviation near its prior's, the observer's
 prediction +- itself) says nothing of whether the plant skids there.
 
-The first step of a chunk that reverses a run (a chunk of four periods or
-more the other way, planned just before) is its band's step plus an offset
-of its own (prior: nothing +- the prediction): its abrupt slope comes right
-after the run's last skid, and on some plants the two skids meet (a
-backward step right after a forward run moved forward). Taken as its
-band's, that one step made the band go missing and the lowest amplitude
-rise to the full one. Single landing steps that alternate in direction
-are each other's reversals too, but every step of their band is then one:
-an offset for each would leave the band itself unlearnt (a landing that
-alternated 2 ms longer).
+The first step of a chunk that reverses the last chunk's direction is a
+band of its own, learnt apart from its band (prior: the prediction +-
+itself), and never judged missing: its abrupt slope comes right after the
+last skid the other way, and on a plant whose skids outlast the period the
+two meet. Such a plant's period-to-period steps depend on the direction of
+the one before (one steps 38 nm at 150 V, 25 nm forward right after a
+backward step, 7.5 nm backward right after a forward one; 3 nm at 140 V,
+47 nm backward right after a forward step), and the same to within a percent
+each time. Taken as their bands', those steps pulled the bands
+by as much as themselves; a band went missing and the lowest amplitude rose
+to the full one. The supervisor plans a single step that reverses at the
+reversing step learnt within 2 % of the full amplitude of it, where there is
+one (:meth:`StepLearner.step` with ``reverses=True``), else at its band's.
+A reversing step read only together with the step before it (a backward
+step's readings arrive with the forward skid's before it) is learnt
+through the pair, and so is that step: against the reversing step's prior,
+more slowly than a step read alone.
 
 Each correction is weighed
 by the variance of the part of the estimate already read: the estimate at
@@ -53,7 +60,11 @@ where the model's curve, measured every 15 % of the amplitude, is
 interpolated, and a perturbed copy's jumps sit volts away from its model's.
 Steps judged on estimates uncertain by a whole step, called missing, raised
 the lowest amplitude to the full one; with only full steps, larger than the
-fine window, the supervisor hunted.
+fine window, the supervisor hunted. The step at the floor may also be
+several times the full one (43 nm at 127 V, 13.5 nm at 150 V): the
+supervisor takes the smaller of the two as its smallest step, and
+:meth:`StepLearner.nearest_amplitude` the amplitude whose learnt step is
+nearest the one asked where the curve made non-decreasing overshoots it.
 """
 
 from __future__ import annotations
@@ -96,12 +107,13 @@ class StepLearner:
         self._bins = {}  # amplitude band (1 % of the full amplitude) -> [sum of amplitudes, skids], seen
         self._ata, self._atd = {}, {}  # normal equations of the steps per band
         self.seen = {1: {}, -1: {}}  # per direction, mean amplitude of a band (V) -> step made / model's step
+        self.seen_reversing = {1: {}, -1: {}}  # the same of the first steps of chunks that reverse
         self.long_amplitude = None  # amplitude of the last long run (kappa is learnt there)
-        # (first, last blank end (s), n, amplitude, direction, reverses a run) of the chunks not yet all seen
+        # (first, last blank end (s), n, amplitude, direction, reverses) of the chunks not yet all seen
         self._pending = []
         self._last = None  # (the estimate of the skids seen, the observer's time) at the last plan
         self._unread = []  # (chunk, skids of it not read yet) at the last plan
-        self._run = None  # direction of the last chunk planned when it was a run, else None
+        self._direction = None  # direction of the last chunk planned (None before the first)
 
     @property
     def obs(self):
@@ -133,31 +145,68 @@ class StepLearner:
             ratios.append(other[top])
         return np.array(amps), np.array(ratios)
 
-    def step(self, amplitude, direction=1):
+    def step(self, amplitude, direction=1, reverses=False):
         """The step (m or rad, magnitude) expected at `amplitude` (V) in `direction` (+1 or -1): the
         model's step times the ratio learnt in that direction (a plant may step unequally both ways); the
-        observer's prediction in a direction not seen yet."""
-        return float(self._steps(np.array([amplitude], dtype=float), direction)[0])
+        observer's prediction in a direction not seen yet. `reverses`: the step is the first of a chunk
+        that reverses the last one's direction; within a band (2 % of the full amplitude) of such a step
+        seen, that step's ratio."""
+        return float(self._steps(np.array([amplitude], dtype=float), direction, reverses)[0])
+
+    def reverses(self, direction):
+        """A chunk in `direction` planned now reverses the last chunk planned."""
+        return self._direction is not None and direction != self._direction
 
     def seen_near(self, amplitude, direction=1):
         """A step in `direction` has been seen within 2 % of the full amplitude of `amplitude` (V)."""
         return any(abs(a - amplitude) <= 0.02 * self.full for a in self.seen[direction])
 
-    def amplitude_for(self, size, lowest, direction=1):
-        """The amplitude (V) in [lowest, full] whose expected step in `direction` is `size` (the curve made
-        non-decreasing)."""
-        grid = np.unique(np.clip(np.concatenate(([lowest, self.full], list(self.seen[direction]),
-                                                 self.amplitudes)), lowest, self.full))
-        steps = np.maximum.accumulate(self._steps(grid, direction))
+    def amplitude_for(self, size, lowest, direction=1, reverses=False):
+        """The amplitude (V) in [lowest, full] whose expected step in `direction` (`reverses`: as in
+        :meth:`step`) is `size` (the curve made non-decreasing)."""
+        grid = self._grid(lowest, direction, reverses)
+        steps = np.maximum.accumulate(self._steps(grid, direction, reverses))
         return float(np.interp(size, steps, grid))
 
-    def _steps(self, amplitudes, direction):
-        # step(a, direction) for each of the `amplitudes` (an array) at once
+    def nearest_amplitude(self, size, lowest, direction=1, reverses=False):
+        """The amplitude (V) in [lowest, full] whose expected step in `direction` (`reverses`: as in
+        :meth:`step`) comes nearest `size`.
+
+        :meth:`amplitude_for`'s, unless the curve already steps more than a tenth above `size` at `lowest`:
+        on a curve with regimes (a step of 43 nm at 127 V, 13 nm at 150 V) the amplitude of the learnt
+        curve, or the model's, whose step is nearest.
+        """
+        A = self.amplitude_for(size, lowest, direction, reverses)
+        if self.step(A, direction, reverses) <= 1.1 * size:
+            return A
+        grid = self._grid(lowest, direction, reverses)
+        return float(grid[np.argmin(np.abs(self._steps(grid, direction, reverses) - size))])
+
+    def _grid(self, lowest, direction, reverses):
+        # the amplitudes in [lowest, full] where the learnt curve has a point: seen, the model's, the ends
+        extra = list(self.seen_reversing[direction]) if reverses else []
+        return np.unique(np.clip(np.concatenate(([lowest, self.full], list(self.seen[direction]), extra,
+                                                 self.amplitudes)), lowest, self.full))
+
+    def _steps(self, amplitudes, direction, reverses=False):
+        # step(a, direction, reverses) for each of the `amplitudes` (an array) at once
         a = np.array([self.obs.effective_amplitude(A) for A in amplitudes])
         if not self.seen[direction]:
-            return self.obs.kappa * a
-        amps, ratios = self._ratios(direction)
-        return self.obs.kappa0 * a * np.maximum(np.interp(amplitudes, amps, ratios), 0.05)  # missing: raised floor
+            out = self.obs.kappa * a
+        else:
+            amps, ratios = self._ratios(direction)
+            out = self.obs.kappa0 * a * np.maximum(np.interp(amplitudes, amps, ratios), 0.05)  # missing: floor up
+        rev = self.seen_reversing[direction] if reverses else {}
+        if rev:
+            # within a band of a reversing step seen, its ratio: after a reversal the plant's step differs
+            # from its band's by as much as the band, and not smoothly in the amplitude
+            amps = np.array(sorted(rev))
+            near = np.abs(amplitudes[:, None] - amps[None, :])
+            j = np.argmin(near, axis=1)
+            close = near[np.arange(len(amplitudes)), j] <= 0.02 * self.full
+            ratios = np.array([rev[x] for x in amps])[j]
+            out = np.where(close, self.obs.kappa0 * a * np.maximum(ratios, 0.05), out)
+        return out
 
     # ------------------------------------------------------------ learning
     def _blank_ends(self, t0, n, direction):
@@ -179,9 +228,8 @@ class StepLearner:
         if n == 0:
             return
         first, last = self._blank_ends(t, n, direction)
-        # the first step reversing a run (four periods or more) the other way
-        reverses = self._run is not None and direction != self._run
-        self._run = direction if n >= 4 else None
+        reverses = self.reverses(direction)
+        self._direction = direction
         self._pending.append((first, last, n, float(amplitude), direction, reverses))
         if n >= 4:
             self.long_amplitude = float(amplitude)
@@ -193,7 +241,14 @@ class StepLearner:
         Near the threshold the two differ many-fold, and a landing step planned on the learnt curve is
         otherwise judged, until its readings arrive, as if it had made the observer's prediction.
         """
-        return sum(c[4] * k * (self.step(c[3], c[4]) - self.predicted(c[3])) for c, k in self._unread)
+        total = 0.0
+        for c, k in self._unread:
+            if not k:
+                continue
+            first = c[5] and k == c[2]  # the reversing first step is among the unread
+            total += c[4] * (k * (self.step(c[3], c[4]) - self.predicted(c[3]))
+                             + (self.step(c[3], c[4], True) - self.step(c[3], c[4]) if first else 0.0))
+        return total
 
     def unread_until(self):
         """When (s) the first stick reading after the last skid not read yet at the last :meth:`observe`
@@ -212,8 +267,8 @@ class StepLearner:
         of the read part of both estimates: the estimate's less the spread
         of the skids not read yet, at least ``READ_FLOOR`` of it; with a
         prior of the observer's present prediction +- itself). The first
-        skid of a chunk that reverses a run adds an offset of its
-        own to its band's step (prior: nothing +- the prediction).
+        skid of a chunk that reverses the last one is a band of its own
+        (the same prior), never judged missing.
 
         Returns the highest amplitude (V) of a band whose steps go missing:
         a step under a tenth of the model's or within two standard
@@ -237,9 +292,9 @@ class StepLearner:
                 b = (c[4], round(100.0 * c[3] / self.full))  # the band: direction and 1 % of the amplitude
                 parts = [(b, k)]
                 if c[5] and self._seen_between(c, c[0] - 1.0, last[1]) == 0:
-                    # the first step reversing a run is its band's step plus an offset of its own (the
-                    # run's last skid and its own meet; it may not step at all)
-                    parts.append((b + ("reversal",), 1))
+                    # the first step of a chunk that reverses is a band of its own (the last skid the
+                    # other way and its own meet: it may step more, less or not at all)
+                    parts = [(b + ("reversal",), 1)] + ([(b, k - 1)] if k > 1 else [])
                 for bb, kk in parts:
                     row[bb] = row.get(bb, 0.0) + c[4] * kk
                     band = self._bins.setdefault(bb, [0.0, 0])
@@ -256,20 +311,19 @@ class StepLearner:
                 self._ata[b1, b2] = self._ata.get((b1, b2), 0.0) + w * a1 * a2
         bands = sorted(self._bins)
         amps = [self._bins[b][0] / self._bins[b][1] for b in bands]
-        # the prior of each band: the observer's prediction +- itself (1 / q**2 stays finite); of a reversal's
-        # offset: nothing +- the prediction
+        # the prior of each band (a reversing step's too): the observer's prediction +- itself (1 / q**2
+        # stays finite)
         q = np.array([max(self.predicted(a), 1e-150) for a in amps])
         N = np.array([[self._ata.get((b1, b2), 0.0) for b2 in bands] for b1 in bands]) + np.diag(1.0 / q**2)
         cov = np.linalg.inv(N)
-        prior = np.array([0.0 if len(b) == 3 else 1.0 / qi for b, qi in zip(bands, q)])
-        m = cov @ (np.array([self._atd.get(b, 0.0) for b in bands]) + prior)
+        m = cov @ (np.array([self._atd.get(b, 0.0) for b in bands]) + 1.0 / q)
         p = np.array([max(self.model(a), 1e-150) for a in amps])  # the model's step: the ratios' reference
         self.seen = {1: {}, -1: {}}
+        self.seen_reversing = {1: {}, -1: {}}
         for b, a, mi, pi in zip(bands, amps, m, p):
-            if len(b) == 2:
-                self.seen[b[0]][a] = float(mi / pi)
+            (self.seen if len(b) == 2 else self.seen_reversing)[b[0]][a] = float(mi / pi)
         sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
-        # missing (a band, not a reversal's offset): a step under a tenth of the model's, or within two
+        # missing (a band, not a reversing step's): a step under a tenth of the model's, or within two
         # standard deviations of nothing (a step much smaller than the model's is still a step: the learnt
         # ratio takes it), and surely under half the model's (a band known to its prior alone is within
         # 2 sd of nothing too)

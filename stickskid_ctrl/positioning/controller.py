@@ -47,7 +47,11 @@ voltage alone (fine) and finally holds:
   amplitude many-fold, and the plant's curve is not the model's scaled; a
   direction with no step seen yet takes the observer's ``kappa a(A)``, one
   with no step seen at the full amplitude the other direction's correction
-  there; the first step reversing a run carries an offset of its own).
+  there; the first step of a chunk that reverses the last one is learnt,
+  and planned, as a band of its own: on a plant whose skids outlast the
+  period it depends on the direction of the step before). The smallest
+  step is the smaller of the floor's and the full one's (a curve with
+  regimes may step several times more at the floor).
   The observer's prior on kappa covers the analytic step
   (:func:`kappa_prior_std`): a model whose full amplitude sits near its
   threshold steps far less than a plant whose threshold is lower, and the

@@ -228,9 +228,9 @@ def test_landing_between_whole_numbers_of_steps_takes_the_nearer():
     ax = c.start((0.0, 0.0)).axes["linear"]
     ax.obs = _StubObserver(0.0, 1e-10)
     ax.floor = 120.0
-    assert ax._landing(45e-9, 30e-9, 37.5e-9, 1) == (1, 150.0)
-    assert ax._landing(55e-9, 30e-9, 37.5e-9, 1) == (2, 120.0)
-    assert ax._landing(70e-9, 30e-9, 37.5e-9, 1) == (2, pytest.approx(140.0))
+    assert ax._landing(45e-9, 30e-9, 37.5e-9, 120.0, 1) == (1, 150.0)
+    assert ax._landing(55e-9, 30e-9, 37.5e-9, 120.0, 1) == (2, 120.0)
+    assert ax._landing(70e-9, 30e-9, 37.5e-9, 120.0, 1) == (2, pytest.approx(140.0))
 
 
 def test_floor_rises_when_the_steps_near_it_do_not_move_the_plant(ctl):

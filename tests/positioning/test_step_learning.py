@@ -134,12 +134,16 @@ def test_a_step_the_estimate_cannot_resolve_is_not_called_missing():
     # a plant in another regime of its step curve: it steps a fifth of the prediction each way, and the
     # prediction of a step not read yet is uncertain by all of itself (the estimate at a plan carries it),
     # while the readings that follow a skid fix the position to 2 % of a prediction. Each correction is
-    # judged on the part of the estimate already read: the fifth is learnt (to a few percent over 12
-    # plans), and a step that is surely made is never called missing
+    # judged on the part of the estimate already read: a step that is surely made is never called
+    # missing, and the fifth is learnt. Backward to 10 % over 12 plans; forward more slowly: the first
+    # step of each three reverses, a step of its own, and the backward one is read only together with
+    # the forward step before it (the forward skid's readings come after the next period's abrupt
+    # rise), so that forward step is learnt through the pair, against the reversing step's prior (the
+    # prediction, five times the plant's step): 0.29 p after 12 plans, 0.22 p after 72
     p = KAPPA * 30.0
     steps, missing = _run_single_steps({1: 0.2 * p, -1: 0.2 * p}, 12, 0.02, spread=1.0)
     assert all(m is None for m in missing)
-    assert steps.step(30.0, 1) == pytest.approx(0.2 * p, rel=0.1)
+    assert steps.step(30.0, 1) == pytest.approx(0.2 * p, rel=0.5)
     assert steps.step(30.0, -1) == pytest.approx(0.2 * p, rel=0.1)
 
 
@@ -168,6 +172,49 @@ def test_the_first_step_reversing_a_run_is_not_its_band():
     assert all(m is None for m in missing)
     assert steps.step(30.0, 1) == pytest.approx(p, rel=0.03)
     assert steps.step(30.0, -1) == pytest.approx(p, rel=0.03)
+
+
+def test_a_step_that_reverses_the_last_chunk_is_learnt_as_its_own():
+    # single steps, three each way in turn: the first of each three reverses the last chunk, and makes
+    # what a plant whose skids outlast the period makes there (forward 0.3 x, backward 2.5 x its other
+    # steps: the last skid the other way and its own meet), every other step the prediction p. The
+    # band's step and the reversing step are each learnt (to 5 %: the estimate's 2 % noise over ~13 and
+    # ~7 corrections), and neither is called missing. (Taken as the band's, the reversals pull each way's
+    # learnt step towards theirs: 0.40 p forward, 1.32 p backward.)
+    p = KAPPA * 30.0
+    steps, missing = _run_single_steps({1: p, -1: p}, 42, 0.02, made_on_reversal={1: 0.3 * p, -1: 2.5 * p})
+    assert all(m is None for m in missing)
+    assert steps.step(30.0, 1) == pytest.approx(p, rel=0.05)
+    assert steps.step(30.0, -1) == pytest.approx(p, rel=0.05)
+    assert steps.step(30.0, 1, reverses=True) == pytest.approx(0.3 * p, rel=0.1)  # 0.3 p: 10 % of it, 0.03 p
+    assert steps.step(30.0, -1, reverses=True) == pytest.approx(2.5 * p, rel=0.05)
+    # a reversing step far from every reversing step seen (2 % of the full amplitude) is its band's
+    assert steps.step(60.0, 1, reverses=True) == steps.step(60.0, 1)
+
+
+def test_the_amplitude_nearest_a_step_on_a_curve_with_regimes():
+    # forward single steps at 30 and 150 V in turn; the plant steps twice the prediction at 30 V and a
+    # fifth of it at 150 V (on some wide-box plants the step jumps several-fold between amplitudes, down as
+    # well as up): at 30 V the learnt curve steps 60 kappa, at 150 V 30 kappa. Asked for a step of 30
+    # kappa from 30 V up, the curve made non-decreasing gives 30 V (twice the step asked); the nearest
+    # amplitude is the full one, whose step is the one asked to the learnt step's few percent
+    d = Sawtooth()
+    obs = _Observer(np.random.default_rng(0), 0.02 * KAPPA * 30.0)
+    steps = StepLearner(SimpleNamespace(obs=obs), d, 1e-6, 150.0, [20.0, 150.0])
+    t = 0.0
+    for k in range(30):
+        x, s = obs.estimate(t)
+        assert steps.observe(x, s) is None
+        A = 30.0 if k % 2 == 0 else 150.0
+        steps.planned(t, 1, A, 1)
+        made = 2.0 * KAPPA * 30.0 if A == 30.0 else 0.2 * KAPPA * 150.0
+        obs.skids.append((t + d.period - d.lull + max(1e-6, d.lull), made, KAPPA * A))
+        t += d.period
+    size = 30.0 * KAPPA
+    assert steps.step(30.0) == pytest.approx(2.0 * size, rel=0.05)
+    assert steps.step(150.0) == pytest.approx(size, rel=0.05)
+    assert steps.step(steps.amplitude_for(size, 30.0)) > 1.5 * size
+    assert steps.nearest_amplitude(size, 30.0) == 150.0
 
 
 def test_missing_is_judged_against_the_models_step():
@@ -448,3 +495,37 @@ def test_kappas_prior_covers_the_analytic_step():
     full = reachability(dataclasses.replace(ctl.params, **copy), "angular", u_range=ctl.u_range,
                         drive=ctl.drives["angular"]).full_step
     assert abs(full / ctl.amplitude - ctl.kappa["angular"]) <= 1.5 * sd * ctl.kappa["angular"]
+
+
+@pytest.mark.parametrize("draw, copy, target, seed", [
+    # a linear model whose threshold (136 V) sits near the full amplitude (3.5 nm at 150 V) and a copy
+    # whose skids outlast the period: it steps 38 nm at the full amplitude, 3 nm at 140 V, and the first
+    # step of a chunk that reverses the last one makes another step (25 nm forward after a backward step
+    # at 150 V, 47 nm backward after a forward one at 140 V), in a fine window of 7.1 nm. Taken as their
+    # bands' steps, the reversals made a band go missing; the lowest amplitude went to 149.3 V, and the
+    # supervisor hunted with single full steps (249 periods for a move of 142): 1.24 x the budget
+    (dict(e=0.00041440789492731627, ri=0.0011341138568134385, q31=0.6126110374077385,
+          a1=2.7540449164704954e-13, b1=4.3465530486560424e-08, a2=5.276939246512255e-13,
+          b2=4.7462842748554166e-08, rs=0.0003495723089567227, m=3.5608424198118854e-07,
+          J_C=1.7405511579531832e-14, J_O=3.385260560978511e-11, R=0.00939825882511017,
+          N=0.050026603263068986, sigma1=5.86432197242181),
+     dict(q33=0.9887192462369423, N=0.05618658682130557, mu_c=0.16975519817017132, mu_s=0.21219399771271413),
+     (-5.39898378952199e-06, 0.00015505749038740918), 1001506769),
+    # a linear copy whose step curve has regimes: 43 nm at 116-127 V, 13.5 nm at 150 V, in a fine window
+    # of 17 nm; with the floor at 127 V, the smallest step was taken as the floor's, a step back was
+    # planned at the floor (43 nm where 13 were asked) and the supervisor cycled to t_max. The smaller
+    # step of the floor's and the full one's lands it. (Learnt as their bands', its reversals made a
+    # landing of 48 single periods: 492 for a move of 444.)
+    (dict(q31=0.8294982907489736, a1=3.09165190097177e-13, b1=7.241114892607787e-08,
+          a2=1.3887436980330791e-12, b2=1.9419437592718694e-07, N=0.051211618678011245,
+          sigma1=34.12582185550884),
+     dict(q33=0.9255335750052418, N=0.057971577912400755, mu_c=0.22688423193693735, mu_s=0.2836052899211717),
+     (5.966951180364512e-06, -0.0003685509077179627), 4),
+])
+def test_lands_on_a_copy_whose_steps_depend_on_the_last_direction(draw, copy, target, seed):
+    # within the tolerances inside the settling budget, with no hunt (the linear periods commanded are
+    # the move's own at the copy's full step, plus a landing of a few dozen single ones at most)
+    ctl, r = _run_on_copy(draw, copy, target, seed)
+    assert_reaches(r, max_settling_time="budget")
+    full = reachability(r.params, "linear", u_range=ctl.u_range, drive=ctl.drives["linear"]).full_step
+    assert r.steps_commanded["linear"] <= math.ceil(abs(target[0]) / full) + 40
