@@ -173,9 +173,9 @@ class _Axis:
         if abs(abs(D) - s_floor) <= enter:
             return 1, low, sgn
         # a step back, sized so that two of the smaller steps land: 2 s_floor - |D| (> s_floor)
-        rev = self.steps.reverses(-sgn)
-        back = min(2.0 * s_floor - abs(D), self.steps.step(ctl.amplitude, -sgn, rev))
-        return 1, self.steps.nearest_amplitude(back, floor, -sgn, rev), -sgn
+        rev_back = self.steps.reverses(-sgn)
+        back = min(2.0 * s_floor - abs(D), self.steps.step(ctl.amplitude, -sgn, rev_back))
+        return 1, self.steps.nearest_amplitude(back, floor, -sgn, rev_back), -sgn
 
     def _step_learnt(self, sgn):
         """The learnt full step in direction `sgn` moved by under 5 % since the last long chunk that way

@@ -77,6 +77,8 @@ __all__ = ["StepLearner", "READ_FLOOR"]
 #: the split is approximate (the steps not read yet are taken out at the observer's spread of a step,
 #: kappa's share left in), and a split near nothing would weigh one correction as if exact.
 READ_FLOOR = 0.1
+#: A step seen within this fraction of the full amplitude of an amplitude counts as seen there.
+NEAR = 0.02
 
 
 class StepLearner:
@@ -159,7 +161,7 @@ class StepLearner:
 
     def seen_near(self, amplitude, direction=1):
         """A step in `direction` has been seen within 2 % of the full amplitude of `amplitude` (V)."""
-        return any(abs(a - amplitude) <= 0.02 * self.full for a in self.seen[direction])
+        return any(abs(a - amplitude) <= NEAR * self.full for a in self.seen[direction])
 
     def amplitude_for(self, size, lowest, direction=1, reverses=False):
         """The amplitude (V) in [lowest, full] whose expected step in `direction` (`reverses`: as in
@@ -203,7 +205,7 @@ class StepLearner:
             amps = np.array(sorted(rev))
             near = np.abs(amplitudes[:, None] - amps[None, :])
             j = np.argmin(near, axis=1)
-            close = near[np.arange(len(amplitudes)), j] <= 0.02 * self.full
+            close = near[np.arange(len(amplitudes)), j] <= NEAR * self.full
             ratios = np.array([rev[x] for x in amps])[j]
             out = np.where(close, self.obs.kappa0 * a * np.maximum(ratios, 0.05), out)
         return out
