@@ -123,7 +123,10 @@ class _Axis:
                 and self.steps.step(self.floor, way) > half):
             # a step seen at the floor does not fit in the fine window: lower it along the learnt curve
             self.floor = max(self.steps.amplitude_for(half, self.lowest, way), self.lowest)
-        chunk = self._plan(abs(D), way, enter)
+        # a single step lands where its hand-over will take it: within the band, or, when the step is read
+        # at 0 V before the next plan (a dwell follows each chunk), surely inside the reach
+        land = max(enter, half - 2.0 * std) if ctl.dwell[self.mode] > 0.0 else enter
+        chunk = self._plan(abs(D), way, land)
         n, A, sgn = chunk
         self.steps.planned(t, n, A, sgn)
         x0, planned, a_max = self._sequence
@@ -144,8 +147,9 @@ class _Axis:
                 self.floor = min(self.ctl.amplitude, 1.15 * max(self.floor, a_max))
         self._sequence = (x, 0.0, 0.0)
 
-    def _plan(self, dist, sgn, enter):
-        """(n, A, direction) of the chunk towards a distance `dist` away in direction `sgn`."""
+    def _plan(self, dist, sgn, land):
+        """(n, A, direction) of the chunk towards a distance `dist` away in direction `sgn`; a single
+        step whose overshoot is at most `land` is taken as it is (no step back)."""
         ctl = self.ctl
         D = sgn * dist
         # steps on the model's step curve, scaled by the learnt kappa and the ratios seen near the floor
@@ -170,7 +174,7 @@ class _Axis:
             if not self._step_learnt(sgn):
                 chunk = min(chunk, FIRST_CHUNK)
             return chunk, ctl.amplitude, sgn
-        if abs(abs(D) - s_floor) <= enter:
+        if abs(abs(D) - s_floor) <= land:
             return 1, low, sgn
         # a step back, sized so that two of the smaller steps land: 2 s_floor - |D| (> s_floor)
         rev_back = self.steps.reverses(-sgn)

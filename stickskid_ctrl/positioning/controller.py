@@ -67,7 +67,10 @@ voltage alone (fine) and finally holds:
   and surely under half of it; the learner weighs each correction by the
   read part of the estimate). A distance shorter than a step at the floor is
   covered by one step at the floor when the overshoot lands in the fine
-  window, else by a step back sized so that the next lands. When the
+  window (the hand-over band; when a dwell follows each chunk, so that the
+  step is read before the next plan, anywhere surely inside the reach: the
+  hand-over of a read estimate), else by a step back sized so that the next
+  lands. When the
   drive leaves no stick reading in a period (a skid that runs to the next
   abrupt slope), each chunk is followed by a dwell at 0 V until stick
   readings after its last skid have arrived: the steps are seen there.

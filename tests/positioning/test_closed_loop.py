@@ -221,6 +221,26 @@ def test_short_distance_takes_a_step_back_then_lands(ctl):
     assert sgn == 1 and n * A * 2.5e-10 == pytest.approx(2 * s_floor)
 
 
+@pytest.mark.parametrize("std, forward", [(0.1e-9, True), (0.3e-9, False)])
+def test_a_read_single_step_lands_anywhere_surely_inside_the_reach(std, forward):
+    # the same short distance (4 nm, floor steps of 5.35 nm, a fine window of +-1.8 nm) with a dwell at
+    # 0 V after each chunk (a drive whose skids outlast the period): the step is read before the next
+    # plan, whose hand-over then takes any estimate surely (two standard deviations) inside the reach.
+    # One floor step overshoots by 1.35 nm, outside the band (0.9 nm) but inside 1.8 - 2 x 0.1 nm: it is
+    # taken as it is, where a step back and two floor steps cost three periods. With 0.3 nm of spread
+    # (1.8 - 0.6 < 1.35) its landing would not be sure: the step back of the drive without a dwell
+    c = PositioningController(P, u_range=(-45.0, 45.0))
+    c.floor["linear"] = 21.4
+    c.dwell["linear"] = 100e-6
+    ax = c.start((4e-9, 0.0)).axes["linear"]
+    ax.obs = _StubObserver(0.0, std)
+    n, A, sgn = ax.next_chunk(0.0)
+    if forward:
+        assert (n, A, sgn) == (1, pytest.approx(21.4), 1)
+    else:
+        assert (n, sgn) == (1, -1) and A * 2.5e-10 == pytest.approx(2 * 21.4 * 2.5e-10 - 4e-9)
+
+
 def test_landing_between_whole_numbers_of_steps_takes_the_nearer():
     # steps between 30 and 37.5 nm (floor 120 V): 45 nm is one full step (7.5 short) or two at the floor
     # (15 over); 55 nm two steps of 27.5 nm, below the floor: two at the floor (5 over) beats one full (17.5)

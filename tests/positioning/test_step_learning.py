@@ -529,3 +529,23 @@ def test_lands_on_a_copy_whose_steps_depend_on_the_last_direction(draw, copy, ta
     assert_reaches(r, max_settling_time="budget")
     full = reachability(r.params, "linear", u_range=ctl.u_range, drive=ctl.drives["linear"]).full_step
     assert r.steps_commanded["linear"] <= math.ceil(abs(target[0]) / full) + 40
+
+
+def test_lands_on_a_copy_whose_single_steps_vary_by_the_fine_window():
+    # an angular copy whose skids outlast the period (a dwell at 0 V after each chunk): its landing steps
+    # are learnt at 1.2-4.1 urad in a fine window of 2.5 urad (+-1.26 urad), 3.5 urad in a run, and a
+    # single step's size depends on what came before it. Each single step costs 0.35 ms (the period and
+    # the dwell). Stepping back whenever a floor step overshot past half the reach, the landing drew 26
+    # periods beyond the move's own, and settled at 1.0007 x the budget; a step read before the next
+    # plan lands anywhere surely inside the reach (the hand-over of a read estimate)
+    draw = dict(q31=0.8685530277297668, a1=3.7028085048711426e-13, b1=1.2811488829279436e-08,
+                a2=1.0352215906138156e-12, b2=3.565364654226521e-08, N=0.03307981330202724,
+                sigma1=141.25114775025955)
+    copy = dict(q33=1.034739342853471, N=0.040206904128116436, mu_c=0.23729779564866718,
+                mu_s=0.29662224456083397)
+    target = (-1.6280977956991667e-06, 0.000784753255350708)
+    ctl, r = _run_on_copy(draw, copy, target, 1771628005)
+    assert ctl.dwell["angular"] > 0.0
+    assert_reaches(r, max_settling_time="budget")
+    full = reachability(r.params, "angular", u_range=ctl.u_range, drive=ctl.drives["angular"]).full_step
+    assert r.steps_commanded["angular"] <= math.ceil(abs(target[1]) / full) + 20
