@@ -101,8 +101,9 @@ class _Axis:
             self._learn_floor(x)
         # the skids not read yet at the learnt steps of their bands, not at the observer's kappa a(A)
         D = self.target - (x + self.steps.unread_correction()) - g * 0.5 * (lo + hi)  # the window's middle
+        sure = half - 2.0 * std  # the reach from the window's middle that the estimate surely covers
         # within the band (half the reach); or, read, surely inside the reach
-        if abs(D) <= enter or (read and abs(D) + 2.0 * std <= half):
+        if abs(D) <= enter or (read and abs(D) <= sure):
             unread_until = self.steps.unread_until()
             if std > enter and unread_until > self.obs.t:
                 # the hand-over would rest on skids not read yet whose spread exceeds its band: first
@@ -125,7 +126,7 @@ class _Axis:
             self.floor = max(self.steps.amplitude_for(half, self.lowest, way), self.lowest)
         # a single step lands where its hand-over will take it: within the band, or, when the step is read
         # at 0 V before the next plan (a dwell follows each chunk), surely inside the reach
-        land = max(enter, half - 2.0 * std) if ctl.dwell[self.mode] > 0.0 else enter
+        land = max(enter, sure) if ctl.dwell[self.mode] > 0.0 else enter
         chunk = self._plan(abs(D), way, land)
         n, A, sgn = chunk
         self.steps.planned(t, n, A, sgn)
