@@ -295,6 +295,23 @@ def test_long_runs_go_at_the_full_amplitude_where_the_step_is_learnt():
     assert needed <= r.steps_commanded["linear"] <= needed + 6
 
 
+def _run_on_copy(draw, copy, target, seed):
+    """The default controller designed on the draw (Parameters.dynamic() with `draw`), run on its copy."""
+    ctl = PositioningController(dataclasses.replace(P, **draw))
+    r = run_closed_loop(dataclasses.replace(P, **{**draw, **copy}), ctl, target=target,
+                        sensor=dataclasses.replace(ctl.sensor, seed=seed))
+    return ctl, r
+
+
+def _assert_lands(ctl, r, spare, modes=("linear", "angular")):
+    """Within the tolerances inside the settling budget, with no hunt: the periods commanded in each of
+    `modes` are at most the move's own at the copy's full step plus `spare` (a landing of single ones)."""
+    assert_reaches(r, max_settling_time="budget")
+    for mode in modes:
+        full = reachability(r.params, mode, u_range=ctl.u_range, drive=ctl.drives[mode]).full_step
+        assert r.steps_commanded[mode] <= math.ceil(abs(r.target[("linear", "angular").index(mode)]) / full) + spare
+
+
 def test_lands_on_a_plant_whose_step_curve_has_two_regimes():
     # a wide-box plant whose linear step curve has two regimes: its copy steps 6.6-8.3 nm from 115 to
     # 132.5 V and 55.7-62.2 nm from 135 to 150 V (the model's curve, measured at 127.5 and 150 V,
@@ -308,22 +325,8 @@ def test_lands_on_a_plant_whose_step_curve_has_two_regimes():
                 sigma1=64.40737789983723)
     copy = dict(q33=1.0139642247987704, N=0.04210877185562124, mu_c=0.1949727097890862,
                 mu_s=0.24371588723635773)
-    ctl = PositioningController(dataclasses.replace(P, **draw))
-    r = run_closed_loop(dataclasses.replace(P, **{**draw, **copy}), ctl, target=(8.744617967738282e-06,
-                        -0.0004006770058002342), sensor=dataclasses.replace(ctl.sensor, seed=645158065))
-    assert_reaches(r, max_settling_time="budget")
-    # no hunt: the periods commanded are the move's own plus a landing of a few single periods
-    full = reachability(r.params, "linear", u_range=ctl.u_range, drive=ctl.drives["linear"]).full_step
-    needed = math.ceil(abs(r.target[0]) / full)
-    assert r.steps_commanded["linear"] <= needed + 20
-
-
-def _run_on_copy(draw, copy, target, seed):
-    """The default controller designed on the draw (Parameters.dynamic() with `draw`), run on its copy."""
-    ctl = PositioningController(dataclasses.replace(P, **draw))
-    r = run_closed_loop(dataclasses.replace(P, **{**draw, **copy}), ctl, target=target,
-                        sensor=dataclasses.replace(ctl.sensor, seed=seed))
-    return ctl, r
+    ctl, r = _run_on_copy(draw, copy, (8.744617967738282e-06, -0.0004006770058002342), 645158065)
+    _assert_lands(ctl, r, 20, modes=("linear",))
 
 
 @pytest.mark.parametrize("draw, copy, target, seed", [
@@ -396,10 +399,7 @@ def test_landing_decisions_read_the_steps_as_learnt(draw, copy, target, seed):
     # and a hand-over to fine waits for them when their spread exceeds its band; within the tolerances inside the settling budget, and no hunt (the periods commanded are the
     # move's own at the copy's full steps, plus a landing of a few single ones)
     ctl, r = _run_on_copy(draw, copy, target, seed)
-    assert_reaches(r, max_settling_time="budget")
-    for mode, tgt in (("linear", target[0]), ("angular", target[1])):
-        full = reachability(r.params, mode, u_range=ctl.u_range, drive=ctl.drives[mode]).full_step
-        assert r.steps_commanded[mode] <= math.ceil(abs(tgt) / full) + 20
+    _assert_lands(ctl, r, 20)
 
 
 def test_no_landing_step_on_the_readings_noise():
@@ -418,9 +418,7 @@ def test_no_landing_step_on_the_readings_noise():
     copy = dict(q33=1.0910052646314643, N=0.056356484744186905, mu_c=0.1775538613872645, mu_s=0.22194232673408062)
     target = (3.3503266616685605e-07, 0.0007229622534393552)
     ctl, r = _run_on_copy(draw, copy, target, 513427056)
-    assert_reaches(r, max_settling_time="budget")
-    full = reachability(r.params, "angular", u_range=ctl.u_range, drive=ctl.drives["angular"]).full_step
-    assert r.steps_commanded["angular"] <= math.ceil(abs(target[1]) / full) + 20
+    _assert_lands(ctl, r, 20, modes=("angular",))
 
 
 def test_the_coarse_filter_estimate_is_no_reason_to_wait():
@@ -526,9 +524,7 @@ def test_lands_on_a_copy_whose_steps_depend_on_the_last_direction(draw, copy, ta
     # within the tolerances inside the settling budget, with no hunt (the linear periods commanded are
     # the move's own at the copy's full step, plus a landing of a few dozen single ones at most)
     ctl, r = _run_on_copy(draw, copy, target, seed)
-    assert_reaches(r, max_settling_time="budget")
-    full = reachability(r.params, "linear", u_range=ctl.u_range, drive=ctl.drives["linear"]).full_step
-    assert r.steps_commanded["linear"] <= math.ceil(abs(target[0]) / full) + 40
+    _assert_lands(ctl, r, 40, modes=("linear",))
 
 
 def test_lands_on_a_copy_whose_single_steps_vary_by_the_fine_window():
@@ -546,6 +542,4 @@ def test_lands_on_a_copy_whose_single_steps_vary_by_the_fine_window():
     target = (-1.6280977956991667e-06, 0.000784753255350708)
     ctl, r = _run_on_copy(draw, copy, target, 1771628005)
     assert ctl.dwell["angular"] > 0.0
-    assert_reaches(r, max_settling_time="budget")
-    full = reachability(r.params, "angular", u_range=ctl.u_range, drive=ctl.drives["angular"]).full_step
-    assert r.steps_commanded["angular"] <= math.ceil(abs(target[1]) / full) + 20
+    _assert_lands(ctl, r, 20, modes=("angular",))
