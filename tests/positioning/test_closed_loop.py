@@ -227,7 +227,7 @@ def test_a_read_single_step_lands_anywhere_surely_inside_the_reach(std, forward)
     # 0 V after each chunk (a drive whose skids outlast the period): the step is read before the next
     # plan, whose hand-over then takes any estimate surely (two standard deviations) inside the reach.
     # One floor step overshoots by 1.35 nm, outside the band (0.9 nm) but inside 1.8 - 2 x 0.1 nm: it is
-    # taken as it is, where a step back and two floor steps cost three periods. With 0.3 nm of spread
+    # taken as it is, where a step back and the step that lands cost two periods. With 0.3 nm of spread
     # (1.8 - 0.6 < 1.35) its landing would not be sure: the step back of the drive without a dwell
     c = PositioningController(P, u_range=(-45.0, 45.0))
     c.floor["linear"] = 21.4
