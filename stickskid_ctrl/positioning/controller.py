@@ -240,6 +240,20 @@ class PositioningController:
         Per mode, the observers' prior step per volt (m/V or rad/V: the
         model's full step over the full amplitude) and its relative standard
         deviation alone (:func:`kappa_prior_std`).
+    floor : dict
+        Per mode, the lowest coarse amplitude (V) a move starts with: the
+        model's skid threshold times ``1 + threshold_margin`` (or lower where
+        a floor step would not fit in the fine window).
+    skid_time, late_skid : dict
+        Per mode, how long (s) after the end of an abrupt slope readings are
+        skid readings (twice the model's re-stick time, at most the rest of
+        the period), and how much of that outlasts the lull (s).
+    dwell : dict
+        Per mode, the wait at 0 V (s) after each coarse chunk until stick
+        readings after its last skid have arrived; 0 where each period's
+        stick part lasts a quarter of the sensor's period or more (a stick
+        reading in one period in four at least: the coarse filter sees the
+        steps).
 
     Raises
     ------
