@@ -66,10 +66,9 @@ voltage alone (fine) and finally holds:
   a tenth of the model's or within two standard deviations of nothing,
   and surely under half of it; the learner weighs each correction by the
   read part of the estimate). A distance shorter than a step at the floor is
-  covered by one step at the floor when the overshoot lands in the fine
-  window (the hand-over band; when a dwell follows each chunk, so that the
-  step is read before the next plan, anywhere surely inside the reach: the
-  hand-over of a read estimate), else by a step back sized so that the next
+  covered by one step at the floor when the overshoot lands in the hand-over
+  band (with a dwell after each chunk, which reads the step before the next
+  plan: surely inside the reach), else by a step back sized so that the next
   lands. When the
   drive leaves no stick reading in a period (a skid that runs to the next
   abrupt slope), each chunk is followed by a dwell at 0 V until stick
@@ -240,20 +239,14 @@ class PositioningController:
         Per mode, the observers' prior step per volt (m/V or rad/V: the
         model's full step over the full amplitude) and its relative standard
         deviation alone (:func:`kappa_prior_std`).
-    floor : dict
-        Per mode, the lowest coarse amplitude (V) a move starts with: the
-        model's skid threshold times ``1 + threshold_margin`` (or lower where
-        a floor step would not fit in the fine window).
-    skid_time, late_skid : dict
-        Per mode, how long (s) after the end of an abrupt slope readings are
-        skid readings (twice the model's re-stick time, at most the rest of
-        the period), and how much of that outlasts the lull (s).
-    dwell : dict
-        Per mode, the wait at 0 V (s) after each coarse chunk until stick
-        readings after its last skid have arrived; 0 where each period's
-        stick part lasts a quarter of the sensor's period or more (a stick
-        reading in one period in four at least: the coarse filter sees the
-        steps).
+    floor, skid_time, late_skid, dwell : dict
+        Per mode: the lowest coarse amplitude (V) a move starts with (the
+        skid threshold times ``1 + threshold_margin``, or lower where a floor
+        step would not fit in the fine window); how long (s) after an abrupt
+        slope readings are skid readings, and how much of that outlasts the
+        lull (s); the wait at 0 V (s) after each coarse chunk for stick
+        readings after its last skid (0 where a period in four at least has a
+        stick reading: the coarse filter sees the steps).
 
     Raises
     ------
