@@ -193,11 +193,14 @@ class StepLearner:
     def _steps(self, amplitudes, direction, reverses=False):
         # step(a, direction, reverses) for each of the `amplitudes` (an array) at once
         a = np.array([self.obs.effective_amplitude(A) for A in amplitudes])
+
+        def learnt(ratios):  # the model's step times a learnt ratio (a missing band's: the floor goes up)
+            return self.obs.kappa0 * a * np.maximum(ratios, 0.05)
+
         if not self.seen[direction]:
             out = self.obs.kappa * a
         else:
-            amps, ratios = self._ratios(direction)
-            out = self.obs.kappa0 * a * np.maximum(np.interp(amplitudes, amps, ratios), 0.05)  # missing: floor up
+            out = learnt(np.interp(amplitudes, *self._ratios(direction)))
         rev = self.seen_reversing[direction] if reverses else {}
         if rev:
             # within a band of a reversing step seen, its ratio: after a reversal the plant's step differs
@@ -206,8 +209,7 @@ class StepLearner:
             near = np.abs(amplitudes[:, None] - amps[None, :])
             j = np.argmin(near, axis=1)
             close = near[np.arange(len(amplitudes)), j] <= NEAR * self.full
-            ratios = np.array([rev[x] for x in amps])[j]
-            out = np.where(close, self.obs.kappa0 * a * np.maximum(ratios, 0.05), out)
+            out = np.where(close, learnt(np.array([rev[x] for x in amps])[j]), out)
         return out
 
     # ------------------------------------------------------------ learning
@@ -247,9 +249,10 @@ class StepLearner:
         for c, k in self._unread:
             if not k:
                 continue
+            band = self.step(c[3], c[4])
             first = c[5] and k == c[2]  # the reversing first step is among the unread
-            total += c[4] * (k * (self.step(c[3], c[4]) - self.predicted(c[3]))
-                             + (self.step(c[3], c[4], True) - self.step(c[3], c[4]) if first else 0.0))
+            total += c[4] * (k * (band - self.predicted(c[3]))
+                             + (self.step(c[3], c[4], True) - band if first else 0.0))
         return total
 
     def unread_until(self):

@@ -12,6 +12,7 @@ from stickskid_ctrl import Parameters, Sawtooth
 from stickskid_ctrl.analysis.reach import reachability
 from stickskid_ctrl.positioning.closed_loop import assert_reaches, run_closed_loop
 from stickskid_ctrl.analysis.steps import analytic_step_gain
+from stickskid_ctrl.model.params import MODES
 from stickskid_ctrl.positioning.controller import PositioningController
 from stickskid_ctrl.positioning.observer import KAPPA_UNCERTAINTY
 from stickskid_ctrl.positioning._step_learning import StepLearner
@@ -303,13 +304,13 @@ def _run_on_copy(draw, copy, target, seed):
     return ctl, r
 
 
-def _assert_lands(ctl, r, spare, modes=("linear", "angular")):
+def _assert_lands(ctl, r, spare, modes=MODES):
     """Within the tolerances inside the settling budget, with no hunt: the periods commanded in each of
     `modes` are at most the move's own at the copy's full step plus `spare` (a landing of single ones)."""
     assert_reaches(r, max_settling_time="budget")
     for mode in modes:
         full = reachability(r.params, mode, u_range=ctl.u_range, drive=ctl.drives[mode]).full_step
-        assert r.steps_commanded[mode] <= math.ceil(abs(r.target[("linear", "angular").index(mode)]) / full) + spare
+        assert r.steps_commanded[mode] <= math.ceil(abs(r.target[MODES.index(mode)]) / full) + spare
 
 
 def test_lands_on_a_plant_whose_step_curve_has_two_regimes():
