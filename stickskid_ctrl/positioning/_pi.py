@@ -8,7 +8,7 @@ decisions to the bit.
 
 from numba import njit
 
-__all__ = ["HOLD_BAND", "NONE", "TO_EXIT", "TO_HOLD", "held", "pi_tick", "pushes"]
+__all__ = ["HOLD_BAND", "NONE", "TO_EXIT", "TO_HOLD", "held", "hold_costs_more", "pi_tick", "pushes"]
 
 NONE, TO_EXIT, TO_HOLD = 0, 1, 2  # what the tick asks of the supervisor's state
 #: Half-width of the hold band as a fraction of the tolerance: an error (and a standard deviation)
@@ -20,6 +20,24 @@ HOLD_BAND = 0.25
 def pushes(U, e, gain, lo, hi):
     """Whether U (V) sits at a bound of [lo, hi] that the error `e` pushes past (read with the learnt `gain`)."""
     return (U >= hi and e * gain > 0) or (U <= lo and e * gain < 0)
+
+
+@njit(cache=True, inline="always")
+def hold_costs_more(e, tol, s):
+    """Whether a hold at a voltage bound, with an error `e` (m or rad) of standard deviation `s` outside
+    the hold band, needs more readings than a whole hold inside the band does from none.
+
+    A hold at the bound needs ``|e| + 2 s <= tol`` and ``s <= HOLD_BAND * tol``: a standard deviation of
+    at most ``need = min((tol - |e|) / 2, HOLD_BAND * tol)``. Each reading of variance r^2 of a position
+    at rest adds 1 / r^2 to 1 / s^2, so what is left to read is ``1 / need^2 - 1 / s^2`` (times r^2)
+    against ``1 / (HOLD_BAND tol)^2`` for a hold after a step, from no reading at all. With the error
+    near the tolerance (``need`` a fraction of the band) the wait at the bound may be many times a new
+    landing's (readings of 5 tol every 20 us: 22 ms at 0.7 tol, against 8 ms from none).
+    """
+    need = min(0.5 * (tol - abs(e)), HOLD_BAND * tol)
+    if need <= 0.0:
+        return True
+    return s > 0.0 and 1.0 / need**2 - 1.0 / s**2 > 1.0 / (HOLD_BAND * tol) ** 2
 
 
 @njit(cache=True)
@@ -73,7 +91,8 @@ def pi_tick(U, e, e_prev, gain, dc_gain, kp, ki, dt, slew, lo, hi, tol, s, sat, 
     verdict : int
         ``NONE``, ``TO_EXIT`` (three ticks pushing at a bound with the error
         outside the hold band, by two standard deviations or with a standard
-        deviation within the band: the target is beyond the window) or ``TO_HOLD`` (two ticks inside a quarter tolerance
+        deviation within the band, or where a hold at the bound needs more readings than a new landing:
+        :func:`hold_costs_more`; the target is beyond the window) or ``TO_HOLD`` (two ticks inside a quarter tolerance
         with a certain estimate, or at a bound surely within the tolerance: :func:`held`).
     """
     # the learnt gain's sign too: the push-pull residual is a difference of two near terms, and a
@@ -85,8 +104,10 @@ def pi_tick(U, e, e_prev, gain, dc_gain, kp, ki, dt, slew, lo, hi, tol, s, sat, 
     u = min(max(U + du, lo), hi)
     push = pushes(u, e, gain, lo, hi)
     # outside the hold band, pushing at a bound: surely (by two standard deviations), or as surely as a
-    # hold is (the estimate's standard deviation within the band; the band's edge is then within 1 sd)
-    out = abs(e) > HOLD_BAND * tol and (abs(e) > HOLD_BAND * tol + 2 * s or s <= HOLD_BAND * tol)
+    # hold is (the estimate's standard deviation within the band; the band's edge is then within 1 sd),
+    # or where a hold at the bound would need more readings than a new landing's (hold_costs_more)
+    out = abs(e) > HOLD_BAND * tol and (abs(e) > HOLD_BAND * tol + 2 * s or s <= HOLD_BAND * tol
+                                        or hold_costs_more(e, tol, s))
     keep = held(u, e, gain, lo, hi, tol, s)
     sat = sat + 1 if (push and out and not keep) else 0
     verdict = NONE

@@ -33,7 +33,7 @@ from ..sim._output import NROWS, ROW_POS, ROW_U, sample_grid, store
 from ..sim._stick import state_at, stick_samples, stick_segment
 from ._kalman import _fine_span
 from ._pi import NONE, held, pi_tick  # compiled in: numba's cache sees no change to _pi.py, edit both
-# (last edit of pi_tick: a hold at a voltage bound, _pi.held; the push at a bound, _pi.pushes)
+# (last edit of pi_tick: a hold at a bound that costs more than a new landing, _pi.hold_costs_more)
 from .drive_log import _interp
 
 _N, _MUS = PACK_INDEX["N"], PACK_INDEX["mu_s"]

@@ -29,8 +29,8 @@ voltage alone (fine) and finally holds:
   learnt steps. A mode handed to fine while the other waits for its turn
   runs no fine tick before the other's coarse move is over; its hand-over
   is then decided again on the estimate of that instant, its last steps
-  read; a hand-over whose estimate is less certain than its band because
-  of skids not read yet waits at 0 V for their readings first. The band is
+  read; a hand-over less certain than its band because of skids not read
+  yet waits at 0 V for their readings first. The band is
   half the fine window's reach (hysteresis: fine mode leaves only at a
   voltage bound); once read in the fine filter (after a wait or a fine
   phase, whose gain is the one the fine phase uses, not the coarse filter's
@@ -87,7 +87,9 @@ voltage alone (fine) and finally holds:
   the band, as certain as a hold), the residual is outside the fine window:
   the voltage ramps back to 0 and coarse mode resumes, unless the error
   is surely (two standard deviations) within the tolerance: the loop can
-  do no better at the bound, and it holds there.
+  do no better at the bound, and it holds there. It leaves too where such
+  a hold would take more readings than a new landing's
+  (:func:`~stickskid_ctrl.positioning._pi.hold_costs_more`).
 * **hold**: U frozen once the error is small and the estimate certain (two
   fine ticks in a row inside a quarter tolerance); back to fine when the
   estimate leaves that band (held at a bound: once it is no longer surely
@@ -140,12 +142,10 @@ def kappa_prior_std(kappa, analytic):
     `kappa` (its full step over the full amplitude) and the `analytic` one (m/V or rad/V, both).
 
     A model whose full amplitude sits near its skid threshold steps far less than
-    :func:`~stickskid_ctrl.analysis.steps.analytic_step_gain` (the step far above the threshold); a
-    plant whose threshold is lower (it scales as mu_s N / q33) steps up to about the analytic step
-    there. The prior covers that: the observer's default ``KAPPA_UNCERTAINTY`` (kept by a model whose
-    full step is the analytic one or more) and the relative shortfall ``analytic / kappa - 1`` in
-    quadrature, so that the first chunk's surprise is learnt as kappa, not spread over the position and
-    the fine gain.
+    :func:`~stickskid_ctrl.analysis.steps.analytic_step_gain` (the step far above the threshold); a plant
+    whose threshold is lower (it scales as mu_s N / q33) steps up to about the analytic step there. The
+    prior covers that: ``KAPPA_UNCERTAINTY`` and the shortfall ``analytic / kappa - 1`` in quadrature, so
+    that the first chunk's surprise is learnt as kappa, not spread over the position and the fine gain.
 
     Parameters
     ----------
@@ -251,11 +251,9 @@ class PositioningController:
     Raises
     ------
     ValueError
-        When a mode of the model is not steppable by any drive within the
-        design's bounds, or not reachable (its stick travel does
-        not cover its smallest reliable step), for an impossible tolerance
-        (below three times the steady-state standard deviation the observer
-        can reach), or bad settings.
+        When a mode of the model is not steppable by any drive within the design's bounds, or not
+        reachable (its stick travel does not cover its smallest reliable step), for an impossible
+        tolerance (below three times the observer's steady-state standard deviation), or bad settings.
     """
 
     def __init__(self, params, *, sensor=None, tol_x=1e-9, tol_theta=0.1e-6, u_range=(-150.0, 150.0),
@@ -318,9 +316,8 @@ class PositioningController:
             self.kappa_uncertainty[mode] = kappa_prior_std(self.kappa[mode], analytic_step_gain(params, mode))
             floor = min(self.amplitude, r.threshold * (1.0 + self.threshold_margin))
             if r.step_at(floor) > 0.5 * r.stick_travel:
-                # a step at the floor must fit in half the stick travel, or a short distance has no
-                # landing: lower, to the model's threshold plus reachability's margin at least; a plant
-                # that does not skid there raises it (the supervisor sees its steps missing)
+                # a floor step must fit in half the stick travel, or a short distance has no landing: lower
+                # (to the threshold plus a margin; a plant that does not skid there raises it: steps missing)
                 floor = max(r.amplitude_for(0.5 * r.stick_travel), min(1.1 * r.threshold, self.amplitude))
             self.floor[mode] = floor
             self.fine[mode] = design_fine_loop(params, mode, bandwidth=bandwidth, dt=self.control_period,

@@ -14,6 +14,7 @@ from stickskid_ctrl.analysis.reach import reachability
 from stickskid_ctrl.analysis.steps import analytic_step_gain
 from stickskid_ctrl.positioning.closed_loop import assert_reaches, perturbed, run_closed_loop
 from stickskid_ctrl.positioning._axis import DWELL
+from stickskid_ctrl.positioning._pi import HOLD_BAND, hold_costs_more
 from stickskid_ctrl.positioning.controller import FIRST_CHUNK, PositioningController, SupervisorState, design_fine_loop
 
 P = Parameters.dynamic()
@@ -339,6 +340,9 @@ def test_fine_saturation_hands_back_to_coarse_and_hold_has_hysteresis(ctl):
     (0.95, 0.30, SupervisorState.EXIT),  # beyond the band by more than two std
     (0.35, 0.30, SupervisorState.FINE),  # std above the band: no hold yet, and the band a third of a
                                          # std away: no exit either, wait
+    (0.60, 0.34, SupervisorState.EXIT),  # a hold at the bound needs a std of 0.2 tol: 1 / 0.2^2 - 1 / 0.34^2
+                                         # = 16.3 / tol^2 of information more, a new landing 16 from none
+    (0.60, 0.30, SupervisorState.FINE),  # 1 / 0.2^2 - 1 / 0.3^2 = 13.9 / tol^2: the wait is shorter, wait
     (0.20, 0.05, SupervisorState.HOLD),  # inside the band: held
 ])
 def test_a_voltage_at_its_bound_holds_when_surely_within_tolerance_else_exits(ctl, short, std, outcome):
@@ -365,6 +369,35 @@ def test_a_voltage_at_its_bound_holds_when_surely_within_tolerance_else_exits(ct
         ax.obs.x -= (1.0 - short) * 1e-9  # now a whole tolerance short
         ax.hold_check(0.05)
         assert ax.state == SupervisorState.FINE
+
+
+def _readings_to(std_now, std_wanted, r):
+    """Readings of a position at rest, each of standard deviation r, that bring an estimate from std_now
+    to std_wanted or below, counted one at a time (a scalar Kalman filter without process noise)."""
+    var, n = std_now**2, 0
+    while var > std_wanted**2:
+        var = var * r**2 / (var + r**2)
+        n += 1
+    return n
+
+
+@pytest.mark.parametrize("error", [0.3, 0.5, 0.6, 0.7, 0.8, 0.9])
+@pytest.mark.parametrize("std", [0.05, 0.15, 0.25, 0.34, 0.5, 1.0])
+def test_a_hold_at_a_bound_costs_more_than_a_new_landing_by_the_readings_it_needs(error, std):
+    # hold_costs_more against the readings counted one at a time: to hold at the bound the estimate needs
+    # |e| + 2 std <= tol and std <= tol / 4; a new landing, from no reading at all (a prior 1000 times
+    # the tolerance), std <= tol / 4. Readings of 5 tol (the wide campaign's angular sensor against its
+    # tolerance): counts of hundreds, so the rounding of a count to a whole reading (under 1 %) cannot
+    # turn a comparison 10 % away from its margin; the cases nearer the margin are left out
+    tol, r = 1.0, 5.0
+    need = min(0.5 * (tol - error), HOLD_BAND * tol)
+    at_bound = _readings_to(std, need, r)
+    landing = _readings_to(1e3 * tol, HOLD_BAND * tol, r)
+    if abs(at_bound - landing) < 0.1 * landing:
+        pytest.skip("within 10 % of the margin")
+    assert hold_costs_more(error * tol, tol, std * tol) == (at_bound > landing)
+    assert hold_costs_more(-error * tol, tol, std * tol) == (at_bound > landing)  # either side
+    assert hold_costs_more(1.01 * tol, tol, std * tol)  # beyond the tolerance no hold is possible there
 
 
 def test_fine_mode_follows_a_learnt_gain_of_the_other_sign(ctl):
