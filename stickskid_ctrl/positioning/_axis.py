@@ -14,10 +14,13 @@ from enum import IntEnum
 from ._pi import TO_EXIT, TO_HOLD, held, pi_tick
 from ._step_learning import StepLearner
 
-__all__ = ["DWELL", "FIRST_CHUNK", "SupervisorState", "STATES"]
+__all__ = ["CHEAP_LANDING", "DWELL", "FIRST_CHUNK", "SupervisorState", "STATES"]
 
 #: Longest first coarse chunk of a move (periods): the plant's step may differ from the model's.
 FIRST_CHUNK = 16
+#: A landing of at most this many single steps makes an exit from a voltage bound cheap (_pi.pi_tick's
+#: `cheap_exit`): the planner takes the last four periods of a move one by one.
+CHEAP_LANDING = 4
 #: What :meth:`_Axis.next_chunk` returns for a dwell at 0 V until its last skids are read.
 DWELL = "dwell"
 
@@ -55,6 +58,8 @@ class _Axis:
         self.settle = 0
         self.hold_since = None
         self.recheck = False  # handed to fine while another mode waited: decide again before its first tick
+        self.cheap_exit = False  # set at each fine entry: a new landing is a few steps (_pi.pi_tick)
+        self._single_steps = 0  # single-period chunks planned since the last fine entry
         self.fine_from = -math.inf  # no fine voltage before this time (a skid may still run)
         self.dwell_until = -math.inf  # no coarse chunk before this time (its last chunk is not seen yet)
         self._waited_std = math.inf  # the estimate's std at the last wait for one that can tell the reach
@@ -75,6 +80,9 @@ class _Axis:
         if state == SupervisorState.HOLD:
             self.hold_since = t
         if state == SupervisorState.FINE:
+            # a new landing costs what the last one did: cheap where it took a few single steps
+            self.cheap_exit = self._single_steps <= CHEAP_LANDING
+            self._single_steps = 0
             self._waited_std = math.inf
             self.e_prev = None
             self.sat = 0
@@ -129,6 +137,7 @@ class _Axis:
         land = max(enter, sure) if ctl.dwell[self.mode] > 0.0 else enter
         chunk = self._plan(abs(D), way, land)
         n, A, sgn = chunk
+        self._single_steps += n == 1
         self.steps.planned(t, n, A, sgn)
         x0, planned, a_max = self._sequence
         self._sequence = (x0, planned + n * sgn * kappa * self.obs.effective_amplitude(A), max(a_max, A))
@@ -223,7 +232,7 @@ class _Axis:
         # gains designed for the model's static gain, scaled to the learnt one; the one PI of both paths
         u, self.sat, self.settle, verdict = pi_tick(
             self.U, e, self.e_prev, self.obs.fine_gain, d.dc_gain, d.kp, d.ki, dt, d.slew_limit,
-            d.u_range[0], d.u_range[1], self.tol, s, self.sat, self.settle)
+            d.u_range[0], d.u_range[1], self.tol, s, self.sat, self.settle, self.cheap_exit)
         self.e_prev = e
         if verdict == TO_EXIT:
             self.set_state(t, SupervisorState.EXIT)

@@ -55,7 +55,7 @@ def held(U, e, gain, lo, hi, tol, s):
 
 
 @njit(cache=True)
-def pi_tick(U, e, e_prev, gain, dc_gain, kp, ki, dt, slew, lo, hi, tol, s, sat, settle):
+def pi_tick(U, e, e_prev, gain, dc_gain, kp, ki, dt, slew, lo, hi, tol, s, sat, settle, cheap_exit):
     """One tick of the fine PI in velocity form, with its limits and the band counts.
 
     Parameters
@@ -81,6 +81,9 @@ def pi_tick(U, e, e_prev, gain, dc_gain, kp, ki, dt, slew, lo, hi, tol, s, sat, 
         Tolerance and the estimate's standard deviation (m or rad).
     sat, settle : int
         Ticks spent pushing at a bound outside the hold band, and ticks inside it.
+    cheap_exit : bool
+        A new landing costs a few steps (the last one did); else an exit may cost many, and
+        :func:`hold_costs_more`'s test is left out.
 
     Returns
     -------
@@ -91,8 +94,8 @@ def pi_tick(U, e, e_prev, gain, dc_gain, kp, ki, dt, slew, lo, hi, tol, s, sat, 
     verdict : int
         ``NONE``, ``TO_EXIT`` (three ticks pushing at a bound with the error
         outside the hold band, by two standard deviations or with a standard
-        deviation within the band, or where a hold at the bound needs more readings than a new landing:
-        :func:`hold_costs_more`; the target is beyond the window) or ``TO_HOLD`` (two ticks inside a quarter tolerance
+        deviation within the band, or, with `cheap_exit`, where a hold at the bound needs more readings
+        than a new landing: :func:`hold_costs_more`; the target is beyond the window) or ``TO_HOLD`` (two ticks inside a quarter tolerance
         with a certain estimate, or at a bound surely within the tolerance: :func:`held`).
     """
     # the learnt gain's sign too: the push-pull residual is a difference of two near terms, and a
@@ -107,7 +110,7 @@ def pi_tick(U, e, e_prev, gain, dc_gain, kp, ki, dt, slew, lo, hi, tol, s, sat, 
     # hold is (the estimate's standard deviation within the band; the band's edge is then within 1 sd),
     # or where a hold at the bound would need more readings than a new landing's (hold_costs_more)
     out = abs(e) > HOLD_BAND * tol and (abs(e) > HOLD_BAND * tol + 2 * s or s <= HOLD_BAND * tol
-                                        or hold_costs_more(e, tol, s))
+                                        or (cheap_exit and hold_costs_more(e, tol, s)))
     keep = held(u, e, gain, lo, hi, tol, s)
     sat = sat + 1 if (push and out and not keep) else 0
     verdict = NONE

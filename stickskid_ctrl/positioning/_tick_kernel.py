@@ -33,7 +33,7 @@ from ..sim._output import NROWS, ROW_POS, ROW_U, sample_grid, store
 from ..sim._stick import state_at, stick_samples, stick_segment
 from ._kalman import _fine_span
 from ._pi import NONE, held, pi_tick  # compiled in: numba's cache sees no change to _pi.py, edit both
-# (last edit of pi_tick: a hold at a bound that costs more than a new landing, _pi.hold_costs_more)
+# (last edit of pi_tick: a hold at a bound that costs more than a new landing, with cheap_exit)
 from .drive_log import _interp
 
 _N, _MUS = PACK_INDEX["N"], PACK_INDEX["mu_s"]
@@ -42,8 +42,8 @@ FINE, HOLD = 2, 4  # SupervisorState values, as plain integers for the kernel
 
 # per-mode constants, fp[m, i]
 (F_TARGET, F_TOL, F_KP, F_KI, F_DC, F_SLEW, F_LO, F_HI, F_G, F_D, F_QB, F_SG, F_NOISE, F_LSB, F_DROP,
- F_SKID_UNTIL, F_FINE_FROM, F_OFFSET, F_Q33D33, F_RI, F_HOLD_SINCE) = range(21)
-NF = 21
+ F_SKID_UNTIL, F_FINE_FROM, F_OFFSET, F_Q33D33, F_RI, F_HOLD_SINCE, F_CHEAP_EXIT) = range(22)
+NF = 22
 # globals, g[i]
 G_DT, G_CP, G_LATENCY, G_T_MAX, G_HOLD_TIME, G_VERIFY, G_HOLD_SPAN = range(7)
 # per-mode evolving floats, st[m, i]: voltage, PI memory (NaN: none), filter time, U at it, last position,
@@ -97,7 +97,8 @@ def _pi_tick(m, dt, xs, Ps, Hs, fp, st, ist):
         e_prev = e  # bumpless entry
     g = _gain(m, xs, fp)
     u, sat, settle, verdict = pi_tick(U, e, e_prev, g, fp[m, F_DC], fp[m, F_KP], fp[m, F_KI], dt, fp[m, F_SLEW],
-                                      fp[m, F_LO], fp[m, F_HI], fp[m, F_TOL], s, ist[m, I_SAT], ist[m, I_SETTLE])
+                                      fp[m, F_LO], fp[m, F_HI], fp[m, F_TOL], s, ist[m, I_SAT], ist[m, I_SETTLE],
+                                      fp[m, F_CHEAP_EXIT] != 0.0)
     change = verdict != NONE
     return u, e, sat, settle, change
 

@@ -89,7 +89,8 @@ voltage alone (fine) and finally holds:
   is surely (two standard deviations) within the tolerance: the loop can
   do no better at the bound, and it holds there. It leaves too where such
   a hold would take more readings than a new landing's
-  (:func:`~stickskid_ctrl.positioning._pi.hold_costs_more`).
+  (:func:`~stickskid_ctrl.positioning._pi.hold_costs_more`), if the last
+  landing took at most ``CHEAP_LANDING`` single steps.
 * **hold**: U frozen once the error is small and the estimate certain (two
   fine ticks in a row inside a quarter tolerance); back to fine when the
   estimate leaves that band (held at a bound: once it is no longer surely

@@ -184,6 +184,7 @@ def _floats(a, obs, d, sensor, m, ps, params):
     row[K.F_SKID_UNTIL], row[K.F_FINE_FROM] = obs._skid_until, a.fine_from
     row[K.F_OFFSET] = ps.offset
     row[K.F_HOLD_SINCE] = np.nan if a.hold_since is None else a.hold_since
+    row[K.F_CHEAP_EXIT] = float(a.cheap_exit)
     row[K.F_Q33D33], row[K.F_RI] = params.q33 * params.d33, params.ri  # simulate's peak-phi test, its order
     return row
 

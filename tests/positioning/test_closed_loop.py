@@ -13,7 +13,7 @@ from stickskid_ctrl.analysis.linear import discrete_stick_model
 from stickskid_ctrl.analysis.reach import reachability
 from stickskid_ctrl.analysis.steps import analytic_step_gain
 from stickskid_ctrl.positioning.closed_loop import assert_reaches, perturbed, run_closed_loop
-from stickskid_ctrl.positioning._axis import DWELL
+from stickskid_ctrl.positioning._axis import CHEAP_LANDING, DWELL
 from stickskid_ctrl.positioning._pi import HOLD_BAND, hold_costs_more
 from stickskid_ctrl.positioning.controller import FIRST_CHUNK, PositioningController, SupervisorState, design_fine_loop
 
@@ -369,6 +369,24 @@ def test_a_voltage_at_its_bound_holds_when_surely_within_tolerance_else_exits(ct
         ax.obs.x -= (1.0 - short) * 1e-9  # now a whole tolerance short
         ax.hold_check(0.05)
         assert ax.state == SupervisorState.FINE
+
+
+@pytest.mark.parametrize("single_steps, outcome", [(CHEAP_LANDING, SupervisorState.EXIT),
+                                                    (CHEAP_LANDING + 1, SupervisorState.FINE)])
+def test_a_hold_that_costs_more_than_a_landing_exits_only_when_landings_are_cheap(ctl, single_steps, outcome):
+    # the exit case above (0.6 tol beyond the reach, std 0.34 tol): an exit costs a new landing, which
+    # costs what the last one did. After a landing of a few single steps the loop leaves the bound; after
+    # a longer one (a plant whose steps near the floor scatter by many windows hunts for tens of steps)
+    # it waits at the bound, as for an error it could not tell
+    ax = ctl.start((0.0, 0.0)).axes["linear"]
+    ax.obs = _StubObserver(-(150.0 * 4e-11 + 0.6e-9), 0.34e-9, g=4e-11)
+    ax._single_steps = single_steps
+    ax.set_state(0.0, SupervisorState.FINE)
+    for k in range(400):
+        ax.U = ax.fine_tick(k * 1e-4, 1e-4)
+        if ax.state != SupervisorState.FINE:
+            break
+    assert ax.state == outcome and ax.U == pytest.approx(150.0)
 
 
 def _readings_to(std_now, std_wanted, r):
