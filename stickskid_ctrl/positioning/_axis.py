@@ -74,15 +74,17 @@ class _Axis:
         self.history = []  # (t, state)
 
     def set_state(self, t, state):
+        if state == SupervisorState.FINE and self.state in (SupervisorState.WAIT, SupervisorState.COARSE):
+            # a landing ends: a new one costs what it did, cheap where it took a few single steps (a hand-over
+            # decided again, and a return from hold, keep its verdict)
+            self.cheap_exit = self._single_steps <= CHEAP_LANDING
+            self._single_steps = 0
         if state != self.state or not self.history:
             self.history.append((t, state))
         self.state = state
         if state == SupervisorState.HOLD:
             self.hold_since = t
         if state == SupervisorState.FINE:
-            # a new landing costs what the last one did: cheap where it took a few single steps
-            self.cheap_exit = self._single_steps <= CHEAP_LANDING
-            self._single_steps = 0
             self._waited_std = math.inf
             self.e_prev = None
             self.sat = 0
