@@ -58,8 +58,8 @@ class _Axis:
         self.settle = 0
         self.hold_since = None
         self.recheck = False  # handed to fine while another mode waited: decide again before its first tick
-        self.cheap_exit = False  # set at each fine entry: a new landing is a few steps (_pi.pi_tick)
-        self._single_steps = 0  # single-period chunks planned since the last fine entry
+        self.cheap_exit = False  # set when a landing ends: a new landing is a few steps (_pi.pi_tick)
+        self._single_steps = 0  # single-period chunks planned since the last landing ended
         self.fine_from = -math.inf  # no fine voltage before this time (a skid may still run)
         self.dwell_until = -math.inf  # no coarse chunk before this time (its last chunk is not seen yet)
         self._waited_std = math.inf  # the estimate's std at the last wait for one that can tell the reach

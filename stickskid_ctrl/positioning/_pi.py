@@ -95,8 +95,9 @@ def pi_tick(U, e, e_prev, gain, dc_gain, kp, ki, dt, slew, lo, hi, tol, s, sat, 
         ``NONE``, ``TO_EXIT`` (three ticks pushing at a bound with the error
         outside the hold band, by two standard deviations or with a standard
         deviation within the band, or, with `cheap_exit`, where a hold at the bound needs more readings
-        than a new landing: :func:`hold_costs_more`; the target is beyond the window) or ``TO_HOLD`` (two ticks inside a quarter tolerance
-        with a certain estimate, or at a bound surely within the tolerance: :func:`held`).
+        than a new landing: :func:`hold_costs_more`; the target is beyond the window) or ``TO_HOLD``
+        (two ticks inside a quarter tolerance with a certain estimate, or at a bound surely within the
+        tolerance: :func:`held`).
     """
     # the learnt gain's sign too: the push-pull residual is a difference of two near terms, and a
     # plant within q33 +-10 % of the model may move the other way per volt
