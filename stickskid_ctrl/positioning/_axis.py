@@ -14,13 +14,15 @@ from enum import IntEnum
 from ._pi import TO_EXIT, TO_HOLD, held, pi_tick
 from ._step_learning import StepLearner
 
-__all__ = ["CHEAP_LANDING", "DWELL", "FIRST_CHUNK", "SupervisorState", "STATES"]
+__all__ = ["CHEAP_LANDING", "DWELL", "FIRST_CHUNK", "ONE_BY_ONE", "SupervisorState", "STATES"]
 
 #: Longest first coarse chunk of a move (periods): the plant's step may differ from the model's.
 FIRST_CHUNK = 16
+#: The last periods of a move up to this many are planned one by one, each re-planned (_Axis._plan).
+ONE_BY_ONE = 4
 #: A landing of at most this many single steps makes an exit from a voltage bound cheap (_pi.pi_tick's
-#: `cheap_exit`): the planner takes the last four periods of a move one by one.
-CHEAP_LANDING = 4
+#: `cheap_exit`): a move's own landing, its last periods one by one.
+CHEAP_LANDING = ONE_BY_ONE
 #: What :meth:`_Axis.next_chunk` returns for a dwell at 0 V until its last skids are read.
 DWELL = "dwell"
 
@@ -177,7 +179,7 @@ class _Axis:
         s_floor = min(s_floor, s_top)
         if abs(D) >= s_floor:
             n, A = self._landing(abs(D), s_floor, s_max, low, sgn, rev)
-            if n <= 4:
+            if n <= ONE_BY_ONE:
                 return 1, A, sgn  # the last periods one by one, re-planned
             # long runs in one chunk at the full amplitude, where the plant's step is learnt (the step
             # curve's shape between amplitudes is the model's, and a plant's may differ by a fifth); the
